@@ -1,0 +1,53 @@
+"""Training speed of a preset: iterations per second of the jitted ``lax.scan`` training chunk.
+
+Usage: ``python benchmarks/train_step.py [--preset condor] [--chunk 500] [--seeds 1]``.
+Prints JSON (device, iterations/s, projected time for the preset's iterations) and appends it to
+``benchmarks/results.jsonl``; the curated table lives in ``benchmarks/RESULTS.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import jax
+import jax.numpy as jnp
+
+from _common import benchmark_dataset, report, timed
+from mamp_jax.config import preset
+from mamp_jax.train import make_trainer, seed_keys
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--preset", default="condor")
+    ap.add_argument("--chunk", type=int, default=500, help="iterations per timed jitted call")
+    ap.add_argument("--seeds", type=int, default=1, help="models trained at once (vmapped)")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--data", default="lasa:Sshape")
+    args = ap.parse_args()
+
+    config = preset(args.preset)
+    data = jax.tree.map(jnp.asarray, benchmark_dataset(config, args.data).dataset)
+    trainer = make_trainer(config, data.demos.shape[-1])
+    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(seed_keys(0, args.seeds), data)
+    run = jax.jit(jax.vmap(lambda s, d: trainer.run(s, d, args.chunk), in_axes=(0, None)))
+
+    start = time.perf_counter()
+    jax.block_until_ready(run(state, data))
+    compile_and_first = time.perf_counter() - start
+    seconds = timed(run, state, data, repeats=args.repeats)
+    its = args.chunk / seconds
+    report("train_step", {
+        "preset": args.preset, "batch_size": config.batch_size, "window": config.window,
+        "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk,
+        "iterations_per_second": round(its, 2),
+        "model_iterations_per_second": round(its * args.seeds, 2),
+        "projected_seconds_for_preset": round(config.iterations / its, 1),
+        "preset_iterations": config.iterations,
+        "first_call_seconds_incl_compile": round(compile_and_first, 2),
+    })
+
+
+if __name__ == "__main__":
+    main()

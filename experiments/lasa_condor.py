@@ -1,0 +1,160 @@
+"""CONDOR on all 30 LASA shapes, trained together as one vmapped program (one model per shape).
+
+Every LASA shape has 7 demonstrations of 1000 points, so the preprocessed datasets stack into one
+batch and ``jax.vmap`` trains all the models at once, like seeds.
+
+Usage::
+
+    python experiments/lasa_condor.py [--preset condor] [--iterations N] [--shapes A,B,...]
+
+Writes ``experiments/results/lasa_condor.{md,json}`` (RMSE, DTWD, FD in mm, % spurious on a
+100 x 100 grid after 2000 steps with a 2 mm threshold, mean goal distance) and the figure
+``experiments/results/lasa_condor.png`` (learned field and spurious grid starts of every shape).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mamp_jax.checkpoint import atomic_write, save_params
+from mamp_jax.config import preset
+from mamp_jax.data import LASA_NAMES
+from mamp_jax.evaluate import evaluate
+from mamp_jax.model import goals_data_units, make_model
+from mamp_jax.pipeline import device_description, field_on_grid, first_run, prepare_spec
+from mamp_jax.train import fit, seed_keys
+
+RESULTS = Path(__file__).with_name("results")
+
+
+def stack(trees):
+    return jax.tree.map(lambda *xs: np.stack(xs), *trees)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--preset", default="condor")
+    ap.add_argument("--iterations", type=int, default=None)
+    ap.add_argument("--shapes", default="all", help="comma-separated LASA names, or 'all'")
+    ap.add_argument("--grid", type=int, default=100)
+    ap.add_argument("--grid-steps", type=int, default=2000)
+    ap.add_argument("--threshold", type=float, default=2.0, help="spurious threshold in mm")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=str(RESULTS / "lasa_condor"), help="output path without extension")
+    ap.add_argument("--save-params", action="store_true", help="also write the stacked params (.msgpack)")
+    args = ap.parse_args()
+
+    config = preset(args.preset).replace(grid=args.grid, grid_steps=args.grid_steps, threshold=args.threshold)
+    if args.iterations:
+        config = config.replace(iterations=args.iterations)
+    names = list(LASA_NAMES) if args.shapes == "all" else args.shapes.split(",")
+    prepared = [prepare_spec(f"lasa:{n}", config) for n in names]
+    data = stack([p.dataset for p in prepared])
+    demos = np.stack([p.demos for p in prepared])
+    lengths = np.stack([p.lengths for p in prepared])
+
+    result = fit(config, data, seed_keys(args.seed, len(names)), data_axis=0, desc=f"CONDOR x{len(names)} LASA")
+    model = make_model(config, 2)
+    start = time.perf_counter()
+    ev = jax.block_until_ready(evaluate(model, result.params, demos, lengths, grid=config.grid,
+                                        grid_steps=config.grid_steps, threshold=config.threshold,
+                                        grid_batch=config.grid_batch, run_axes=1, demos_batched=True))
+    eval_seconds = time.perf_counter() - start
+
+    rows = []
+    for i, name in enumerate(names):
+        rows.append({
+            "shape": name,
+            "rmse": float(np.mean(ev.rmse[i])), "dtwd": float(np.mean(ev.dtw[i])),
+            "frechet": float(np.mean(ev.frechet[i])),
+            "spurious_pct": float(ev.grid.spurious_pct[i]), "goal_distance": float(ev.grid.mean_goal_distance[i]),
+        })
+    zero = sum(r["spurious_pct"] == 0.0 for r in rows)
+    summary = {
+        "shapes": len(rows), "shapes_with_zero_spurious": zero,
+        **{k: float(np.mean([r[k] for r in rows])) for k in ("rmse", "dtwd", "frechet", "spurious_pct",
+                                                              "goal_distance")},
+        "device": device_description(), "preset": args.preset, "iterations": config.iterations,
+        "train_seconds": result.seconds, "eval_seconds": eval_seconds, "grid": config.grid,
+        "grid_steps": config.grid_steps, "threshold_mm": config.threshold,
+        "date": time.strftime("%Y-%m-%d"),
+    }
+    out = Path(args.out)
+    atomic_write(out.with_suffix(".json"), json.dumps({"summary": summary, "shapes": rows}, indent=2))
+    atomic_write(out.with_suffix(".md"), markdown(rows, summary))
+    figure(out.with_suffix(".png"), names, model, result.params, prepared, ev)
+    if args.save_params:
+        save_params(out.with_suffix(".msgpack"), result.params)
+    print(markdown(rows, summary))
+
+
+def markdown(rows, summary) -> str:
+    lines = [
+        "# CONDOR on LASA (all shapes, one vmapped training)",
+        "",
+        f"Preset `{summary['preset']}`, {summary['iterations']} iterations, one model per shape, trained in "
+        f"{summary['train_seconds']:.0f} s on {summary['device']} (all shapes together); evaluation "
+        f"{summary['eval_seconds']:.1f} s. Reproductions from the 7 demo starts; grid of "
+        f"{summary['grid']}x{summary['grid']} starts, {summary['grid_steps']} Euler steps, spurious if "
+        f"farther than {summary['threshold_mm']} mm from the goal. Distances in mm.",
+        "",
+        "| shape | RMSE | DTWD | FD | % spurious | goal dist. |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        lines.append(f"| {r['shape']} | {r['rmse']:.2f} | {r['dtwd']:.1f} | {r['frechet']:.2f} | "
+                     f"{r['spurious_pct']:.2f} | {r['goal_distance']:.3f} |")
+    lines.append(f"| **mean** | {summary['rmse']:.2f} | {summary['dtwd']:.1f} | {summary['frechet']:.2f} | "
+                 f"{summary['spurious_pct']:.2f} | {summary['goal_distance']:.3f} |")
+    lines += ["", f"Shapes with 0 % spurious: **{summary['shapes_with_zero_spurious']} / {summary['shapes']}**.",
+              f"Date: {summary['date']}.", ""]
+    return "\n".join(lines)
+
+
+def figure(path, names, model, params, prepared, ev):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = 6
+    rows = int(np.ceil(len(names) / cols))
+    fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 2.8 * rows), squeeze=False)
+    for i, name in enumerate(names):
+        ax = axes[i // cols, i % cols]
+        p = first_run(params, i)
+        bounds = (np.asarray(p.stats.x_min), np.asarray(p.stats.x_max))
+        xs, ys, vel = field_on_grid(model, p, bounds, n=40)
+        ax.streamplot(xs, ys, vel[..., 0], vel[..., 1], color="0.6", density=0.8, linewidth=0.5, arrowsize=0.5)
+        demos, lengths = prepared[i].demos, prepared[i].lengths
+        for d, n in zip(demos, lengths):
+            ax.plot(d[:n, 0], d[:n, 1], "k", lw=0.8)
+        reps = np.asarray(ev.reproductions[i])
+        for r in reps:
+            ax.plot(r[:, 0], r[:, 1], "tab:blue", lw=0.8)
+        spurious = np.asarray(ev.grid.spurious[i])
+        starts = np.asarray(ev.grid.starts[i])
+        if spurious.any():
+            ax.scatter(starts[spurious, 0], starts[spurious, 1], c="red", s=4)
+        g = np.asarray(goals_data_units(p.stats))
+        ax.plot(g[:, 0], g[:, 1], "*", color="gold", mec="k", ms=10)
+        ax.set_title(f"{name} ({float(ev.grid.spurious_pct[i]):.1f}% sp.)", fontsize=9)
+        ax.set_xticks([]); ax.set_yticks([])
+        ax.set_xlim(bounds[0][0], bounds[1][0]); ax.set_ylim(bounds[0][1], bounds[1][1])
+    for j in range(len(names), rows * cols):
+        axes[j // cols, j % cols].axis("off")
+    fig.suptitle("CONDOR (JAX) on LASA: field (grey), demos (black), reproductions (blue), spurious starts (red)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,33 @@
+"""mamp_jax: multistable motion primitives from demonstration, in JAX.
+
+A model is an encoder psi, a decoder phi and a designed latent dynamical system; everything is a
+pure function of arrays, so it composes with ``jax.jit``, ``jax.vmap`` and ``jax.grad``.
+"""
+
+__version__ = "0.1.0"
+
+from .checkpoint import load_run as load_run
+from .checkpoint import save_run as save_run
+from .config import PRESETS as PRESETS
+from .config import Config as Config
+from .config import preset as preset
+from .data import Dataset as Dataset
+from .data import load_spec as load_spec
+from .data import prepare as prepare
+from .evaluate import evaluate as evaluate
+from .evaluate import summarize as summarize
+from .model import Model as Model
+from .model import Params as Params
+from .model import Stats as Stats
+from .model import make_model as make_model
+from .rollout import rollout as rollout
+from .train import fit as fit
+from .train import make_train as make_train
+from .train import make_trainer as make_trainer
+from .train import seed_keys as seed_keys
+
+__all__ = [
+    "Config", "Dataset", "Model", "PRESETS", "Params", "Stats", "evaluate", "fit", "load_run", "load_spec",
+    "make_model", "make_train", "make_trainer", "prepare", "preset", "rollout", "save_run", "seed_keys",
+    "summarize",
+]

@@ -1,0 +1,84 @@
+"""The ``mamp`` command: ``train``, ``evaluate`` and ``plot``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .config import PRESETS, parse_overrides, preset
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="mamp", description="Multistable motion primitives in JAX.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    t = sub.add_parser("train", help="train a model, evaluate it and write metrics, checkpoint and plots")
+    t.add_argument("--method", default="condor", help="learning method (default: condor)")
+    t.add_argument("--data", default="lasa:Sshape",
+                   help="lasa:NAME | synthetic:NAME | files:GLOB (default: lasa:Sshape)")
+    t.add_argument("--preset", default="condor", choices=sorted(PRESETS), help="hyperparameter preset")
+    t.add_argument("--goals", type=int, default=None, help="number of goals (k-means of the end points)")
+    t.add_argument("--iterations", type=int, default=None, help="training iterations")
+    t.add_argument("--seeds", type=int, default=1, help="train this many seeds in one vmapped call")
+    t.add_argument("--seed", type=int, default=0, help="first seed")
+    t.add_argument("--out", default=None, help="run folder (default: runs/METHOD-DATA)")
+    t.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    t.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+    e = sub.add_parser("evaluate", help="re-evaluate a saved run, optionally on other data")
+    e.add_argument("--run", required=True, help="run folder written by 'mamp train'")
+    e.add_argument("--data", default=None, help="data spec (default: the run's training data)")
+    e.add_argument("--grid", type=int, default=None, help="grid points per axis")
+    e.add_argument("--steps", type=int, default=None, help="Euler steps of the grid rollout")
+    e.add_argument("--out", default=None, help="JSON file (default: RUN/evaluation.json)")
+
+    pl = sub.add_parser("plot", help="redraw the figures of a saved run")
+    pl.add_argument("--run", required=True, help="run folder written by 'mamp train'")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "train":
+            return _train(args)
+        if args.command == "evaluate":
+            from .pipeline import evaluate_job
+
+            metrics = evaluate_job(args.run, spec=args.data, grid=args.grid, steps=args.steps, out_file=args.out)
+            print(json.dumps(metrics, indent=2))
+            return 0
+        if args.command == "plot":
+            from .pipeline import plot_job
+
+            for path in plot_job(args.run):
+                print(path)
+            return 0
+    except ValueError as err:
+        print(f"mamp {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    return 1
+
+
+def _train(args) -> int:
+    overrides = parse_overrides(args.set)
+    overrides["method"] = args.method
+    if args.goals is not None:
+        overrides["n_goals"] = args.goals
+    if args.iterations is not None:
+        overrides["iterations"] = args.iterations
+    if args.seeds < 1:
+        raise ValueError(f"--seeds {args.seeds}: must be >= 1")
+    config = preset(args.preset).replace(**overrides)
+    from .pipeline import train_job
+
+    out = args.out or f"runs/{args.method}-{args.data.replace(':', '_').replace('/', '_').replace('*', 'x')}"
+    metrics = train_job(config, args.data, out, n_seeds=args.seeds, seed=args.seed, progress=not args.no_progress)
+    summary = {k: metrics[k]["mean"] for k in ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")}
+    print(json.dumps({"out": out, **summary, "train_seconds": metrics["run"]["train_seconds"]}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,142 @@
+"""Static configuration: one frozen dataclass, named presets, and strict overrides."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from typing import Any, Mapping
+
+_VALID_METHODS = ("condor",)
+_VALID_STABILITY = ("contrastive", "triplet")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Everything that shapes a run. Hashable, so it can be closed over by jitted functions.
+
+    Defaults are CONDOR's LASA settings (first-order, 2-D); :data:`PRESETS` holds named variants.
+    """
+
+    method: str = "condor"
+    # Networks: encoder psi = ``n_layers`` Dense layers (the last one has ``latent_dim`` units),
+    # decoder phi mirrors it back to the task dimension.
+    hidden: int = 300
+    n_layers: int = 3
+    latent_dim: int = 300
+    # Latent dynamics ydot = alpha(y) * (y_goal - y), alpha bounded in [gain_min, gain_max].
+    adaptive_gains: bool = True
+    gain_min: float = 0.0
+    gain_max: float = 0.0997
+    fixed_gain: float = 0.008
+    # Losses.
+    imitation_weight: float = 1.0
+    stability_weight: float = 0.93
+    stability_loss: str = "contrastive"
+    stability_window: int = 2
+    margin: float = 0.0333
+    triplet_margin: float = 1e-4
+    # Optimisation.
+    batch_size: int = 250
+    window: int = 15
+    learning_rate: float = 4.9e-4
+    weight_decay: float = 1e-4
+    iterations: int = 41_000
+    chunk: int = 500
+    saturate: bool = True
+    # Data preprocessing.
+    n_goals: int = 1
+    workspace_margin: float = 0.3
+    resample: int = 0  # 0: keep the recorded points; N: N points at uniform arc length
+    smoothing: float = 0.0
+    # Evaluation.
+    grid: int = 100
+    grid_steps: int = 500
+    grid_batch: int = 16_384
+    threshold: float = 2.0  # data units (mm for LASA): CONDOR's spurious-attractor threshold
+
+    def __post_init__(self):
+        problems = []
+        if self.method not in _VALID_METHODS:
+            problems.append(f"method={self.method!r} (valid: {', '.join(_VALID_METHODS)})")
+        if self.stability_loss not in _VALID_STABILITY:
+            problems.append(f"stability_loss={self.stability_loss!r} (valid: {', '.join(_VALID_STABILITY)})")
+        for name in ("hidden", "n_layers", "latent_dim", "batch_size", "iterations", "chunk", "n_goals", "grid"):
+            if getattr(self, name) < 1:
+                problems.append(f"{name}={getattr(self, name)} (must be >= 1)")
+        for name in ("window", "stability_window"):
+            if getattr(self, name) < 2:
+                problems.append(f"{name}={getattr(self, name)} (must be >= 2)")
+        if not 0.0 <= self.gain_min <= self.gain_max:
+            problems.append(f"gain_min={self.gain_min}, gain_max={self.gain_max} (need 0 <= min <= max)")
+        if self.grid_steps < 0 or self.resample < 0 or self.smoothing < 0:
+            problems.append("grid_steps, resample and smoothing must be >= 0")
+        if problems:
+            raise ValueError("invalid config: " + "; ".join(problems))
+
+    def replace(self, **changes: Any) -> "Config":
+        """A copy with ``changes``; an unknown key is an error that names it."""
+        unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
+        if unknown:
+            raise ValueError(f"unknown config key(s): {', '.join(unknown)} (known: {', '.join(field_names())})")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]) -> "Config":
+        return cls().replace(**dict(values))
+
+
+def field_names() -> list[str]:
+    return [f.name for f in dataclasses.fields(Config)]
+
+
+PRESETS: dict[str, Config] = {
+    # CONDOR's published LASA hyperparameters.
+    "condor": Config(),
+    # A few minutes on a 2-core CPU: smaller networks, fewer iterations, coarser evaluation grid.
+    "quick": Config(hidden=128, latent_dim=128, iterations=3000, batch_size=128, chunk=250, grid=40,
+                    grid_steps=500),
+    # Seconds: for tests and smoke runs.
+    "tiny": Config(hidden=32, latent_dim=32, iterations=200, batch_size=32, window=5, chunk=50, grid=10,
+                   grid_steps=50),
+}
+
+
+def preset(name: str) -> Config:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r} (valid: {', '.join(PRESETS)})")
+    return PRESETS[name]
+
+
+def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """Parses ``key=value`` strings into typed values using the :class:`Config` field types."""
+    types = {f.name: f.type for f in dataclasses.fields(Config)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep:
+            raise ValueError(f"override {item!r} is not of the form key=value")
+        if key not in types:
+            raise ValueError(f"unknown config key {key!r} in --set {item!r} (known: {', '.join(types)})")
+        kind = types[key]
+        try:
+            if kind in ("bool", bool):
+                low = raw.strip().lower()
+                if low not in ("true", "false", "1", "0", "yes", "no"):
+                    raise ValueError(raw)
+                out[key] = low in ("true", "1", "yes")
+            elif kind in ("int", int):
+                out[key] = int(raw)
+            elif kind in ("float", float):
+                out[key] = float(raw)
+            else:
+                out[key] = raw
+        except ValueError:
+            raise ValueError(f"--set {item!r}: {raw!r} is not a valid {kind} for {key!r}") from None
+    return out

@@ -1,0 +1,85 @@
+"""Dataset specification strings: ``lasa:NAME``, ``synthetic:NAME[?k=v&...]``, ``files:PATTERN``."""
+
+from __future__ import annotations
+
+import glob
+import os
+
+import numpy as np
+
+from .files import SUPPORTED_SUFFIXES, load_files
+from .lasa import load_lasa
+from .synthetic import make_synthetic
+
+__all__ = ["SPEC_FORMS", "load_spec"]
+
+SPEC_FORMS: tuple[str, ...] = (
+    "lasa:NAME",
+    "synthetic:NAME",
+    "synthetic:NAME?seed=3&demos_per_goal=4&n_points=200",
+    "files:PATTERN (folder, glob or file)",
+)
+
+_SYNTHETIC_OPTIONS = ("seed", "demos_per_goal", "n_points")
+
+
+def _parse_options(query: str, spec: str) -> dict[str, int]:
+    """``"seed=3&n_points=100"`` -> ``{"seed": 3, "n_points": 100}`` (integer options only)."""
+    options: dict[str, int] = {}
+    for item in filter(None, query.split("&")):
+        key, sep, value = item.partition("=")
+        if not sep or key not in _SYNTHETIC_OPTIONS:
+            keys = ", ".join(_SYNTHETIC_OPTIONS)
+            raise ValueError(f"{spec!r}: bad option {item!r}; expected KEY=INT with KEY in {keys}")
+        try:
+            options[key] = int(value)
+        except ValueError:
+            raise ValueError(f"{spec!r}: option {key!r} needs an integer, got {value!r}") from None
+    return options
+
+
+def _files_name(pattern: str) -> str:
+    """Short name of a file pattern: its last path component free of glob characters, minus a file suffix."""
+    parts = [part for part in os.path.normpath(pattern).split(os.sep) if part and not glob.has_magic(part)]
+    if not parts:
+        return "files"
+    stem, suffix = os.path.splitext(parts[-1])
+    return stem if suffix.lower() in SUPPORTED_SUFFIXES else parts[-1]
+
+
+def load_spec(spec: str) -> tuple[list[np.ndarray], str]:
+    """Loads the demonstrations a specification string names.
+
+    Parameters
+    ----------
+    spec : str
+        ``"lasa:NAME"`` (a :data:`~mamp_jax.data.lasa.LASA_NAMES` shape), ``"synthetic:NAME"`` with optional
+        integer options ``?seed=S&demos_per_goal=D&n_points=N``, or ``"files:PATTERN"`` (see
+        :func:`~mamp_jax.data.files.load_files`).
+
+    Returns
+    -------
+    demos : list of np.ndarray
+        Arrays ``(T_i, dim)`` float64 in data units.
+    name : str
+        Short dataset name: the LASA shape, the synthetic scenario (plus ``_seed3`` etc. for non-default
+        options), or the folder / file stem of the pattern.
+
+    Raises
+    ------
+    ValueError
+        For an unknown prefix (listing the valid forms) or anything the underlying loader rejects.
+    """
+    kind, sep, rest = str(spec).strip().partition(":")
+    if not sep or not rest:
+        kind = ""
+    if kind == "lasa":
+        return load_lasa(rest), rest
+    if kind == "synthetic":
+        name, _, query = rest.partition("?")
+        options = _parse_options(query, spec)
+        suffix = "".join(f"_{key.replace('_', '')}{value}" for key, value in options.items())
+        return make_synthetic(name, **options), name + suffix
+    if kind == "files":
+        return load_files(rest), _files_name(rest)
+    raise ValueError(f"bad dataset spec {spec!r}; valid forms: {'; '.join(SPEC_FORMS)}")

@@ -1,0 +1,75 @@
+"""Loss terms, one small pure function each. Batches are ``(batch, ...)``; results are scalars."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from .rollout import rollout
+
+_EPS = 1e-12  # keeps sqrt differentiable at zero distance
+
+
+def _sq_dist(a, b):
+    return jnp.sum((a - b) ** 2, axis=-1)
+
+
+def imitation(step: Callable, windows, unroll: int | bool = 1):
+    """Mean squared error of an Euler rollout against demonstration windows.
+
+    The rollout starts at ``windows[:, 0]`` and runs ``window - 1`` steps; gradients flow through the
+    whole window (backpropagation through time).
+
+    Args:
+        step: ``(batch, dim) -> (batch, dim)`` one step of the task-space system.
+        windows: ``(batch, window, dim)`` consecutive demonstration states.
+    """
+    n_steps = windows.shape[1] - 1
+    predicted = rollout(step, windows[:, 0], n_steps, unroll=unroll)[1:]  # (n_steps, batch, dim)
+    target = jnp.swapaxes(windows[:, 1:], 0, 1)
+    return jnp.mean((predicted - target) ** 2)
+
+
+def contrastive(anchor, positive, negative, margin: float):
+    """CONDOR's contrastive term: pull ``anchor`` onto ``positive``, push it ``margin`` from ``negative``.
+
+    ``0.5 * mean`` over the positive and negative pairs taken together, as in CONDOR, so that
+    published weights and margins carry over unchanged.
+    """
+    pull = _sq_dist(anchor, positive)
+    push = jax.nn.relu(margin - jnp.sqrt(_sq_dist(anchor, negative) + _EPS)) ** 2
+    return 0.25 * (jnp.mean(pull) + jnp.mean(push))
+
+
+def triplet(anchor, positive, negative, margin: float, swap: bool = True):
+    """Triplet variant: ``relu(d(a, p) - d(a, n) + margin)`` with squared distances.
+
+    With ``swap`` the negative distance is the smaller of ``d(a, n)`` and ``d(p, n)`` (harder negative).
+    """
+    d_pos = _sq_dist(anchor, positive)
+    d_neg = _sq_dist(anchor, negative)
+    if swap:
+        d_neg = jnp.minimum(d_neg, _sq_dist(positive, negative))
+    return jnp.mean(jax.nn.relu(d_pos - d_neg + margin))
+
+
+def stability_rollouts(encode: Callable, step: Callable, latent_field: Callable, x0, horizon: int):
+    """Latent trajectories of the task system and of the designed latent system from the same start.
+
+    Returns:
+        ``(y_task, y_latent)``, each ``(horizon + 1, batch, latent_dim)``: ``y_task[k] = psi(x_k)`` with
+        ``x_{k+1} = step(x_k)``; ``y_latent[k]`` follows ``y_{k+1} = y_k + f^L(y_k)`` from ``psi(x_0)``.
+    """
+    xs = rollout(step, x0, horizon)
+    y_task = encode(xs)
+    y_latent = rollout(lambda y: y + latent_field(y), y_task[0], horizon)
+    return y_task, y_latent
+
+
+def stability(y_task, y_latent, kind: str, margin: float):
+    """Stability loss averaged over the horizon: match ``y_latent[k]`` and separate ``y_task[k-1]``."""
+    term = contrastive if kind == "contrastive" else triplet
+    per_step = jax.vmap(lambda a, p, n: term(a, p, n, margin))(y_task[1:], y_latent[1:], y_task[:-1])
+    return jnp.mean(per_step)

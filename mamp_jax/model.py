@@ -1,0 +1,127 @@
+"""A model = encoder psi, decoder phi and a designed latent field, as pure functions of params.
+
+States come in two units: *data units* (what the user recorded, e.g. mm) and *normalised units*
+(the box ``[-1, 1]^dim`` the networks see). The public ``policy``/``velocity``/``encode`` take data
+units; the ``*_normalized`` variants are what training uses.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import dynamics, nn
+from .config import Config
+from .data.types import denormalize, normalize
+
+
+class Stats(NamedTuple):
+    """Fixed (non-trained) arrays a model needs, taken from the training data.
+
+    Attributes:
+        x_min, x_max: ``(dim,)`` workspace bounds in data units.
+        vel_min, vel_max: ``(dim,)`` per-step displacement bounds in normalised units; the decoder's
+            output in ``[-1, 1]`` is mapped affinely onto this range (CONDOR's convention).
+        goals: ``(n_goals, dim)`` goals in normalised units.
+    """
+
+    x_min: jnp.ndarray
+    x_max: jnp.ndarray
+    vel_min: jnp.ndarray
+    vel_max: jnp.ndarray
+    goals: jnp.ndarray
+
+
+class Params(NamedTuple):
+    """Trainable network variables plus the fixed :class:`Stats`."""
+
+    net: Any
+    stats: Stats
+
+
+class Model(NamedTuple):
+    """Pure functions of a CONDOR-style model; build one with :func:`make_model`.
+
+    Every function broadcasts over leading axes of ``x``/``y`` (``(..., dim)``/``(..., latent_dim)``).
+    """
+
+    init: Callable  # (key, stats) -> Params
+    encode_normalized: Callable  # (params, z) -> y
+    velocity_normalized: Callable  # (params, z) -> dz, one Euler step of the task system
+    step_normalized: Callable  # (params, z) -> z_next, saturated to stay in the box
+    latent_field: Callable  # (params, y) -> ydot, the designed latent system
+    latent_goal: Callable  # (params) -> (latent_dim,)
+    encode: Callable  # (params, x) -> y, x in data units
+    velocity: Callable  # (params, x) -> per-step displacement in data units
+    policy: Callable  # (params, x) -> next state in data units
+    config: Config
+    dim: int
+
+
+def make_model(config: Config, dim: int) -> Model:
+    """Builds the model functions for ``dim``-dimensional states."""
+    net_init, encode_net, decode_net, gains_net = nn.build(
+        config.hidden, config.n_layers, config.latent_dim, dim, config.adaptive_gains
+    )
+
+    def init(key, stats: Stats) -> Params:
+        return Params(net=net_init(key), stats=stats)
+
+    def encode_normalized(params, z):
+        return encode_net(params.net, z)
+
+    def velocity_normalized(params, z):
+        out = decode_net(params.net, encode_net(params.net, z))
+        s = params.stats
+        return (out + 1.0) * 0.5 * (s.vel_max - s.vel_min) + s.vel_min
+
+    def step_normalized(params, z):
+        dz = velocity_normalized(params, z)
+        if config.saturate:
+            # Clip the displacement so the state never leaves the box (a positively invariant set).
+            dz = jnp.clip(dz, -1.0 - z, 1.0 - z)
+        return z + dz
+
+    def latent_goal(params):
+        return encode_net(params.net, params.stats.goals[0])
+
+    def latent_field(params, y):
+        y_goal = jax.lax.stop_gradient(latent_goal(params))
+        if config.adaptive_gains:
+            raw = gains_net(params.net, y)
+            gains = dynamics.bounded_gains(raw, config.gain_min, config.gain_max)
+        else:
+            gains = config.fixed_gain
+        return dynamics.single_attractor(y, y_goal, gains)
+
+    def encode(params, x):
+        s = params.stats
+        return encode_normalized(params, normalize(x, s.x_min, s.x_max))
+
+    def velocity(params, x):
+        s = params.stats
+        z = normalize(x, s.x_min, s.x_max)
+        return denormalize(step_normalized(params, z), s.x_min, s.x_max) - x
+
+    def policy(params, x):
+        s = params.stats
+        return denormalize(step_normalized(params, normalize(x, s.x_min, s.x_max)), s.x_min, s.x_max)
+
+    return Model(init, encode_normalized, velocity_normalized, step_normalized, latent_field, latent_goal,
+                 encode, velocity, policy, config, dim)
+
+
+def stats_from_dataset(data) -> Stats:
+    """The :class:`Stats` of a preprocessed :class:`~mamp_jax.data.Dataset`."""
+    return Stats(jnp.asarray(data.x_min), jnp.asarray(data.x_max), jnp.asarray(data.vel_min),
+                 jnp.asarray(data.vel_max), jnp.asarray(data.goals))
+
+
+def goals_data_units(stats: Stats):
+    """``(n_goals, dim)`` goals in data units."""
+    return denormalize(stats.goals, stats.x_min, stats.x_max)
+
+
+__all__ = ["Model", "Params", "Stats", "make_model", "stats_from_dataset", "goals_data_units"]

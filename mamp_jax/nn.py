@@ -1,0 +1,81 @@
+"""Encoder psi, decoder phi and the gain network as Flax modules, wrapped as pure functions.
+
+Layout follows CONDOR: every hidden Dense layer is followed by LayerNorm and GELU; the encoder's last
+layer has no LayerNorm (its output is the latent state); the decoder and the gain network first
+normalise the latent state they read.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+
+class Encoder(nn.Module):
+    """psi: ``(..., dim) -> (..., latent_dim)``."""
+
+    hidden: Sequence[int]
+    latent_dim: int
+
+    @nn.compact
+    def __call__(self, x):
+        for width in self.hidden:
+            x = nn.gelu(nn.LayerNorm()(nn.Dense(width)(x)))
+        return nn.gelu(nn.Dense(self.latent_dim)(x))
+
+
+class Decoder(nn.Module):
+    """phi: ``(..., latent_dim) -> (..., out_dim)``, the normalised task-space velocity."""
+
+    hidden: Sequence[int]
+    out_dim: int
+
+    @nn.compact
+    def __call__(self, y):
+        y = nn.LayerNorm()(y)
+        for width in self.hidden:
+            y = nn.gelu(nn.LayerNorm()(nn.Dense(width)(y)))
+        return nn.Dense(self.out_dim)(y)
+
+
+class GainNet(nn.Module):
+    """alpha(y) in ``(0, 1)^latent_dim``, scaled to the configured bounds by the latent field."""
+
+    latent_dim: int
+
+    @nn.compact
+    def __call__(self, y):
+        y = nn.LayerNorm()(y)
+        h = nn.gelu(nn.LayerNorm()(nn.Dense(self.latent_dim)(y)))
+        return nn.sigmoid(nn.Dense(self.latent_dim)(h))
+
+
+def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains: bool):
+    """Returns ``(init, encode, decode, gains)`` pure functions over a dict of Flax variables."""
+    encoder = Encoder(hidden=(hidden,) * (n_layers - 1), latent_dim=latent_dim)
+    decoder = Decoder(hidden=(hidden,) * (n_layers - 1), out_dim=dim)
+    gain_net = GainNet(latent_dim=latent_dim)
+
+    def init(key):
+        k_enc, k_dec, k_gain = jax.random.split(key, 3)
+        net = {
+            "encoder": encoder.init(k_enc, jnp.zeros((dim,)))["params"],
+            "decoder": decoder.init(k_dec, jnp.zeros((latent_dim,)))["params"],
+        }
+        if adaptive_gains:
+            net["gains"] = gain_net.init(k_gain, jnp.zeros((latent_dim,)))["params"]
+        return net
+
+    def encode(net, x):
+        return encoder.apply({"params": net["encoder"]}, x)
+
+    def decode(net, y):
+        return decoder.apply({"params": net["decoder"]}, y)
+
+    def gains(net, y):
+        return gain_net.apply({"params": net["gains"]}, y)
+
+    return init, encode, decode, gains

@@ -1,0 +1,133 @@
+"""Figures a researcher looks at: demonstrations, reproductions, the learned field, basins, losses.
+
+Functions take host arrays in data units and write PNG files; 3-D or higher data is drawn on its
+first two axes.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _goal_colors(n_goals: int):
+    plt = _plt()
+    cmap = plt.get_cmap("tab10" if n_goals <= 10 else "tab20")
+    return [cmap(i % cmap.N) for i in range(n_goals)]
+
+
+def _draw_demos(ax, demos, lengths, **kw):
+    for demo, n in zip(demos, lengths):
+        ax.plot(demo[:n, 0], demo[:n, 1], **kw)
+
+
+def _draw_goals(ax, goals):
+    for color, g in zip(_goal_colors(len(goals)), goals):
+        ax.plot(g[0], g[1], marker="*", ms=16, color=color, mec="k", zorder=5)
+
+
+def _finish(fig, ax, path, title, bounds=None):
+    ax.set_title(title)
+    ax.set_aspect("equal", adjustable="box")
+    if bounds is not None:
+        ax.set_xlim(bounds[0][0], bounds[1][0])
+        ax.set_ylim(bounds[0][1], bounds[1][1])
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    _plt().close(fig)
+    return path
+
+
+def demonstrations(path, demos, lengths, goals, bounds=None, title="demonstrations"):
+    """Demonstrations ``(n, T, dim)`` with their goals ``(n_goals, dim)``."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 5))
+    _draw_demos(ax, demos, lengths, color="k", lw=1.2)
+    for demo in demos:
+        ax.plot(demo[0, 0], demo[0, 1], "o", color="k", ms=4)
+    _draw_goals(ax, goals)
+    return _finish(fig, ax, path, title, bounds)
+
+
+def reproductions(path, demos, lengths, reproduced, goals, bounds=None, title="reproductions"):
+    """Demonstrations (grey) and the rollouts of the learned field from the same starts (colour)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 5))
+    _draw_demos(ax, demos, lengths, color="0.6", lw=2.5, label="demonstration")
+    for rep in reproduced:
+        ax.plot(rep[:, 0], rep[:, 1], color="tab:blue", lw=1.2)
+    ax.plot([], [], color="tab:blue", label="reproduction")
+    _draw_goals(ax, goals)
+    ax.legend(loc="best", fontsize=8)
+    return _finish(fig, ax, path, title, bounds)
+
+
+def vector_field(path, xs, ys, velocity, demos, lengths, goals, bounds=None, title="learned vector field"):
+    """Streamlines of ``velocity`` ``(len(ys), len(xs), 2)`` sampled on the grid ``xs`` x ``ys``."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 5))
+    speed = np.linalg.norm(velocity, axis=-1)
+    strm = ax.streamplot(xs, ys, velocity[..., 0], velocity[..., 1], color=speed, cmap="viridis",
+                         density=1.4, linewidth=0.8, arrowsize=0.8)
+    fig.colorbar(strm.lines, ax=ax, label="speed (data units / step)")
+    _draw_demos(ax, demos, lengths, color="tab:red", lw=1.5)
+    _draw_goals(ax, goals)
+    return _finish(fig, ax, path, title, bounds)
+
+
+def basins(path, starts, ends, nearest_goal, spurious, goals, bounds=None, title="grid: goal reached"):
+    """Grid starts coloured by the goal their rollout reached; spurious starts and ends in red."""
+    plt = _plt()
+    colors = np.array(_goal_colors(len(goals)))
+    fig, ax = plt.subplots(figsize=(6, 5))
+    ok = ~spurious
+    ax.scatter(starts[ok, 0], starts[ok, 1], c=colors[nearest_goal[ok]], s=6, marker="s", alpha=0.5, lw=0)
+    if spurious.any():
+        ax.scatter(starts[spurious, 0], starts[spurious, 1], c="red", s=10, marker="x", label="spurious start")
+        ax.scatter(ends[spurious, 0], ends[spurious, 1], c="red", s=40, marker="o", edgecolors="k",
+                   label="spurious end")
+        ax.legend(loc="best", fontsize=8)
+    ax.scatter(ends[ok, 0], ends[ok, 1], c="k", s=4)
+    _draw_goals(ax, goals)
+    pct = 100.0 * spurious.mean()
+    return _finish(fig, ax, path, f"{title} ({pct:.2f}% spurious)", bounds)
+
+
+def losses(path, logs: dict, title="training losses"):
+    """Loss curves ``{name: (n_runs, iterations)}`` on a log scale, one line per run."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for i, (name, values) in enumerate(sorted(logs.items())):
+        values = np.atleast_2d(values)
+        for j, run in enumerate(values):
+            ax.plot(_smooth(run), color=f"C{i}", alpha=0.9 if j == 0 else 0.35, lw=1,
+                    label=name if j == 0 else None)
+    ax.set_yscale("log")
+    ax.set_xlabel("iteration")
+    ax.legend()
+    ax.set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _smooth(values, width: int = 50):
+    if len(values) <= width:
+        return values
+    kernel = np.ones(width) / width
+    return np.convolve(values, kernel, mode="valid")

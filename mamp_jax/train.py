@@ -1,0 +1,137 @@
+"""Training as pure functions: ``lax.scan`` over iterations, ``vmap`` over seeds (and datasets).
+
+``make_train(config, data)`` returns a pure ``train(key) -> (params, logs)``; ``jax.vmap(train)(keys)``
+trains many seeds in one compiled call. :func:`fit` runs the same step function in jitted chunks
+under a host loop that shows a progress bar.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from .config import Config
+from .methods import Method, make_method
+from .model import Params, stats_from_dataset
+
+
+class TrainState(NamedTuple):
+    net: Any
+    opt_state: Any
+    key: jax.Array
+    step: jax.Array
+
+
+class Trainer(NamedTuple):
+    """Pure training functions for one method; ``data`` is a :class:`~mamp_jax.data.Dataset`."""
+
+    init: Callable  # (key, data) -> TrainState
+    run: Callable  # (state, data, n_iterations) -> (state, logs with (n_iterations,) arrays)
+    train: Callable  # (key, data) -> (Params, logs), all ``config.iterations``
+    params: Callable  # (state, data) -> Params
+    method: Method
+    config: Config
+
+
+def make_optimizer(config: Config) -> optax.GradientTransformation:
+    return optax.adamw(config.learning_rate, weight_decay=config.weight_decay)
+
+
+def make_trainer(config: Config, dim: int) -> Trainer:
+    method = make_method(config, dim)
+    optimizer = make_optimizer(config)
+    grad_fn = jax.grad(method.loss, has_aux=True)
+
+    def init(key, data) -> TrainState:
+        k_init, k_train = jax.random.split(key)
+        net = method.model.init(k_init, stats_from_dataset(data)).net
+        return TrainState(net, optimizer.init(net), k_train, jnp.zeros((), jnp.int32))
+
+    def one_step(state: TrainState, data):
+        key, k_loss = jax.random.split(state.key)
+        grads, logs = grad_fn(state.net, stats_from_dataset(data), k_loss, data)
+        updates, opt_state = optimizer.update(grads, state.opt_state, state.net)
+        net = optax.apply_updates(state.net, updates)
+        return TrainState(net, opt_state, key, state.step + 1), logs
+
+    def run(state: TrainState, data, n_iterations: int):
+        return jax.lax.scan(lambda s, _: one_step(s, data), state, None, length=n_iterations)
+
+    def params(state: TrainState, data) -> Params:
+        return Params(state.net, stats_from_dataset(data))
+
+    def train(key, data):
+        state, logs = run(init(key, data), data, config.iterations)
+        return params(state, data), logs
+
+    return Trainer(init, run, train, params, method, config)
+
+
+def make_train(config: Config, data) -> Callable:
+    """A pure ``train(key) -> (Params, logs)`` for ``data``; jit it, vmap it over keys."""
+    trainer = make_trainer(config, data.demos.shape[-1])
+    data = jax.tree.map(jnp.asarray, data)
+    return lambda key: trainer.train(key, data)
+
+
+class FitResult(NamedTuple):
+    params: Params  # leading axis: seeds (and datasets, when batched)
+    logs: dict[str, np.ndarray]  # each (n_runs, iterations)
+    seconds: float  # wall time of the training loop, compilation included
+    compile_seconds: float  # wall time of the first chunk (compilation + one chunk)
+
+
+def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: bool = True,
+        desc: str = "train") -> FitResult:
+    """Trains one model per key, all in one vmapped program, in chunks of ``config.chunk`` iterations.
+
+    Args:
+        data: a :class:`~mamp_jax.data.Dataset`; with ``data_axis=0`` a stack of datasets of equal
+            shapes, one per key (e.g. all LASA shapes trained at once).
+        keys: ``(n_runs,)`` PRNG keys.
+    """
+    from tqdm.auto import tqdm
+
+    trainer = make_trainer(config, data.demos.shape[-1])
+    data = jax.tree.map(jnp.asarray, data)
+    keys = jnp.asarray(keys)
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, data_axis)))
+    state = init(keys, data)
+
+    @functools.lru_cache(maxsize=None)
+    def compiled(n):  # one compilation per chunk length (at most two: full and remainder)
+        run = jax.vmap(lambda s, d: trainer.run(s, d, n), in_axes=(0, data_axis))
+        return jax.jit(run, donate_argnums=0)
+
+    chunks = [config.chunk] * (config.iterations // config.chunk)
+    if config.iterations % config.chunk:
+        chunks.append(config.iterations % config.chunk)
+
+    history: dict[str, list] = {}
+    start = time.perf_counter()
+    first = None
+    with tqdm(total=config.iterations, desc=desc, disable=not progress, unit="it") as bar:
+        for n in chunks:
+            state, logs = compiled(n)(state, data)
+            logs = jax.device_get(logs)
+            if first is None:
+                first = time.perf_counter() - start
+            for name, values in logs.items():
+                history.setdefault(name, []).append(np.asarray(values))
+            bar.update(n)
+            bar.set_postfix({k: f"{float(np.mean(v[:, -1])):.4g}" for k, v in logs.items()})
+    seconds = time.perf_counter() - start
+    logs = {k: np.concatenate(v, axis=1) for k, v in history.items()}
+    params = jax.vmap(trainer.params, in_axes=(0, data_axis))(state, data)
+    return FitResult(params, logs, seconds, first or 0.0)
+
+
+def seed_keys(seed: int, n_seeds: int):
+    """``(n_seeds,)`` keys: seed ``s`` of a sweep always gets the same key, whatever ``n_seeds`` is."""
+    return jax.vmap(lambda s: jax.random.key(s))(jnp.arange(seed, seed + n_seeds))
