@@ -25,13 +25,20 @@ def main():
     ap.add_argument("--seeds", type=int, default=1, help="models trained at once (vmapped)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--data", default="lasa:Sshape")
+    ap.add_argument("--unroll", type=int, choices=(0, 1), default=None, help="override config.unroll")
     args = ap.parse_args()
 
     config = preset(args.preset)
+    if args.unroll is not None:
+        config = config.replace(unroll=bool(args.unroll))
     data = jax.tree.map(jnp.asarray, benchmark_dataset(config, args.data).dataset)
     trainer = make_trainer(config, data.demos.shape[-1])
-    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(seed_keys(0, args.seeds), data)
-    run = jax.jit(jax.vmap(lambda s, d: trainer.run(s, d, args.chunk), in_axes=(0, None)))
+    if args.seeds == 1:  # the single-model program, as `mamp train` runs it
+        state = jax.jit(trainer.init)(jax.random.key(0), data)
+        run = jax.jit(lambda s, d: trainer.run(s, d, args.chunk))
+    else:
+        state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(seed_keys(0, args.seeds), data)
+        run = jax.jit(jax.vmap(lambda s, d: trainer.run(s, d, args.chunk), in_axes=(0, None)))
 
     start = time.perf_counter()
     jax.block_until_ready(run(state, data))
@@ -40,7 +47,7 @@ def main():
     its = args.chunk / seconds
     report("train_step", {
         "preset": args.preset, "batch_size": config.batch_size, "window": config.window,
-        "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk,
+        "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk, "unroll": config.unroll,
         "iterations_per_second": round(its, 2),
         "model_iterations_per_second": round(its * args.seeds, 2),
         "projected_seconds_for_preset": round(config.iterations / its, 1),

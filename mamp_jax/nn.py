@@ -13,6 +13,19 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+# CONDOR was tuned with PyTorch's default Linear initialisation: weights and biases uniform in
+# +-1/sqrt(fan_in). Using it keeps the published hyperparameters meaningful.
+_kernel_init = nn.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform")
+
+
+def _bias_init(fan_in: int):
+    bound = 1.0 / fan_in**0.5
+    return lambda key, shape, dtype=jnp.float32: jax.random.uniform(key, shape, dtype, -bound, bound)
+
+
+def _dense(features: int, fan_in: int) -> nn.Dense:
+    return nn.Dense(features, kernel_init=_kernel_init, bias_init=_bias_init(fan_in))
+
 
 class Encoder(nn.Module):
     """psi: ``(..., dim) -> (..., latent_dim)``."""
@@ -23,8 +36,8 @@ class Encoder(nn.Module):
     @nn.compact
     def __call__(self, x):
         for width in self.hidden:
-            x = nn.gelu(nn.LayerNorm()(nn.Dense(width)(x)))
-        return nn.gelu(nn.Dense(self.latent_dim)(x))
+            x = nn.gelu(nn.LayerNorm()(_dense(width, x.shape[-1])(x)))
+        return nn.gelu(_dense(self.latent_dim, x.shape[-1])(x))
 
 
 class Decoder(nn.Module):
@@ -37,8 +50,8 @@ class Decoder(nn.Module):
     def __call__(self, y):
         y = nn.LayerNorm()(y)
         for width in self.hidden:
-            y = nn.gelu(nn.LayerNorm()(nn.Dense(width)(y)))
-        return nn.Dense(self.out_dim)(y)
+            y = nn.gelu(nn.LayerNorm()(_dense(width, y.shape[-1])(y)))
+        return _dense(self.out_dim, y.shape[-1])(y)
 
 
 class GainNet(nn.Module):
@@ -49,8 +62,8 @@ class GainNet(nn.Module):
     @nn.compact
     def __call__(self, y):
         y = nn.LayerNorm()(y)
-        h = nn.gelu(nn.LayerNorm()(nn.Dense(self.latent_dim)(y)))
-        return nn.sigmoid(nn.Dense(self.latent_dim)(h))
+        h = nn.gelu(nn.LayerNorm()(_dense(self.latent_dim, y.shape[-1])(y)))
+        return nn.sigmoid(_dense(self.latent_dim, h.shape[-1])(h))
 
 
 def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains: bool):

@@ -101,13 +101,13 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     trainer = make_trainer(config, data.demos.shape[-1])
     data = jax.tree.map(jnp.asarray, data)
     keys = jnp.asarray(keys)
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, data_axis)))
-    state = init(keys, data)
+    # A single run is traced without vmap: batched matmuls of batch 1 are slower on CPU.
+    batch = _over_runs if keys.shape[0] > 1 or data_axis is not None else _single_run
+    state = jax.jit(batch(trainer.init, data_axis))(keys, data)
 
     @functools.lru_cache(maxsize=None)
     def compiled(n):  # one compilation per chunk length (at most two: full and remainder)
-        run = jax.vmap(lambda s, d: trainer.run(s, d, n), in_axes=(0, data_axis))
-        return jax.jit(run, donate_argnums=0)
+        return jax.jit(batch(lambda s, d: trainer.run(s, d, n), data_axis), donate_argnums=0)
 
     chunks = [config.chunk] * (config.iterations // config.chunk)
     if config.iterations % config.chunk:
@@ -128,8 +128,22 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
             bar.set_postfix({k: f"{float(np.mean(v[:, -1])):.4g}" for k, v in logs.items()})
     seconds = time.perf_counter() - start
     logs = {k: np.concatenate(v, axis=1) for k, v in history.items()}
-    params = jax.vmap(trainer.params, in_axes=(0, data_axis))(state, data)
+    params = batch(trainer.params, data_axis)(state, data)
     return FitResult(params, logs, seconds, first or 0.0)
+
+
+def _over_runs(fn, data_axis):
+    return jax.vmap(fn, in_axes=(0, data_axis))
+
+
+def _single_run(fn, data_axis):
+    """Like :func:`_over_runs` for one run: strips the run axis, calls ``fn``, puts the axis back."""
+
+    def wrapped(runs, data):
+        out = fn(jax.tree.map(lambda a: a[0], runs), data)
+        return jax.tree.map(lambda a: a[None], out)
+
+    return wrapped
 
 
 def seed_keys(seed: int, n_seeds: int):

@@ -36,7 +36,7 @@ def make_condor(config: Config, dim: int) -> Method:
 
         windows = sample_windows(k_demo, data, config.batch_size)
         step = lambda z: model.step_normalized(params, z)
-        imitation = losses.imitation(step, windows)
+        imitation = losses.imitation(step, windows, unroll=config.unroll)
 
         # Stability is enforced everywhere in the box, not only along the demonstrations.
         x0 = jax.random.uniform(k_space, (config.batch_size, dim), minval=-1.0, maxval=1.0)
