@@ -1,0 +1,72 @@
+"""The `mamp` command end to end on a tiny run."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mamp_jax.cli import main
+
+METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "tiny"
+    code = main(["train", "--preset", "tiny", "--data", "synthetic:two_goals?n_points=60", "--iterations", "40",
+                 "--seeds", "2", "--out", str(out), "--no-progress", "--set", "grid=8", "grid_steps=20"])
+    assert code == 0
+    return out
+
+
+def test_train_writes_config_metrics_checkpoint_and_plots(run_dir):
+    for name in ("config.json", "metrics.json", "params.msgpack", "losses.npz"):
+        assert (run_dir / name).is_file(), name
+    for name in ("demonstrations", "reproductions", "vector_field", "grid_basins", "losses"):
+        assert (run_dir / "plots" / f"{name}.png").stat().st_size > 1000, name
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    for key in METRICS:
+        assert len(metrics[key]["per_seed"]) == 2
+        assert metrics[key]["mean"] == pytest.approx(np.mean(metrics[key]["per_seed"]))
+        assert metrics[key]["std"] == pytest.approx(np.std(metrics[key]["per_seed"]))
+    config = json.loads((run_dir / "config.json").read_text())
+    assert config["config"]["iterations"] == 40 and config["config"]["grid"] == 8
+    assert config["data"] == "synthetic:two_goals?n_points=60"
+
+
+def test_evaluate_reproduces_the_training_metrics(run_dir, tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    assert main(["evaluate", "--run", str(run_dir), "--out", str(out)]) == 0
+    again = json.loads(out.read_text())
+    first = json.loads((run_dir / "metrics.json").read_text())
+    for key in METRICS:
+        np.testing.assert_allclose(again[key]["per_seed"], first[key]["per_seed"], rtol=1e-4, atol=1e-4)
+    assert json.loads(capsys.readouterr().out)["rmse"] == again["rmse"]
+
+
+def test_evaluate_on_other_data_and_grid(run_dir, tmp_path):
+    out = tmp_path / "other.json"
+    assert main(["evaluate", "--run", str(run_dir), "--data", "synthetic:three_goals?n_points=60",
+                 "--grid", "5", "--steps", "3", "--out", str(out)]) == 0
+    other = json.loads(out.read_text())
+    assert other["run"]["grid"] == 5 and other["run"]["data"].startswith("synthetic:three_goals")
+    assert set(METRICS) <= set(other)
+
+
+def test_plot_redraws_figures(run_dir):
+    (run_dir / "plots" / "vector_field.png").unlink()
+    assert main(["plot", "--run", str(run_dir)]) == 0
+    assert (run_dir / "plots" / "vector_field.png").is_file()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["train", "--set", "nonsense=1"], "unknown config key 'nonsense'"),
+    (["train", "--data", "mystery:thing"], "mystery"),
+    (["train", "--data", "lasa:Sshap"], "Sshape"),
+    (["evaluate", "--run", "/nonexistent/run"], "config.json"),
+])
+def test_bad_input_is_a_clear_error(argv, message, capsys, tmp_path):
+    assert main(argv + (["--out", str(tmp_path / "x")] if argv[0] == "train" else [])) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert not (tmp_path / "x").exists()  # nothing half-written

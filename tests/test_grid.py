@@ -1,0 +1,52 @@
+"""The spurious-attractor grid on analytic fields whose answer is known."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mamp_jax.metrics.grid import classify_ends, end_states, grid_points
+
+
+def test_grid_points_cover_the_box():
+    pts = grid_points(5, 2)
+    assert pts.shape == (25, 2)
+    np.testing.assert_allclose(pts.min(0), [-1, -1])
+    np.testing.assert_allclose(pts.max(0), [1, 1])
+    assert len(np.unique(np.asarray(pts), axis=0)) == 25
+    assert grid_points(4, 3).shape == (64, 3)
+
+
+def test_contracting_field_has_no_spurious_attractor():
+    step = lambda x: 0.9 * x  # converges to the origin from everywhere
+    starts = grid_points(20, 2)
+    ends = end_states(step, starts, 200)
+    result = classify_ends(starts, ends, jnp.zeros((1, 2)), threshold=1e-3)
+    assert float(result.spurious_pct) == 0.0
+    assert float(result.mean_goal_distance) < 1e-6
+
+
+def test_unlisted_attractor_is_reported_as_spurious():
+    # Two stable points at x = +-0.5; only +0.5 is declared a goal -> the left half is spurious.
+    def step(x):
+        target = jnp.stack([jnp.where(x[..., 0] > 0, 0.5, -0.5), jnp.zeros_like(x[..., 1])], axis=-1)
+        return x + 0.2 * (target - x)
+
+    starts = grid_points(10, 2)  # no start on x = 0
+    ends = end_states(step, starts, 300)
+    goal = jnp.array([[0.5, 0.0]])
+    result = classify_ends(starts, ends, goal, threshold=0.01)
+    assert float(result.spurious_pct) == pytest.approx(50.0)
+    np.testing.assert_array_equal(np.asarray(result.spurious), np.asarray(starts[:, 0] < 0))
+    # With both goals declared, nothing is spurious and each start reaches its side's goal.
+    both = classify_ends(starts, ends, jnp.array([[-0.5, 0.0], [0.5, 0.0]]), threshold=0.01)
+    assert float(both.spurious_pct) == 0.0
+    np.testing.assert_array_equal(np.asarray(both.nearest_goal), np.asarray(starts[:, 0] > 0).astype(int))
+
+
+def test_batched_lax_map_equals_one_vmap():
+    step = lambda x: x + 0.1 * jnp.tanh(-x) + 0.01 * jnp.sin(3 * x[..., ::-1])
+    starts = grid_points(13, 2)  # 169 starts: not a multiple of the batch
+    full = end_states(step, starts, 50)
+    batched = jax.jit(lambda s: end_states(step, s, 50, batch_size=32))(starts)
+    np.testing.assert_allclose(full, batched, rtol=1e-6, atol=1e-6)

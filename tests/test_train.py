@@ -1,0 +1,66 @@
+"""Training: loss decreases, seeds vmap, determinism, one compilation per chunk length."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mamp_jax.train import fit, make_train, make_trainer, seed_keys
+
+
+def test_training_reduces_the_loss(tiny_config, two_goal_data):
+    result = fit(tiny_config.replace(iterations=150, chunk=50), two_goal_data.dataset, seed_keys(0, 1),
+                 progress=False)
+    loss = result.logs["loss"][0]
+    assert loss.shape == (150,)
+    assert loss[-20:].mean() < 0.5 * loss[:20].mean()
+
+
+def test_vmapped_seeds_equal_separate_runs(tiny_config, two_goal_data):
+    train = make_train(tiny_config, two_goal_data.dataset)
+    keys = seed_keys(3, 2)
+    params_v, logs_v = jax.jit(jax.vmap(train))(keys)
+    for i in range(2):
+        params_i, logs_i = jax.jit(train)(keys[i])
+        np.testing.assert_allclose(logs_v["loss"][i], logs_i["loss"], rtol=2e-3, atol=1e-6)
+        for a, b in zip(jax.tree.leaves(params_v.net), jax.tree.leaves(params_i.net)):
+            np.testing.assert_allclose(np.asarray(a[i]), np.asarray(b), rtol=1e-3, atol=1e-4)
+    # Different seeds give different models.
+    assert not np.allclose(logs_v["loss"][0], logs_v["loss"][1])
+
+
+def test_same_seed_same_result_bit_exact(tiny_config, two_goal_data):
+    a = fit(tiny_config, two_goal_data.dataset, seed_keys(7, 1), progress=False)
+    b = fit(tiny_config, two_goal_data.dataset, seed_keys(7, 1), progress=False)
+    for x, y in zip(jax.tree.leaves(a.params), jax.tree.leaves(b.params)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_chunked_fit_equals_one_scan(tiny_config, two_goal_data):
+    """The host loop over jitted chunks computes exactly the pure train(key)."""
+    config = tiny_config.replace(iterations=60, chunk=25)  # chunks 25, 25, 10
+    chunked = fit(config, two_goal_data.dataset, seed_keys(0, 1), progress=False)
+    params, logs = jax.jit(make_train(config, two_goal_data.dataset))(seed_keys(0, 1)[0])
+    np.testing.assert_allclose(chunked.logs["loss"][0], logs["loss"], rtol=1e-4, atol=1e-7)
+
+
+def test_run_compiles_once_per_chunk_length(tiny_config, two_goal_data):
+    trainer = make_trainer(tiny_config, 2)
+    traces = []
+
+    def run(state, data):
+        traces.append(1)  # Python side effect: happens only while tracing
+        return trainer.run(state, data, 10)
+
+    data = jax.tree.map(jnp.asarray, two_goal_data.dataset)
+    run = jax.jit(run)
+    state = jax.jit(trainer.init)(jax.random.key(0), data)
+    for _ in range(3):
+        state, _ = run(state, data)
+    assert len(traces) == 1
+    assert int(state.step) == 30
+
+
+def test_seed_keys_are_stable_across_sweep_sizes():
+    a = jax.random.key_data(seed_keys(0, 4))
+    b = jax.random.key_data(seed_keys(2, 2))
+    np.testing.assert_array_equal(np.asarray(a[2:]), np.asarray(b))
