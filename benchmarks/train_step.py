@@ -26,11 +26,15 @@ def main():
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--data", default="lasa:Sshape")
     ap.add_argument("--unroll", type=int, choices=(0, 1), default=None, help="override config.unroll")
+    ap.add_argument("--shared", type=int, choices=(0, 1), default=None, help="override config.shared_rollout")
     args = ap.parse_args()
 
-    config = preset(args.preset)
+    # Time the training iterations alone: checkpoint selection (every 1000 iterations) is off here.
+    config = preset(args.preset).replace(select_every=0)
     if args.unroll is not None:
         config = config.replace(unroll=bool(args.unroll))
+    if args.shared is not None:
+        config = config.replace(shared_rollout=bool(args.shared))
     data = jax.tree.map(jnp.asarray, benchmark_dataset(config, args.data).dataset)
     trainer = make_trainer(config, data.demos.shape[-1])
     if args.seeds == 1:  # the single-model program, as `mamp train` runs it
@@ -47,7 +51,7 @@ def main():
     its = args.chunk / seconds
     report("train_step", {
         "preset": args.preset, "batch_size": config.batch_size, "window": config.window,
-        "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk, "unroll": config.unroll,
+        "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk, "unroll": config.unroll, "shared_rollout": config.shared_rollout,
         "iterations_per_second": round(its, 2),
         "model_iterations_per_second": round(its * args.seeds, 2),
         "projected_seconds_for_preset": round(config.iterations / its, 1),

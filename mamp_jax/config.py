@@ -44,6 +44,15 @@ class Config:
     chunk: int = 500
     saturate: bool = True
     unroll: bool = True  # unroll the imitation window: ~1.3x faster steps on CPU and GPU
+    # Run the stability starts through the first steps of the imitation rollout as one batch: the same
+    # arithmetic with fewer sequential network passes (the GPU is launch-bound at these sizes).
+    shared_rollout: bool = True
+    # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
+    # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.
+    select_every: int = 1000
+    select_grid: int = 16
+    select_steps: int = 2000
+    select_points: int = 100
     # Data preprocessing.
     n_goals: int = 1
     workspace_margin: float = 0.3
@@ -69,6 +78,8 @@ class Config:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 2)")
         if not 0.0 <= self.gain_min <= self.gain_max:
             problems.append(f"gain_min={self.gain_min}, gain_max={self.gain_max} (need 0 <= min <= max)")
+        if self.select_every < 0 or self.select_grid < 1 or self.select_steps < 0 or self.select_points < 2:
+            problems.append("select_every >= 0, select_grid >= 1, select_steps >= 0, select_points >= 2 required")
         if self.grid_steps < 0 or self.resample < 0 or self.smoothing < 0:
             problems.append("grid_steps, resample and smoothing must be >= 0")
         if problems:
@@ -101,10 +112,10 @@ PRESETS: dict[str, Config] = {
     "condor": Config(),
     # A few minutes on a 2-core CPU: smaller networks, fewer iterations, coarser evaluation grid.
     "quick": Config(hidden=128, latent_dim=128, iterations=3000, batch_size=128, chunk=250, grid=40,
-                    grid_steps=500),
+                    grid_steps=2000, select_every=500, select_grid=10, select_steps=1000),
     # Seconds: for tests and smoke runs.
     "tiny": Config(hidden=32, latent_dim=32, iterations=200, batch_size=32, window=5, chunk=50, grid=10,
-                   grid_steps=50),
+                   grid_steps=50, select_every=0),
 }
 
 

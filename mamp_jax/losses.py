@@ -28,8 +28,12 @@ def imitation(step: Callable, windows, unroll: int | bool = 1):
     """
     n_steps = windows.shape[1] - 1
     predicted = rollout(step, windows[:, 0], n_steps, unroll=unroll)[1:]  # (n_steps, batch, dim)
-    target = jnp.swapaxes(windows[:, 1:], 0, 1)
-    return jnp.mean((predicted - target) ** 2)
+    return window_mse(predicted, windows)
+
+
+def window_mse(predicted, windows):
+    """MSE of predicted states ``(window - 1, batch, dim)`` against ``windows[:, 1:]``."""
+    return jnp.mean((predicted - jnp.swapaxes(windows[:, 1:], 0, 1)) ** 2)
 
 
 def contrastive(anchor, positive, negative, margin: float):

@@ -51,6 +51,7 @@ class Model(NamedTuple):
     encode_normalized: Callable  # (params, z) -> y
     velocity_normalized: Callable  # (params, z) -> dz, one Euler step of the task system
     step_normalized: Callable  # (params, z) -> z_next, saturated to stay in the box
+    step_with_latent: Callable  # (params, z) -> (psi(z), z_next): the latent state comes for free
     latent_field: Callable  # (params, y) -> ydot, the designed latent system
     latent_goal: Callable  # (params) -> (latent_dim,)
     encode: Callable  # (params, x) -> y, x in data units
@@ -72,17 +73,24 @@ def make_model(config: Config, dim: int) -> Model:
     def encode_normalized(params, z):
         return encode_net(params.net, z)
 
-    def velocity_normalized(params, z):
-        out = decode_net(params.net, encode_net(params.net, z))
+    def decode_velocity(params, y):
+        out = decode_net(params.net, y)
         s = params.stats
         return (out + 1.0) * 0.5 * (s.vel_max - s.vel_min) + s.vel_min
 
-    def step_normalized(params, z):
-        dz = velocity_normalized(params, z)
+    def velocity_normalized(params, z):
+        return decode_velocity(params, encode_net(params.net, z))
+
+    def step_with_latent(params, z):
+        y = encode_net(params.net, z)
+        dz = decode_velocity(params, y)
         if config.saturate:
             # Clip the displacement so the state never leaves the box (a positively invariant set).
             dz = jnp.clip(dz, -1.0 - z, 1.0 - z)
-        return z + dz
+        return y, z + dz
+
+    def step_normalized(params, z):
+        return step_with_latent(params, z)[1]
 
     def latent_goal(params):
         return encode_net(params.net, params.stats.goals[0])
@@ -109,8 +117,8 @@ def make_model(config: Config, dim: int) -> Model:
         s = params.stats
         return denormalize(step_normalized(params, normalize(x, s.x_min, s.x_max)), s.x_min, s.x_max)
 
-    return Model(init, encode_normalized, velocity_normalized, step_normalized, latent_field, latent_goal,
-                 encode, velocity, policy, config, dim)
+    return Model(init, encode_normalized, velocity_normalized, step_normalized, step_with_latent, latent_field,
+                 latent_goal, encode, velocity, policy, config, dim)
 
 
 def stats_from_dataset(data) -> Stats:

@@ -72,6 +72,7 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
         "iterations": config.iterations, "train_seconds": result.seconds, "eval_seconds": eval_seconds,
         "iterations_per_second": config.iterations / max(result.seconds, 1e-9), "device": device_description(),
         "grid": config.grid, "grid_steps": config.grid_steps, "threshold": config.threshold,
+        "selected_iteration": [int(v) for v in result.selected_step],
     }
     save_run(out_dir, result.params, config, {"data": spec, "seed": seed, "n_seeds": n_seeds})
     atomic_write(out_dir / "metrics.json", json.dumps(metrics, indent=2))

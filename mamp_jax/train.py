@@ -19,6 +19,7 @@ import optax
 from .config import Config
 from .methods import Method, make_method
 from .model import Params, stats_from_dataset
+from .selection import Score, better, score, worst
 
 
 class TrainState(NamedTuple):
@@ -26,13 +27,17 @@ class TrainState(NamedTuple):
     opt_state: Any
     key: jax.Array
     step: jax.Array
+    best_net: Any  # the selected model so far (``net`` itself when selection is off)
+    best_score: Score
+    best_step: jax.Array
 
 
 class Trainer(NamedTuple):
     """Pure training functions for one method; ``data`` is a :class:`~mamp_jax.data.Dataset`."""
 
     init: Callable  # (key, data) -> TrainState
-    run: Callable  # (state, data, n_iterations) -> (state, logs with (n_iterations,) arrays)
+    run: Callable  # (state, data, n_iterations) -> (state, logs): n iterations, then a selection
+    select: Callable  # (state, data) -> state, keeping the better of the current and the best model
     train: Callable  # (key, data) -> (Params, logs), all ``config.iterations``
     params: Callable  # (state, data) -> Params
     method: Method
@@ -51,26 +56,54 @@ def make_trainer(config: Config, dim: int) -> Trainer:
     def init(key, data) -> TrainState:
         k_init, k_train = jax.random.split(key)
         net = method.model.init(k_init, stats_from_dataset(data)).net
-        return TrainState(net, optimizer.init(net), k_train, jnp.zeros((), jnp.int32))
+        zero = jnp.zeros((), jnp.int32)
+        return TrainState(net, optimizer.init(net), k_train, zero, net, worst(), zero)
 
     def one_step(state: TrainState, data):
         key, k_loss = jax.random.split(state.key)
         grads, logs = grad_fn(state.net, stats_from_dataset(data), k_loss, data)
         updates, opt_state = optimizer.update(grads, state.opt_state, state.net)
         net = optax.apply_updates(state.net, updates)
-        return TrainState(net, opt_state, key, state.step + 1), logs
+        return state._replace(net=net, opt_state=opt_state, key=key, step=state.step + 1), logs
 
     def run(state: TrainState, data, n_iterations: int):
         return jax.lax.scan(lambda s, _: one_step(s, data), state, None, length=n_iterations)
 
+    def select(state: TrainState, data) -> TrainState:
+        if not config.select_every:
+            return state._replace(best_net=state.net, best_step=state.step)
+        new = score(method.model, Params(state.net, stats_from_dataset(data)), data, config)
+        keep_new = better(new, state.best_score)
+        pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(keep_new, x, y), a, b)
+        return state._replace(best_net=pick(state.net, state.best_net), best_score=pick(new, state.best_score),
+                              best_step=jnp.where(keep_new, state.step, state.best_step))
+
     def params(state: TrainState, data) -> Params:
-        return Params(state.net, stats_from_dataset(data))
+        return Params(state.best_net, stats_from_dataset(data))
+
+    def run_and_select(state, data, n_iterations: int):
+        state, logs = run(state, data, n_iterations)
+        return select(state, data), logs
 
     def train(key, data):
-        state, logs = run(init(key, data), data, config.iterations)
+        state = init(key, data)
+        logs = []
+        for n in chunk_lengths(config):
+            state, chunk_logs = run_and_select(state, data, n)
+            logs.append(chunk_logs)
+        logs = jax.tree.map(lambda *xs: jnp.concatenate(xs), *logs)
         return params(state, data), logs
 
-    return Trainer(init, run, train, params, method, config)
+    return Trainer(init, run_and_select, select, train, params, method, config)
+
+
+def chunk_lengths(config: Config) -> list[int]:
+    """Iterations per jitted chunk; with selection on, a chunk ends at every selection point."""
+    chunk = config.select_every or config.chunk
+    lengths = [chunk] * (config.iterations // chunk)
+    if config.iterations % chunk:
+        lengths.append(config.iterations % chunk)
+    return lengths
 
 
 def make_train(config: Config, data) -> Callable:
@@ -85,6 +118,7 @@ class FitResult(NamedTuple):
     logs: dict[str, np.ndarray]  # each (n_runs, iterations)
     seconds: float  # wall time of the training loop, compilation included
     compile_seconds: float  # wall time of the first chunk (compilation + one chunk)
+    selected_step: np.ndarray  # (n_runs,) iteration at which each returned model was taken
 
 
 def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: bool = True,
@@ -109,9 +143,7 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     def compiled(n):  # one compilation per chunk length (at most two: full and remainder)
         return jax.jit(batch(lambda s, d: trainer.run(s, d, n), data_axis), donate_argnums=0)
 
-    chunks = [config.chunk] * (config.iterations // config.chunk)
-    if config.iterations % config.chunk:
-        chunks.append(config.iterations % config.chunk)
+    chunks = chunk_lengths(config)
 
     history: dict[str, list] = {}
     start = time.perf_counter()
@@ -129,7 +161,8 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     seconds = time.perf_counter() - start
     logs = {k: np.concatenate(v, axis=1) for k, v in history.items()}
     params = batch(trainer.params, data_axis)(state, data)
-    return FitResult(params, logs, seconds, first or 0.0)
+    best_step = np.asarray(state.best_step).reshape(-1)
+    return FitResult(params, logs, seconds, first or 0.0, best_step)
 
 
 def _over_runs(fn, data_axis):

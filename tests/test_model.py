@@ -101,3 +101,23 @@ def test_imitation_is_zero_for_a_perfect_step():
     assert float(losses.imitation(wrong, windows)) > 1e-4
     assert float(losses.imitation(wrong, windows, unroll=True)) == pytest.approx(
         float(losses.imitation(wrong, windows, unroll=1)))
+
+
+def test_shared_rollout_computes_the_same_loss(tiny_config, two_goal_data):
+    """Batching the stability starts into the imitation rollout changes speed, not arithmetic."""
+    from mamp_jax.methods import make_method
+    from mamp_jax.model import stats_from_dataset
+
+    data = jax.tree.map(jnp.asarray, two_goal_data.dataset)
+    stats = stats_from_dataset(data)
+    for kind in ("contrastive", "triplet"):
+        config = tiny_config.replace(stability_loss=kind, stability_window=3)
+        shared = make_method(config, 2)
+        separate = make_method(config.replace(shared_rollout=False), 2)
+        net = shared.model.init(jax.random.key(0), stats).net
+        key = jax.random.key(5)
+        _, a = shared.loss(net, stats, key, data)
+        _, b = separate.loss(net, stats, key, data)
+        for name in ("imitation", "stability"):
+            np.testing.assert_allclose(a[name], b[name], rtol=1e-5, atol=1e-9)
+        assert float(a["stability"]) > 0 and float(a["imitation"]) > 0

@@ -64,3 +64,26 @@ def test_seed_keys_are_stable_across_sweep_sizes():
     a = jax.random.key_data(seed_keys(0, 4))
     b = jax.random.key_data(seed_keys(2, 2))
     np.testing.assert_array_equal(np.asarray(a[2:]), np.asarray(b))
+
+
+def test_selection_keeps_the_best_scoring_checkpoint(tiny_config, two_goal_data):
+    from mamp_jax.selection import Score, better, score
+
+    config = tiny_config.replace(iterations=90, select_every=30, select_grid=4, select_steps=30, select_points=10)
+    trainer = make_trainer(config, 2)
+    data = jax.tree.map(jnp.asarray, two_goal_data.dataset)
+    state = trainer.init(jax.random.key(1), data)
+    scores, nets = [], []
+    for _ in range(3):
+        state, _ = jax.jit(lambda s, d: trainer.run(s, d, 30))(state, data)
+        nets.append(state.net)
+        scores.append(score(trainer.method.model, trainer.params(state, data)._replace(net=state.net), data, config))
+    # The kept model is the lexicographic minimum of (spurious, error) over the three checkpoints.
+    order = sorted(range(3), key=lambda i: (float(scores[i].spurious), float(scores[i].error)))
+    best = order[0]
+    assert int(state.best_step) == 30 * (best + 1)
+    for a, b in zip(jax.tree.leaves(state.best_net), jax.tree.leaves(nets[best])):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert bool(better(Score(jnp.float32(1), jnp.float32(9)), Score(jnp.float32(2), jnp.float32(0))))
+    assert not bool(better(Score(jnp.float32(2), jnp.float32(0)), Score(jnp.float32(1), jnp.float32(9))))
+    assert bool(better(Score(jnp.float32(1), jnp.float32(1)), Score(jnp.float32(1), jnp.float32(2))))

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 from .. import losses
 from ..config import Config
 from ..model import Model, Params, make_model
+from ..rollout import rollout
 
 
 class Method(NamedTuple):
@@ -33,21 +34,38 @@ def make_condor(config: Config, dim: int) -> Method:
     def loss(net, stats, key, data):
         params = Params(net, stats)
         k_demo, k_space = jax.random.split(key)
-
         windows = sample_windows(k_demo, data, config.batch_size)
-        step = lambda z: model.step_normalized(params, z)
-        imitation = losses.imitation(step, windows, unroll=config.unroll)
-
         # Stability is enforced everywhere in the box, not only along the demonstrations.
         x0 = jax.random.uniform(k_space, (config.batch_size, dim), minval=-1.0, maxval=1.0)
-        y_task, y_latent = losses.stability_rollouts(
-            lambda z: model.encode_normalized(params, z), step, lambda y: model.latent_field(params, y),
-            x0, config.stability_window - 1)
-        stability = losses.stability(y_task, y_latent, config.stability_loss,
-                                     config.margin if config.stability_loss == "contrastive"
-                                     else config.triplet_margin)
+
+        predicted, y_task = rollouts(params, windows, x0)
+        imitation = losses.window_mse(predicted, windows)
+        y_latent = rollout(lambda y: y + model.latent_field(params, y), y_task[0], horizon)
+        margin = config.margin if config.stability_loss == "contrastive" else config.triplet_margin
+        stability = losses.stability(y_task, y_latent, config.stability_loss, margin)
 
         total = config.imitation_weight * imitation + config.stability_weight * stability
         return total, {"loss": total, "imitation": imitation, "stability": stability}
+
+    horizon = config.stability_window - 1
+    n_imitation = config.window - 1
+
+    def rollouts(params, windows, x0):
+        """Imitation predictions ``(window - 1, B, dim)`` and stability latents ``(horizon + 1, B, latent)``."""
+        step = lambda z: model.step_normalized(params, z)
+        if not (config.shared_rollout and horizon + 1 <= n_imitation):
+            predicted = rollout(step, windows[:, 0], n_imitation, unroll=config.unroll)[1:]
+            y_task = model.encode_normalized(params, rollout(step, x0, horizon))
+            return predicted, y_task
+        # The first horizon + 1 steps advance both batches together; psi of each state comes with its step.
+        batch = windows.shape[0]
+        z = jnp.concatenate([windows[:, 0], x0])
+        head, y_task = [], []
+        for _ in range(horizon + 1):
+            y, z = model.step_with_latent(params, z)
+            head.append(z[:batch])
+            y_task.append(y[batch:])
+        tail = rollout(step, z[:batch], n_imitation - horizon - 1, unroll=config.unroll)[1:]
+        return jnp.concatenate([jnp.stack(head), tail]), jnp.stack(y_task)
 
     return Method(model, loss)

@@ -1,0 +1,55 @@
+"""Checkpoint selection during training, CONDOR's protocol.
+
+Every ``config.select_every`` iterations the current model is scored on a coarse grid
+(``select_grid`` points per axis, ``select_steps`` Euler steps) and on its reproductions of the
+training demonstrations; the best model so far is kept. Fewer spurious grid starts win; ties are
+broken by RMSE + DTWD + FD (data units) on the demonstrations, subsampled to about
+``select_points`` points each for speed. Everything is a pure function of arrays.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .config import Config
+from .data.types import denormalize
+from .metrics.curves import curve_metrics
+from .metrics.grid import classify_ends, end_states, grid_points
+from .model import Model, Params, goals_data_units
+from .rollout import rollout
+
+
+class Score(NamedTuple):
+    spurious: jax.Array  # number of spurious grid starts (float32 scalar)
+    error: jax.Array  # mean RMSE + DTWD + FD over the demonstrations (data units)
+
+
+def score(model: Model, params: Params, data, config: Config) -> Score:
+    """The selection score of ``params`` on the training ``data`` (lower is better)."""
+    s = params.stats
+    step = lambda z: model.step_normalized(params, z)
+    starts = grid_points(config.select_grid, model.dim)
+    ends = end_states(step, starts, config.select_steps)
+    grid = classify_ends(starts, denormalize(ends, s.x_min, s.x_max), goals_data_units(s), config.threshold)
+
+    T = data.demos.shape[1]
+    stride = max(1, T // config.select_points)
+    reproduced = jnp.swapaxes(rollout(step, data.demos[:, 0], T - 1), 0, 1)[:, ::stride]
+    demos = data.demos[:, ::stride]
+    lengths = (data.lengths + stride - 1) // stride
+    curves = curve_metrics(denormalize(reproduced, s.x_min, s.x_max), denormalize(demos, s.x_min, s.x_max),
+                           lengths)
+    error = jnp.mean(curves["rmse"] + curves["dtw"] + curves["frechet"])
+    return Score(jnp.sum(grid.spurious).astype(jnp.float32), error)
+
+
+def better(new: Score, best: Score) -> jax.Array:
+    """True where ``new`` beats ``best``: fewer spurious starts, or as many and a lower error."""
+    return (new.spurious < best.spurious) | ((new.spurious == best.spurious) & (new.error < best.error))
+
+
+def worst() -> Score:
+    return Score(jnp.array(jnp.inf, jnp.float32), jnp.array(jnp.inf, jnp.float32))
