@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mamp_jax.checkpoint import atomic_write, save_params
-from mamp_jax.config import preset
+from mamp_jax.config import parse_overrides, preset
 from mamp_jax.data import LASA_NAMES
 from mamp_jax.evaluate import evaluate
 from mamp_jax.model import goals_data_units, make_model
@@ -49,9 +49,11 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(RESULTS / "lasa_condor"), help="output path without extension")
     ap.add_argument("--save-params", action="store_true", help="also write the stacked params (.msgpack)")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
     args = ap.parse_args()
 
-    config = preset(args.preset).replace(grid=args.grid, grid_steps=args.grid_steps, threshold=args.threshold)
+    config = preset(args.preset).replace(grid=args.grid, grid_steps=args.grid_steps, threshold=args.threshold,
+                                         **parse_overrides(args.set))
     if args.iterations:
         config = config.replace(iterations=args.iterations)
     names = list(LASA_NAMES) if args.shapes == "all" else args.shapes.split(",")
@@ -71,7 +73,7 @@ def main():
     rows = []
     for i, name in enumerate(names):
         rows.append({
-            "shape": name,
+            "shape": name, "selected_iteration": int(result.selected_step[i]),
             "rmse": float(np.mean(ev.rmse[i])), "dtwd": float(np.mean(ev.dtw[i])),
             "frechet": float(np.mean(ev.frechet[i])),
             "spurious_pct": float(ev.grid.spurious_pct[i]), "goal_distance": float(ev.grid.mean_goal_distance[i]),
@@ -83,6 +85,7 @@ def main():
                                                               "goal_distance")},
         "device": device_description(), "preset": args.preset, "iterations": config.iterations,
         "train_seconds": result.seconds, "eval_seconds": eval_seconds, "grid": config.grid,
+        "select_every": config.select_every, "overrides": args.set,
         "grid_steps": config.grid_steps, "threshold_mm": config.threshold,
         "date": time.strftime("%Y-%m-%d"),
     }
@@ -103,16 +106,17 @@ def markdown(rows, summary) -> str:
         f"{summary['train_seconds']:.0f} s on {summary['device']} (all shapes together); evaluation "
         f"{summary['eval_seconds']:.1f} s. Reproductions from the 7 demo starts; grid of "
         f"{summary['grid']}x{summary['grid']} starts, {summary['grid_steps']} Euler steps, spurious if "
-        f"farther than {summary['threshold_mm']} mm from the goal. Distances in mm.",
+        f"farther than {summary['threshold_mm']} mm from the goal. Distances in mm. Checkpoint selection every "
+        f"{summary['select_every']} iterations (0: last iterate); overrides: {summary['overrides'] or 'none'}.",
         "",
-        "| shape | RMSE | DTWD | FD | % spurious | goal dist. |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| shape | RMSE | DTWD | FD | % spurious | goal dist. | selected it. |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         lines.append(f"| {r['shape']} | {r['rmse']:.2f} | {r['dtwd']:.1f} | {r['frechet']:.2f} | "
-                     f"{r['spurious_pct']:.2f} | {r['goal_distance']:.3f} |")
+                     f"{r['spurious_pct']:.2f} | {r['goal_distance']:.3f} | {r['selected_iteration']} |")
     lines.append(f"| **mean** | {summary['rmse']:.2f} | {summary['dtwd']:.1f} | {summary['frechet']:.2f} | "
-                 f"{summary['spurious_pct']:.2f} | {summary['goal_distance']:.3f} |")
+                 f"{summary['spurious_pct']:.2f} | {summary['goal_distance']:.3f} | |")
     lines += ["", f"Shapes with 0 % spurious: **{summary['shapes_with_zero_spurious']} / {summary['shapes']}**.",
               f"Date: {summary['date']}.", ""]
     return "\n".join(lines)

@@ -111,8 +111,8 @@ PRESETS: dict[str, Config] = {
     # CONDOR's published LASA hyperparameters.
     "condor": Config(),
     # A few minutes on a 2-core CPU: smaller networks, fewer iterations, coarser evaluation grid.
-    "quick": Config(hidden=128, latent_dim=128, iterations=3000, batch_size=128, chunk=250, grid=40,
-                    grid_steps=2000, select_every=500, select_grid=10, select_steps=1000),
+    "quick": Config(hidden=128, latent_dim=128, iterations=4000, batch_size=128, chunk=250, grid=40,
+                    grid_steps=2000, select_every=500, select_grid=10, select_steps=2000),
     # Seconds: for tests and smoke runs.
     "tiny": Config(hidden=32, latent_dim=32, iterations=200, batch_size=32, window=5, chunk=50, grid=10,
                    grid_steps=50, select_every=0),

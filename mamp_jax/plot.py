@@ -26,9 +26,9 @@ def _goal_colors(n_goals: int):
     return [cmap(i % cmap.N) for i in range(n_goals)]
 
 
-def _draw_demos(ax, demos, lengths, **kw):
-    for demo, n in zip(demos, lengths):
-        ax.plot(demo[:n, 0], demo[:n, 1], **kw)
+def _draw_demos(ax, demos, lengths, label=None, **kw):
+    for i, (demo, n) in enumerate(zip(demos, lengths)):
+        ax.plot(demo[:n, 0], demo[:n, 1], label=label if i == 0 else None, **kw)
 
 
 def _draw_goals(ax, goals):
@@ -93,7 +93,8 @@ def basins(path, starts, ends, nearest_goal, spurious, goals, bounds=None, title
     colors = np.array(_goal_colors(len(goals)))
     fig, ax = plt.subplots(figsize=(6, 5))
     ok = ~spurious
-    ax.scatter(starts[ok, 0], starts[ok, 1], c=colors[nearest_goal[ok]], s=6, marker="s", alpha=0.5, lw=0)
+    size = float(np.clip(12000.0 / max(len(starts), 1), 2.0, 60.0))  # squares that tile the grid
+    ax.scatter(starts[ok, 0], starts[ok, 1], c=colors[nearest_goal[ok]], s=size, marker="s", alpha=0.5, lw=0)
     if spurious.any():
         ax.scatter(starts[spurious, 0], starts[spurious, 1], c="red", s=10, marker="x", label="spurious start")
         ax.scatter(ends[spurious, 0], ends[spurious, 1], c="red", s=40, marker="o", edgecolors="k",
