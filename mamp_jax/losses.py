@@ -59,19 +59,6 @@ def triplet(anchor, positive, negative, margin: float, swap: bool = True):
     return jnp.mean(jax.nn.relu(d_pos - d_neg + margin))
 
 
-def stability_rollouts(encode: Callable, step: Callable, latent_field: Callable, x0, horizon: int):
-    """Latent trajectories of the task system and of the designed latent system from the same start.
-
-    Returns:
-        ``(y_task, y_latent)``, each ``(horizon + 1, batch, latent_dim)``: ``y_task[k] = psi(x_k)`` with
-        ``x_{k+1} = step(x_k)``; ``y_latent[k]`` follows ``y_{k+1} = y_k + f^L(y_k)`` from ``psi(x_0)``.
-    """
-    xs = rollout(step, x0, horizon)
-    y_task = encode(xs)
-    y_latent = rollout(lambda y: y + latent_field(y), y_task[0], horizon)
-    return y_task, y_latent
-
-
 def stability(y_task, y_latent, kind: str, margin: float):
     """Stability loss averaged over the horizon: match ``y_latent[k]`` and separate ``y_task[k-1]``."""
     term = contrastive if kind == "contrastive" else triplet

@@ -52,7 +52,7 @@ class Model(NamedTuple):
     velocity_normalized: Callable  # (params, z) -> dz, one Euler step of the task system
     step_normalized: Callable  # (params, z) -> z_next, saturated to stay in the box
     step_with_latent: Callable  # (params, z) -> (psi(z), z_next): the latent state comes for free
-    latent_field: Callable  # (params, y) -> ydot, the designed latent system
+    latent_field: Callable  # (params, y, y_goal=None) -> ydot, the designed latent system
     latent_goal: Callable  # (params) -> (latent_dim,)
     encode: Callable  # (params, x) -> y, x in data units
     velocity: Callable  # (params, x) -> per-step displacement in data units
@@ -95,8 +95,9 @@ def make_model(config: Config, dim: int) -> Model:
     def latent_goal(params):
         return encode_net(params.net, params.stats.goals[0])
 
-    def latent_field(params, y):
-        y_goal = jax.lax.stop_gradient(latent_goal(params))
+    def latent_field(params, y, y_goal=None):
+        # The latent goal psi(x_goal) is a target, not a trained output: CONDOR refreshes it after each step.
+        y_goal = jax.lax.stop_gradient(latent_goal(params) if y_goal is None else y_goal)
         if config.adaptive_gains:
             raw = gains_net(params.net, y)
             gains = dynamics.bounded_gains(raw, config.gain_min, config.gain_max)

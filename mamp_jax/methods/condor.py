@@ -38,9 +38,9 @@ def make_condor(config: Config, dim: int) -> Method:
         # Stability is enforced everywhere in the box, not only along the demonstrations.
         x0 = jax.random.uniform(k_space, (config.batch_size, dim), minval=-1.0, maxval=1.0)
 
-        predicted, y_task = rollouts(params, windows, x0)
+        predicted, y_task, y_goal = rollouts(params, windows, x0)
         imitation = losses.window_mse(predicted, windows)
-        y_latent = rollout(lambda y: y + model.latent_field(params, y), y_task[0], horizon)
+        y_latent = rollout(lambda y: y + model.latent_field(params, y, y_goal), y_task[0], horizon)
         margin = config.margin if config.stability_loss == "contrastive" else config.triplet_margin
         stability = losses.stability(y_task, y_latent, config.stability_loss, margin)
 
@@ -51,21 +51,26 @@ def make_condor(config: Config, dim: int) -> Method:
     n_imitation = config.window - 1
 
     def rollouts(params, windows, x0):
-        """Imitation predictions ``(window - 1, B, dim)`` and stability latents ``(horizon + 1, B, latent)``."""
+        """Imitation predictions ``(window - 1, B, dim)``, stability latents ``(horizon + 1, B, latent)`` and
+        the latent goal ``(latent,)``."""
         step = lambda z: model.step_normalized(params, z)
         if not (config.shared_rollout and horizon + 1 <= n_imitation):
             predicted = rollout(step, windows[:, 0], n_imitation, unroll=config.unroll)[1:]
             y_task = model.encode_normalized(params, rollout(step, x0, horizon))
-            return predicted, y_task
-        # The first horizon + 1 steps advance both batches together; psi of each state comes with its step.
+            return predicted, y_task, model.latent_goal(params)
+        # The first horizon + 1 steps advance the imitation starts, the stability starts (and, in the first
+        # step, the goal) as one batch; psi of each state comes with its step.
         batch = windows.shape[0]
-        z = jnp.concatenate([windows[:, 0], x0])
+        z = jnp.concatenate([windows[:, 0], x0, params.stats.goals[:1]])
         head, y_task = [], []
-        for _ in range(horizon + 1):
+        for k in range(horizon + 1):
             y, z = model.step_with_latent(params, z)
+            if k == 0:
+                y_goal = y[2 * batch]
+                y, z = y[:2 * batch], z[:2 * batch]
             head.append(z[:batch])
             y_task.append(y[batch:])
         tail = rollout(step, z[:batch], n_imitation - horizon - 1, unroll=config.unroll)[1:]
-        return jnp.concatenate([jnp.stack(head), tail]), jnp.stack(y_task)
+        return jnp.concatenate([jnp.stack(head), tail]), jnp.stack(y_task), y_goal
 
     return Method(model, loss)

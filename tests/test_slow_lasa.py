@@ -1,0 +1,18 @@
+"""Slow end-to-end check (run with `python -m pytest -m slow`): the quick preset learns LASA Sshape."""
+
+import json
+
+import pytest
+
+from mamp_jax.cli import main
+
+
+@pytest.mark.slow
+def test_quick_preset_learns_sshape_without_spurious_attractors(tmp_path):
+    out = tmp_path / "sshape"
+    assert main(["train", "--preset", "quick", "--data", "lasa:Sshape", "--out", str(out), "--no-progress",
+                 "--set", "grid=20"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["spurious_pct"]["mean"] == 0.0
+    assert metrics["rmse"]["mean"] < 10.0  # mm; the demonstrations span about 55 mm
+    assert metrics["goal_distance"]["mean"] < 2.0
