@@ -50,7 +50,11 @@ def main():
     ap.add_argument("--out", default=str(RESULTS / "lasa_condor"), help="output path without extension")
     ap.add_argument("--save-params", action="store_true", help="also write the stacked params (.msgpack)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                    help="combine the tables of runs over disjoint --shapes subsets into one (no training)")
     args = ap.parse_args()
+    if args.merge:
+        return merge(args.merge, Path(args.out))
 
     config = preset(args.preset).replace(grid=args.grid, grid_steps=args.grid_steps, threshold=args.threshold,
                                          **parse_overrides(args.set))
@@ -78,23 +82,44 @@ def main():
             "frechet": float(np.mean(ev.frechet[i])),
             "spurious_pct": float(ev.grid.spurious_pct[i]), "goal_distance": float(ev.grid.mean_goal_distance[i]),
         })
-    zero = sum(r["spurious_pct"] == 0.0 for r in rows)
-    summary = {
-        "shapes": len(rows), "shapes_with_zero_spurious": zero,
-        **{k: float(np.mean([r[k] for r in rows])) for k in ("rmse", "dtwd", "frechet", "spurious_pct",
-                                                              "goal_distance")},
+    summary = summarize_rows(rows, {
         "device": device_description(), "preset": args.preset, "iterations": config.iterations,
         "train_seconds": result.seconds, "eval_seconds": eval_seconds, "grid": config.grid,
         "select_every": config.select_every, "overrides": args.set,
         "grid_steps": config.grid_steps, "threshold_mm": config.threshold,
         "date": time.strftime("%Y-%m-%d"),
-    }
+    })
     out = Path(args.out)
     atomic_write(out.with_suffix(".json"), json.dumps({"summary": summary, "shapes": rows}, indent=2))
     atomic_write(out.with_suffix(".md"), markdown(rows, summary))
     figure(out.with_suffix(".png"), names, model, result.params, prepared, ev)
     if args.save_params:
         save_params(out.with_suffix(".msgpack"), result.params)
+    print(markdown(rows, summary))
+
+
+def summarize_rows(rows, base: dict) -> dict:
+    """Summary of table ``rows``: means over shapes and the count of shapes with no spurious start."""
+    return {**base, "shapes": len(rows), "shapes_with_zero_spurious": sum(r["spurious_pct"] == 0.0 for r in rows),
+            **{k: float(np.mean([r[k] for r in rows]))
+               for k in ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")}}
+
+
+def merge(paths, out: Path):
+    """Writes one table from several runs over disjoint shape subsets (same preset and settings)."""
+    parts = [json.loads(Path(p).read_text()) for p in paths]
+    rows = [r for part in parts for r in part["shapes"]]
+    names = [r["shape"] for r in rows]
+    if len(set(names)) != len(names):
+        raise SystemExit(f"--merge: shapes appear in more than one file: {sorted({n for n in names if names.count(n) > 1})}")
+    rows.sort(key=lambda r: LASA_NAMES.index(r["shape"]) if r["shape"] in LASA_NAMES else len(LASA_NAMES))
+    base = dict(parts[0]["summary"])
+    base["train_seconds"] = sum(p["summary"]["train_seconds"] for p in parts)
+    base["eval_seconds"] = sum(p["summary"]["eval_seconds"] for p in parts)
+    summary = summarize_rows(rows, base)
+    atomic_write(out.with_suffix(".json"), json.dumps({"summary": summary, "shapes": rows, "merged_from": paths},
+                                                      indent=2))
+    atomic_write(out.with_suffix(".md"), markdown(rows, summary))
     print(markdown(rows, summary))
 
 

@@ -243,6 +243,14 @@ def _batch_lengths(length: ArrayLike | None, n: int, size: int) -> Array:
     return jnp.broadcast_to(jnp.asarray(length, jnp.int32), (n,))
 
 
+def _over_pairs(metric, a, b, len_a, len_b) -> Array:
+    """``metric(a_i, b_i, len_a_i, len_b_i)`` vmapped over the leading axis of ``a``/``b``."""
+    a = jnp.asarray(a)
+    b = jnp.asarray(b)
+    n = a.shape[0]
+    return jax.vmap(metric)(a, b, _batch_lengths(len_a, n, a.shape[1]), _batch_lengths(len_b, n, b.shape[1]))
+
+
 def rmse_batch(a: ArrayLike, b: ArrayLike, lengths: ArrayLike | None = None) -> Array:
     """:func:`rmse` over a batch of curve pairs.
 
@@ -280,12 +288,7 @@ def dtw_batch(
     -------
     Array, shape ``(n,)``
     """
-    a = jnp.asarray(a)
-    b = jnp.asarray(b)
-    n = a.shape[0]
-    la = _batch_lengths(len_a, n, a.shape[1])
-    lb = _batch_lengths(len_b, n, b.shape[1])
-    return jax.vmap(dtw)(a, b, la, lb)
+    return _over_pairs(dtw, a, b, len_a, len_b)
 
 
 def frechet_batch(
@@ -307,12 +310,7 @@ def frechet_batch(
     -------
     Array, shape ``(n,)``
     """
-    a = jnp.asarray(a)
-    b = jnp.asarray(b)
-    n = a.shape[0]
-    la = _batch_lengths(len_a, n, a.shape[1])
-    lb = _batch_lengths(len_b, n, b.shape[1])
-    return jax.vmap(frechet)(a, b, la, lb)
+    return _over_pairs(frechet, a, b, len_a, len_b)
 
 
 def curve_metrics(
