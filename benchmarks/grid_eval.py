@@ -9,9 +9,8 @@ from __future__ import annotations
 import argparse
 
 import jax
-import jax.numpy as jnp
-
 from _common import benchmark_dataset, report, timed
+
 from mamp_jax.config import preset
 from mamp_jax.metrics.grid import end_states, grid_points
 from mamp_jax.model import make_model, stats_from_dataset
@@ -41,7 +40,8 @@ def main():
     report("grid_eval", {
         "preset": args.preset, "latent_dim": config.latent_dim, "hidden": config.hidden,
         "grid_points": int(starts.shape[0]), "steps": args.steps, "seconds": round(seconds, 4),
-        "start_steps_per_second": round(rate), "speedup_vs_reference_h100": round(rate / REFERENCE_START_STEPS_PER_S, 1),
+        "start_steps_per_second": round(rate),
+        "speedup_vs_reference_h100": round(rate / REFERENCE_START_STEPS_PER_S, 1),
     })
 
 

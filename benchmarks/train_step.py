@@ -12,8 +12,8 @@ import time
 
 import jax
 import jax.numpy as jnp
-
 from _common import benchmark_dataset, report, timed
+
 from mamp_jax.config import preset
 from mamp_jax.train import make_trainer, seed_keys
 
@@ -51,7 +51,8 @@ def main():
     its = args.chunk / seconds
     report("train_step", {
         "preset": args.preset, "batch_size": config.batch_size, "window": config.window,
-        "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk, "unroll": config.unroll, "shared_rollout": config.shared_rollout,
+        "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk,
+        "unroll": config.unroll, "shared_rollout": config.shared_rollout,
         "iterations_per_second": round(its, 2),
         "model_iterations_per_second": round(its * args.seeds, 2),
         "projected_seconds_for_preset": round(config.iterations / its, 1),

@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from mamp_jax.checkpoint import atomic_write, save_params
@@ -111,7 +110,8 @@ def merge(paths, out: Path):
     rows = [r for part in parts for r in part["shapes"]]
     names = [r["shape"] for r in rows]
     if len(set(names)) != len(names):
-        raise SystemExit(f"--merge: shapes appear in more than one file: {sorted({n for n in names if names.count(n) > 1})}")
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        raise SystemExit(f"--merge: shapes appear in more than one file: {repeated}")
     rows.sort(key=lambda r: LASA_NAMES.index(r["shape"]) if r["shape"] in LASA_NAMES else len(LASA_NAMES))
     base = dict(parts[0]["summary"])
     base["train_seconds"] = sum(p["summary"]["train_seconds"] for p in parts)
@@ -175,8 +175,10 @@ def figure(path, names, model, params, prepared, ev):
         g = np.asarray(goals_data_units(p.stats))
         ax.plot(g[:, 0], g[:, 1], "*", color="gold", mec="k", ms=10)
         ax.set_title(f"{name} ({float(ev.grid.spurious_pct[i]):.1f}% sp.)", fontsize=9)
-        ax.set_xticks([]); ax.set_yticks([])
-        ax.set_xlim(bounds[0][0], bounds[1][0]); ax.set_ylim(bounds[0][1], bounds[1][1])
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_xlim(bounds[0][0], bounds[1][0])
+        ax.set_ylim(bounds[0][1], bounds[1][1])
     for j in range(len(names), rows * cols):
         axes[j // cols, j % cols].axis("off")
     fig.suptitle("CONDOR (JAX) on LASA: field (grey), demos (black), reproductions (blue), spurious starts (red)")

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from typing import Any, Mapping
+from collections.abc import Mapping
+from typing import Any
 
 _VALID_METHODS = ("condor",)
 _VALID_STABILITY = ("contrastive", "triplet")
@@ -85,7 +86,7 @@ class Config:
         if problems:
             raise ValueError("invalid config: " + "; ".join(problems))
 
-    def replace(self, **changes: Any) -> "Config":
+    def replace(self, **changes: Any) -> Config:
         """A copy with ``changes``; an unknown key is an error that names it."""
         unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
         if unknown:
@@ -99,7 +100,7 @@ class Config:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
 
     @classmethod
-    def from_dict(cls, values: Mapping[str, Any]) -> "Config":
+    def from_dict(cls, values: Mapping[str, Any]) -> Config:
         return cls().replace(**dict(values))
 
 

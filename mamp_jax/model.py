@@ -7,7 +7,8 @@ units; the ``*_normalized`` variants are what training uses.
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp

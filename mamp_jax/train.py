@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import functools
 import time
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -139,7 +140,7 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     batch = _over_runs if keys.shape[0] > 1 or data_axis is not None else _single_run
     state = jax.jit(batch(trainer.init, data_axis))(keys, data)
 
-    @functools.lru_cache(maxsize=None)
+    @functools.cache
     def compiled(n):  # one compilation per chunk length (at most two: full and remainder)
         return jax.jit(batch(lambda s, d: trainer.run(s, d, n), data_axis), donate_argnums=0)
 

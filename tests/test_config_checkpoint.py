@@ -1,13 +1,12 @@
 """Config overrides and checkpoints."""
 
-import json
 import os
 
 import jax
 import numpy as np
 import pytest
 
-from mamp_jax.checkpoint import atomic_write, load_params, load_run, save_params, save_run
+from mamp_jax.checkpoint import atomic_write, load_params, load_run, save_run
 from mamp_jax.config import Config, parse_overrides, preset
 from mamp_jax.model import make_model, stats_from_dataset
 
