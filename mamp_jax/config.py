@@ -29,6 +29,9 @@ class Config:
     gain_min: float = 0.0
     gain_max: float = 0.0997
     fixed_gain: float = 0.008
+    # Let the stability loss's gradient reach the latent goal psi(x_goal) (False: the goal is a fixed target
+    # for each step, refreshed after the update).
+    goal_gradient: bool = False
     # Losses.
     imitation_weight: float = 1.0
     stability_weight: float = 0.93
@@ -36,6 +39,7 @@ class Config:
     stability_window: int = 2
     margin: float = 0.0333
     triplet_margin: float = 1e-4
+    latent_step_margin: bool = False  # cap the margin by the latent system's own step (see losses.stability)
     # Optimisation.
     batch_size: int = 250
     window: int = 15

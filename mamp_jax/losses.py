@@ -59,8 +59,18 @@ def triplet(anchor, positive, negative, margin: float, swap: bool = True):
     return jnp.mean(jax.nn.relu(d_pos - d_neg + margin))
 
 
-def stability(y_task, y_latent, kind: str, margin: float):
-    """Stability loss averaged over the horizon: match ``y_latent[k]`` and separate ``y_task[k-1]``."""
+def stability(y_task, y_latent, kind: str, margin: float, latent_step_margin: bool = False):
+    """Stability loss averaged over the horizon: match ``y_latent[k]`` and separate ``y_task[k-1]``.
+
+    With ``latent_step_margin`` the separation margin of each sample is capped by the length of the
+    designed latent system's own step there, ``min(margin, |y_latent[k] - y_latent[k-1]|)``: the push
+    then fades where the latent system itself slows down, at its goal, instead of forbidding an
+    equilibrium there.
+    """
     term = contrastive if kind == "contrastive" else triplet
-    per_step = jax.vmap(lambda a, p, n: term(a, p, n, margin))(y_task[1:], y_latent[1:], y_task[:-1])
+    margins = jnp.full(y_task.shape[:-1], margin)[1:]
+    if latent_step_margin:
+        step = jnp.sqrt(_sq_dist(y_latent[1:], y_latent[:-1]) + _EPS)
+        margins = jnp.minimum(margins, jax.lax.stop_gradient(step))
+    per_step = jax.vmap(term)(y_task[1:], y_latent[1:], y_task[:-1], margins)
     return jnp.mean(per_step)

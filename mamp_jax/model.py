@@ -97,8 +97,10 @@ def make_model(config: Config, dim: int) -> Model:
         return encode_net(params.net, params.stats.goals[0])
 
     def latent_field(params, y, y_goal=None):
-        # The latent goal psi(x_goal) is a target, not a trained output: CONDOR refreshes it after each step.
-        y_goal = jax.lax.stop_gradient(latent_goal(params) if y_goal is None else y_goal)
+        # By default the latent goal psi(x_goal) is a target, refreshed after each update, not a trained output.
+        y_goal = latent_goal(params) if y_goal is None else y_goal
+        if not config.goal_gradient:
+            y_goal = jax.lax.stop_gradient(y_goal)
         if config.adaptive_gains:
             raw = gains_net(params.net, y)
             gains = dynamics.bounded_gains(raw, config.gain_min, config.gain_max)

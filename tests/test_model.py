@@ -121,3 +121,16 @@ def test_shared_rollout_computes_the_same_loss(tiny_config, two_goal_data):
         for name in ("imitation", "stability"):
             np.testing.assert_allclose(a[name], b[name], rtol=1e-5, atol=1e-9)
         assert float(a["stability"]) > 0 and float(a["imitation"]) > 0
+
+
+def test_latent_step_margin_fades_at_the_goal():
+    """At a latent equilibrium the capped margin asks for no separation; far from it, the full margin."""
+    y = jnp.zeros((2, 4, 3))  # (horizon + 1, batch, latent): a task state that does not move
+    at_goal = jnp.zeros((2, 4, 3))  # the latent system does not move either
+    moving = jnp.stack([jnp.zeros((4, 3)), jnp.ones((4, 3))])  # the latent system takes a large step
+    assert float(losses.stability(y, at_goal, "contrastive", 0.1, latent_step_margin=False)) > 0
+    assert float(losses.stability(y, at_goal, "contrastive", 0.1, latent_step_margin=True)) == pytest.approx(
+        0.0, abs=1e-10)
+    # Far from the goal the cap is the fixed margin: the capped and fixed losses agree.
+    np.testing.assert_allclose(losses.stability(y, moving, "contrastive", 0.1, latent_step_margin=True),
+                               losses.stability(y, moving, "contrastive", 0.1, latent_step_margin=False))

@@ -43,7 +43,7 @@ def make_condor(config: Config, dim: int) -> Method:
         imitation = losses.window_mse(predicted, windows)
         y_latent = rollout(lambda y: y + model.latent_field(params, y, y_goal), y_task[0], horizon)
         margin = config.margin if config.stability_loss == "contrastive" else config.triplet_margin
-        stability = losses.stability(y_task, y_latent, config.stability_loss, margin)
+        stability = losses.stability(y_task, y_latent, config.stability_loss, margin, config.latent_step_margin)
 
         total = config.imitation_weight * imitation + config.stability_weight * stability
         return total, {"loss": total, "imitation": imitation, "stability": stability}
