@@ -29,9 +29,10 @@ class Config:
     gain_min: float = 0.0
     gain_max: float = 0.0997
     fixed_gain: float = 0.008
-    # Let the stability loss's gradient reach the latent goal psi(x_goal) (False: the goal is a fixed target
-    # for each step, refreshed after the update).
-    goal_gradient: bool = False
+    # Let the stability loss's gradient reach the latent goal psi(x_goal), as in CONDOR's reference code.
+    # Without it the separation margin pushes the equilibrium a few mm past the goal on LASA shapes whose
+    # demonstrations arrive with speed (Sine: 9.5 mm vs 0.8 mm with it, 4000 iterations, same seed).
+    goal_gradient: bool = True
     # Losses.
     imitation_weight: float = 1.0
     stability_weight: float = 0.93

@@ -97,7 +97,7 @@ def make_model(config: Config, dim: int) -> Model:
         return encode_net(params.net, params.stats.goals[0])
 
     def latent_field(params, y, y_goal=None):
-        # By default the latent goal psi(x_goal) is a target, refreshed after each update, not a trained output.
+        # With goal_gradient off the latent goal is a fixed target for the step, refreshed after each update.
         y_goal = latent_goal(params) if y_goal is None else y_goal
         if not config.goal_gradient:
             y_goal = jax.lax.stop_gradient(y_goal)
