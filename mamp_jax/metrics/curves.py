@@ -297,19 +297,7 @@ def frechet_batch(
     len_a: ArrayLike | None = None,
     len_b: ArrayLike | None = None,
 ) -> Array:
-    """:func:`frechet` over a batch of curve pairs.
-
-    Parameters
-    ----------
-    a : ArrayLike, shape ``(n, Ta, dim)``
-    b : ArrayLike, shape ``(n, Tb, dim)``
-    len_a, len_b : ArrayLike or None, shape ``(n,)``, int
-        Valid leading points of each curve (default: all).
-
-    Returns
-    -------
-    Array, shape ``(n,)``
-    """
+    """:func:`frechet` over a batch of curve pairs; shapes and lengths as in :func:`dtw_batch`."""
     return _over_pairs(frechet, a, b, len_a, len_b)
 
 
