@@ -82,6 +82,8 @@ class Config:
         for name in ("window", "stability_window"):
             if getattr(self, name) < 2:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 2)")
+        if self.method == "condor" and self.n_goals != 1:
+            problems.append(f"n_goals={self.n_goals} (method 'condor' has a single attractor: use 1 goal)")
         if not 0.0 <= self.gain_min <= self.gain_max:
             problems.append(f"gain_min={self.gain_min}, gain_max={self.gain_max} (need 0 <= min <= max)")
         if self.select_every < 0 or self.select_grid < 1 or self.select_steps < 0 or self.select_points < 2:

@@ -34,6 +34,8 @@ def test_invalid_values_are_rejected():
         Config(stability_loss="hinge")
     with pytest.raises(ValueError, match="preset"):
         preset("huge")
+    with pytest.raises(ValueError, match="single attractor"):
+        Config(n_goals=2)
 
 
 def test_condor_preset_matches_the_published_settings():
