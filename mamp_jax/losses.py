@@ -26,9 +26,12 @@ def imitation(step: Callable, windows, unroll: int | bool = 1):
         step: ``(batch, dim) -> (batch, dim)`` one step of the task-space system.
         windows: ``(batch, window, dim)`` consecutive demonstration states.
     """
-    n_steps = windows.shape[1] - 1
-    predicted = rollout(step, windows[:, 0], n_steps, unroll=unroll)[1:]  # (n_steps, batch, dim)
-    return window_mse(predicted, windows)
+    return window_mse(imitation_rollout(step, windows, unroll), windows)
+
+
+def imitation_rollout(step: Callable, windows, unroll: int | bool = 1):
+    """``(window - 1, batch, dim)`` states of the rollout from ``windows[:, 0]`` (the start excluded)."""
+    return rollout(step, windows[:, 0], windows.shape[1] - 1, unroll=unroll)[1:]
 
 
 def window_mse(predicted, windows):

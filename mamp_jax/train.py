@@ -87,12 +87,16 @@ def make_trainer(config: Config, dim: int) -> Trainer:
         return select(state, data), logs
 
     def train(key, data):
+        # One lax.scan over selection rounds (a traced Python loop would copy the step into the graph once per
+        # round), then the remainder.
         state = init(key, data)
-        logs = []
-        for n in chunk_lengths(config):
-            state, chunk_logs = run_and_select(state, data, n)
-            logs.append(chunk_logs)
-        logs = jax.tree.map(lambda *xs: jnp.concatenate(xs), *logs)
+        chunk = config.select_every or config.chunk
+        n_rounds, rest = divmod(config.iterations, chunk)
+        state, logs = jax.lax.scan(lambda s, _: run_and_select(s, data, chunk), state, None, length=n_rounds)
+        logs = jax.tree.map(lambda x: x.reshape((n_rounds * chunk,) + x.shape[2:]), logs)
+        if rest:
+            state, tail = run_and_select(state, data, rest)
+            logs = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), logs, tail)
         return params(state, data), logs
 
     return Trainer(init, run_and_select, select, train, params, method, config)

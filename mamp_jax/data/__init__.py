@@ -20,7 +20,6 @@ from .synthetic import make_synthetic as make_synthetic
 from .synthetic import synthetic_goals as synthetic_goals
 from .synthetic import synthetic_n_goals as synthetic_n_goals
 from .types import Dataset as Dataset
-from .types import as_numpy as as_numpy
 from .types import denormalize as denormalize
 from .types import denormalize_displacement as denormalize_displacement
 from .types import normalize as normalize
@@ -31,7 +30,6 @@ __all__ = [
     "SPEC_FORMS",
     "SUPPORTED_SUFFIXES",
     "SYNTHETIC_NAMES",
-    "as_numpy",
     "denormalize",
     "denormalize_displacement",
     "imitation_windows",

@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import jax.numpy as jnp
-import numpy as np
 
 
 class Dataset(NamedTuple):
@@ -62,8 +61,3 @@ def denormalize(z, x_min, x_max):
 def denormalize_displacement(dz, x_min, x_max):
     """Scales a displacement in normalised units back to data units (no offset)."""
     return dz * 0.5 * (x_max - x_min)
-
-
-def as_numpy(dataset: Dataset) -> Dataset:
-    """Host copy of a dataset (for saving and plotting)."""
-    return Dataset(*(np.asarray(a) for a in dataset))

@@ -56,7 +56,7 @@ def make_condor(config: Config, dim: int) -> Method:
         the latent goal ``(latent,)``."""
         step = lambda z: model.step_normalized(params, z)
         if not (config.shared_rollout and horizon + 1 <= n_imitation):
-            predicted = rollout(step, windows[:, 0], n_imitation, unroll=config.unroll)[1:]
+            predicted = losses.imitation_rollout(step, windows, unroll=config.unroll)
             y_task = model.encode_normalized(params, rollout(step, x0, horizon))
             return predicted, y_task, model.latent_goal(params)
         # The first horizon + 1 steps advance the imitation starts, the stability starts (and, in the first
