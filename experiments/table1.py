@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import time
 from pathlib import Path
 
@@ -61,7 +62,8 @@ METHODS = ["stacked_condor", "stable_node", "multi_condor_bc", "multi_condor_sta
 # stability loss succeeded; stacked CONDOR has unstable boundaries between its regions.
 BY_CONSTRUCTION = {"stacked_condor": "no", "multi_condor_bc": "no", "multi_condor_stability_tf": "latent only",
                    "multi_condor_no_tf": "latent only", "multi_condor": "latent only", "stable_node": "yes (Lyapunov)"}
-METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")
+METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "spurious_pct_relative", "goal_distance")
+RELATIVE_THRESHOLD = 0.01  # of the workspace diagonal, for the scale-free spurious column
 
 # The table's size preset: CONDOR's networks and losses, fewer iterations (every method, dataset and seed
 # of the table has to fit the GPU budget).
@@ -92,8 +94,13 @@ def run_method(method: str, n_goals: int, runs, n_seeds: int, args, overrides: d
                                         grid_batch=config.grid_batch, run_axes=1, demos_batched=True))
     real = np.asarray(runs.lengths) > 0  # padding demos are left out of the means
     mean_real = lambda v: np.sum(np.where(real, np.asarray(v), 0.0), axis=1) / real.sum(axis=1)
+    # A scale-free second threshold: the datasets mix mm (synthetic, LASA) and pixels (LAIR), so a fixed
+    # number of data units is 10x stricter, relative to the workspace, on a LAIR set than on a LASA one.
+    diagonal = np.linalg.norm(np.asarray(runs.x_max) - np.asarray(runs.x_min), axis=-1)
+    relative = ~(np.asarray(ev.grid.goal_distance) <= RELATIVE_THRESHOLD * diagonal[:, None])  # NaN: spurious
     per_run = {"rmse": mean_real(ev.rmse), "dtwd": mean_real(ev.dtw), "frechet": mean_real(ev.frechet),
                "spurious_pct": np.asarray(ev.grid.spurious_pct),
+               "spurious_pct_relative": 100.0 * relative.mean(axis=1),
                "goal_distance": np.asarray(ev.grid.mean_goal_distance)}
     return config, model, result, ev, per_run, time.perf_counter() - start
 
@@ -122,14 +129,70 @@ def main():
     ap.add_argument("--lair", default=str(LAIR), help="folder of the LAIR demonstrations")
     ap.add_argument("--out", default=str(RESULTS / "table1"), help="output path without extension")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
+                    help="combine tables written by earlier runs (e.g. one per device call) into --out")
     args = ap.parse_args()
+    if args.merge:
+        merged = merge_tables([json.loads(Path(p).read_text()) for p in args.merge])
+        out = Path(args.out)
+        atomic_write(out.with_suffix(".json"), json.dumps(merged, indent=2))
+        atomic_write(out.with_suffix(".md"), markdown(merged))
+        print(markdown(merged))
+        return
+    # A run stopped by SIGTERM (e.g. `timeout`) still writes the table and figure of what it finished.
+    signal.signal(signal.SIGTERM, _stop)
     overrides = parse_overrides(args.set)
     methods = [m for m in args.methods.split(",") if m]
     out = Path(args.out)
     table: dict = {"summary": {"device": device_description(), "preset": args.preset, "seeds": args.seeds,
-                               "grid": args.grid, "grid_steps": args.grid_steps, "threshold": args.threshold,
+                               "iterations": args.iterations, "grid": args.grid, "grid_steps": args.grid_steps,
+                               "threshold": args.threshold, "relative_threshold": RELATIVE_THRESHOLD,
                                "overrides": args.set, "date": time.strftime("%Y-%m-%d")}, "rows": {}}
     fields = {}
+    try:
+        run_groups(args, overrides, methods, out, table, fields)
+    except Stopped:
+        print("stopped: writing the finished part of the table", flush=True)
+        table["summary"]["stopped_early"] = True
+    atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+    atomic_write(out.with_suffix(".md"), markdown(table))
+    figure_fields(out.with_name(out.name + "_fields.png"), fields, args.seeds)
+    print(markdown(table))
+
+
+class Stopped(Exception):
+    pass
+
+
+def _stop(signum, frame):
+    raise Stopped
+
+
+def merge_tables(tables: list[dict]) -> dict:
+    """One table from several partial ones: rows group by group, later tables adding methods or groups.
+
+    The summaries must agree on everything but device, date and early stops (same protocol)."""
+    keys = ("preset", "seeds", "grid", "grid_steps", "threshold", "overrides", "iterations")
+    first = tables[0]["summary"]
+    for t in tables[1:]:
+        diff = {k: (first.get(k), t["summary"].get(k)) for k in keys if first.get(k) != t["summary"].get(k)}
+        if diff:
+            raise SystemExit(f"--merge: tables differ in {diff}")
+    merged = {"summary": {**first, "device": "; ".join(dict.fromkeys(t["summary"]["device"] for t in tables)),
+                          "date": max(t["summary"]["date"] for t in tables)}, "rows": {}}
+    merged["summary"].pop("stopped_early", None)
+    for t in tables:
+        for group, rows in t["rows"].items():
+            target = merged["rows"].setdefault(group, {"datasets": rows["datasets"]})
+            if target["datasets"] != rows["datasets"]:
+                raise SystemExit(f"--merge: group {group} has different datasets")
+            target.update({m: r for m, r in rows.items() if m != "datasets"})
+        if "scaling" in t:
+            merged.setdefault("scaling", {}).update(t["scaling"])
+    return merged
+
+
+def run_groups(args, overrides, methods, out: Path, table: dict, fields: dict):
     for group in [g for g in args.goals.split(",") if g]:
         if group not in DATASETS:
             raise SystemExit(f"--goals: unknown group {group!r} (valid: {', '.join(DATASETS)})")
@@ -149,16 +212,12 @@ def main():
             print(f"group {group} {method}: " + ", ".join(f"{k} {row[k]['mean']:.3g}" for k in METRICS), flush=True)
             atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))  # partial results survive
     if args.scaling:
-        table["scaling"] = scaling(args, overrides, [int(g) for g in args.scaling.split(",")], out)
-    atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
-    atomic_write(out.with_suffix(".md"), markdown(table))
-    figure_fields(out.with_name(out.name + "_fields.png"), fields, args.seeds)
-    print(markdown(table))
+        table["scaling"] = {}
+        scaling(args, overrides, [int(g) for g in args.scaling.split(",")], out, table["scaling"])
 
 
-def scaling(args, overrides, goal_counts, out: Path) -> dict:
-    """multi_condor with many goals (synthetic rings): spurious %, goal distance, training time."""
-    rows = {}
+def scaling(args, overrides, goal_counts, out: Path, rows: dict):
+    """multi_condor with many goals (synthetic rings): spurious %, goal distance, training time, into rows."""
     for n_goals in goal_counts:
         spec = SCALING[n_goals]
         base = preset(args.preset, "multi_condor").replace(n_goals=n_goals, **overrides)
@@ -169,7 +228,6 @@ def scaling(args, overrides, goal_counts, out: Path) -> dict:
                               "train_seconds": result.seconds, "eval_seconds": eval_s}
         figure_fields(out.with_name(f"{out.name}_scaling_{n_goals}.png"),
                       {(n_goals, "multi_condor"): (model, result.params, runs, prepared)}, args.seeds)
-    return rows
 
 
 def fmt(cell: dict) -> str:
@@ -179,28 +237,34 @@ def fmt(cell: dict) -> str:
 def markdown(table: dict) -> str:
     s = table["summary"]
     lines = ["# Table 1: multi-goal methods (means ± std over seeds and datasets)", "",
-             f"Preset `{s['preset']}`, {s['seeds']} seeds per dataset, trained on {s['device']}. Grid "
+             f"Preset `{s['preset']}`" + (f" with {s['iterations']} iterations" if s.get("iterations") else "")
+             + f", {s['seeds']} seeds per dataset, trained on {s['device']}. Grid "
              f"{s['grid']}x{s['grid']} over each dataset's workspace, {s['grid_steps']} Euler steps; a start is "
              f"spurious if it ends farther than {s['threshold']} data units from every goal (data units: mm for "
-             f"synthetic and LASA sets, pixels for LAIR). Overrides: {s['overrides'] or 'none'}. {s['date']}.", ""]
+             f"synthetic and LASA sets, pixels for LAIR)"
+             + (f"; the '% spurious (rel.)' column uses {100 * s['relative_threshold']:g} % of the workspace "
+                "diagonal instead (scale-free)" if "relative_threshold" in s else "")
+             + f". Overrides: {s['overrides'] or 'none'}. {s['date']}.", ""]
     for n_goals, group in table["rows"].items():
         title = f"{n_goals} goals" if n_goals.isdigit() else f"{n_goals.split('-')[0]} goals, looping demonstrations"
         lines += [f"## {title}", "", "Datasets: " + ", ".join(f"`{d}`" for d in group["datasets"]), "",
-                  "| method | RMSE | DTWD | FD | % spurious | runs with spurious | goal dist. | train s | "
-                  "stable by construction |", "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+                  "| method | RMSE | DTWD | FD | % spurious | runs with spurious | % spurious (rel.) | goal dist. | "
+                  "train s | stable by construction |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
         for method, row in group.items():
             if method == "datasets":
                 continue
             n_runs = len(next(iter(row["per_dataset"].values()))["rmse"]) * len(row["per_dataset"])
             lines.append(f"| {method} | {fmt(row['rmse'])} | {fmt(row['dtwd'])} | {fmt(row['frechet'])} | "
                          f"{fmt(row['spurious_pct'])} | {row['runs_with_spurious']}/{n_runs} | "
+                         f"{fmt(row['spurious_pct_relative']) if 'spurious_pct_relative' in row else '-'} | "
                          f"{fmt(row['goal_distance'])} | {row['train_seconds']:.0f} | {row['by_construction']} |")
         lines.append("")
     if "scaling" in table:
-        lines += ["## Many goals (multi_condor)", "", "| goals | RMSE | % spurious | goal dist. | train s |",
-                  "|---:|---:|---:|---:|---:|"]
+        lines += ["## Many goals (multi_condor)", "", "| goals | RMSE | % spurious | % spurious (rel.) | goal dist. | "
+                  "train s |", "|---:|---:|---:|---:|---:|---:|"]
         for n_goals, row in table["scaling"].items():
-            lines.append(f"| {n_goals} | {fmt(row['rmse'])} | {fmt(row['spurious_pct'])} | "
+            rel = fmt(row["spurious_pct_relative"]) if "spurious_pct_relative" in row else "-"
+            lines.append(f"| {n_goals} | {fmt(row['rmse'])} | {fmt(row['spurious_pct'])} | {rel} | "
                          f"{fmt(row['goal_distance'])} | {row['train_seconds']:.0f} |")
         lines.append("")
     return "\n".join(lines)

@@ -30,3 +30,35 @@ def test_table1_writes_rows_per_method_with_one_value_per_dataset_and_seed(tmp_p
     md = out.with_suffix(".md").read_text()
     assert "| stacked_condor |" in md and "| multi_condor |" in md
     assert (tmp_path / "t1_fields.png").stat().st_size > 10_000
+    # The scale-free column: a percentage per run, shown in the markdown.
+    assert 0 <= row["spurious_pct_relative"]["mean"] <= 100
+    assert "% spurious (rel.)" in md
+
+
+def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
+    def table(group, method, seeds=2):
+        row = {"rmse": {"mean": 1.0, "std": 0.0}, "dtwd": {"mean": 1.0, "std": 0.0},
+               "frechet": {"mean": 1.0, "std": 0.0}, "spurious_pct": {"mean": 0.0, "std": 0.0},
+               "goal_distance": {"mean": 0.1, "std": 0.0}, "runs_with_spurious": 0, "train_seconds": 1.0,
+               "by_construction": "no", "per_dataset": {"a": {"rmse": [1.0] * seeds}}}
+        return {"summary": {"device": "gpu", "preset": "table", "seeds": seeds, "grid": 100, "grid_steps": 500,
+                            "threshold": 2.0, "overrides": [], "iterations": 5000, "date": "2026-12-14"},
+                "rows": {group: {"datasets": ["a"], method: row}}}
+
+    paths = []
+    for i, (group, method) in enumerate([("2", "multi_condor"), ("2", "stable_node"), ("3", "multi_condor")]):
+        paths.append(tmp_path / f"p{i}.json")
+        paths[-1].write_text(json.dumps(table(group, method)))
+    script = str(ROOT / "experiments" / "table1.py")
+    subprocess.run([sys.executable, script, "--merge", *map(str, paths), "--out", str(tmp_path / "m")], check=True,
+                   capture_output=True, cwd=ROOT)
+    merged = json.loads((tmp_path / "m.json").read_text())
+    assert set(merged["rows"]) == {"2", "3"}
+    assert set(merged["rows"]["2"]) == {"datasets", "multi_condor", "stable_node"}
+    md = (tmp_path / "m.md").read_text()
+    assert md.count("| multi_condor |") == 2 and "with 5000 iterations" in md
+
+    (tmp_path / "bad.json").write_text(json.dumps(table("3", "stable_node", seeds=3)))
+    bad = subprocess.run([sys.executable, script, "--merge", str(paths[0]), str(tmp_path / "bad.json"), "--out",
+                          str(tmp_path / "x")], capture_output=True, text=True, cwd=ROOT)
+    assert bad.returncode != 0 and "seeds" in bad.stderr and not (tmp_path / "x.json").exists()
