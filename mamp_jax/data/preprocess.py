@@ -6,6 +6,7 @@ normalise to ``[-1, 1]`` -> edge pad -> imitation windows -> goals by k-means ->
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 
 import numpy as np
@@ -44,19 +45,29 @@ def validate_demo(demo, label: str) -> np.ndarray:
     Raises
     ------
     ValueError
-        If the array is not numeric, not 2-D, has no columns, has fewer than 2 points, or holds
-        NaN/inf (the message gives the first bad row).
+        If the array is not numeric (or complex), not 2-D, has no columns, has fewer than 2 points,
+        has more columns than rows (a transposed ``(dim, T)`` array), or holds NaN/inf (the message
+        gives the first bad row).
     """
     try:
-        array = np.array(demo, dtype=np.float64)
-    except (TypeError, ValueError) as error:
+        raw = np.asarray(demo)
+        complex_values = np.iscomplexobj(raw)
+        array = None if complex_values else np.array(raw, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as error:
         raise ValueError(f"{label}: not a numeric array ({error})") from None
+    if complex_values:
+        raise ValueError(f"{label}: complex values are not positions (dtype {raw.dtype})")
     if array.ndim != 2:
         raise ValueError(f"{label}: expected a 2-D array (T, dim), got shape {array.shape}")
     if array.shape[1] < 1:
         raise ValueError(f"{label}: expected at least one coordinate column, got shape {array.shape}")
     if array.shape[0] < 2:
         raise ValueError(f"{label}: needs at least 2 points, got {array.shape[0]}")
+    if array.shape[1] > array.shape[0]:
+        raise ValueError(
+            f"{label}: shape {array.shape} has more coordinates ({array.shape[1]}) than points "
+            f"({array.shape[0]}); is it stored transposed? expected (T, dim) with T points as rows"
+        )
     finite = np.isfinite(array)
     if not finite.all():
         row = int(np.argmin(finite.all(axis=1)))
@@ -88,6 +99,12 @@ def validate_demos(demos: Sequence, source: str = "demos") -> list[np.ndarray]:
     """
     if isinstance(demos, np.ndarray) and demos.ndim == 2:
         raise ValueError(f"{source}: got a single (T, dim) array; pass a list of demonstrations")
+    if isinstance(demos, np.ndarray) and demos.dtype != object and demos.ndim != 3:
+        raise ValueError(f"{source}: expected a list of (T, dim) arrays or an (n_demos, T, dim) array, "
+                         f"got an array of shape {demos.shape}")
+    if demos is None or isinstance(demos, (str, bytes, dict)) or not hasattr(demos, "__iter__"):
+        raise ValueError(f"{source}: expected a list of (T, dim) arrays, got {type(demos).__name__}")
+    demos = list(demos)
     if len(demos) == 0:
         raise ValueError(f"{source}: no demonstrations")
     checked = [validate_demo(demo, f"{source}: demo {i}") for i, demo in enumerate(demos)]
@@ -119,16 +136,19 @@ def workspace_bounds(demos: Sequence[np.ndarray], margin: float = 0.3) -> tuple[
     x_min, x_max : np.ndarray
         ``(dim,)`` float64 lower and upper bounds.
     """
-    if margin < 0:
-        raise ValueError(f"margin must be >= 0, got {margin}")
+    if not _is_real(margin) or not 0 <= margin < np.inf:
+        raise ValueError(f"workspace margin must be a finite number >= 0, got {margin!r}")
+    if len(demos) == 0:
+        raise ValueError("workspace_bounds: no demonstrations")
     points = np.concatenate([np.asarray(demo, dtype=np.float64) for demo in demos], axis=0)
     lo, hi = points.min(axis=0), points.max(axis=0)
-    span = hi - lo
-    degenerate = span <= 1e-12 * np.maximum(1.0, np.abs(lo))
-    span = np.where(degenerate, 1.0, span)
-    center = 0.5 * (lo + hi)
-    half_width = 0.5 * (1.0 + margin) * span
-    return center - half_width, center + half_width
+    with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates give inf; prepare reports them
+        span = hi - lo
+        degenerate = span <= 1e-12 * np.maximum(1.0, np.abs(lo))
+        span = np.where(degenerate, 1.0, span)
+        center = 0.5 * (lo + hi)
+        half_width = 0.5 * (1.0 + margin) * span
+        return center - half_width, center + half_width
 
 
 def resample_arclength(demo: np.ndarray, n_points: int) -> np.ndarray:
@@ -149,8 +169,8 @@ def resample_arclength(demo: np.ndarray, n_points: int) -> np.ndarray:
     np.ndarray
         ``(n_points, dim)`` float64.
     """
-    if n_points < 2:
-        raise ValueError(f"n_points must be >= 2, got {n_points}")
+    if not _is_int(n_points) or n_points < 2:
+        raise ValueError(f"resample: n_points must be an integer >= 2, got {n_points!r}")
     demo = np.asarray(demo, dtype=np.float64)
     steps = np.linalg.norm(np.diff(demo, axis=0), axis=1)
     # np.interp needs strictly increasing distances: drop points that do not move.
@@ -166,6 +186,8 @@ def resample_arclength(demo: np.ndarray, n_points: int) -> np.ndarray:
     resampled[0], resampled[-1] = demo[0], demo[-1]
     return resampled
 
+
+_MAX_SPLINE_DIM = 10  # splprep fits at most 10 coordinates
 
 # Weight of the first and last points in the smoothing fit: large, so the start and the goal stay put.
 _ENDPOINT_WEIGHT = 100.0
@@ -192,11 +214,14 @@ def smooth_spline(demo: np.ndarray, smoothing: float) -> np.ndarray:
     np.ndarray
         ``(T, dim)`` float64.
     """
-    if smoothing < 0:
-        raise ValueError(f"smoothing must be >= 0, got {smoothing}")
+    if not _is_real(smoothing) or not 0 <= smoothing < np.inf:
+        raise ValueError(f"smoothing must be a finite number >= 0, got {smoothing!r}")
     demo = np.asarray(demo, dtype=np.float64)
     if smoothing == 0:
         return demo.copy()
+    if not 1 <= demo.shape[1] <= _MAX_SPLINE_DIM:
+        raise ValueError(f"smoothing works on 1 to {_MAX_SPLINE_DIM} coordinates (a FITPACK limit), "
+                         f"got a demonstration of shape {demo.shape}; use smoothing=0")
     n_steps = demo.shape[0]
     degree = min(3, n_steps - 1)
     time = np.linspace(0.0, 1.0, n_steps)
@@ -221,6 +246,8 @@ def pad_edge(demos: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     lengths : np.ndarray
         ``(n_demos,)`` int64 original lengths ``T_i``.
     """
+    if len(demos) == 0:
+        raise ValueError("pad_edge: no demonstrations")
     lengths = np.array([len(demo) for demo in demos], dtype=np.int64)
     t_max = int(lengths.max())
     padded = np.stack([
@@ -249,8 +276,8 @@ def imitation_windows(padded: np.ndarray, lengths: np.ndarray, window: int) -> n
     np.ndarray
         ``(n_demos, T, window, dim)``, same dtype as ``padded``.
     """
-    if window < 1:
-        raise ValueError(f"window must be >= 1, got {window}")
+    if not _is_int(window) or window < 1:
+        raise ValueError(f"window must be an integer >= 1, got {window!r}")
     n_demos, n_steps, _ = padded.shape
     last = np.asarray(lengths).reshape(n_demos, 1, 1) - 1
     index = np.minimum(np.arange(n_steps)[None, :, None] + np.arange(window)[None, None, :], last)
@@ -315,9 +342,16 @@ def kmeans_goals(
     labels : np.ndarray
         ``(n_demos,)`` int64 index of each end point's centroid.
     """
-    points = np.asarray(end_points, dtype=np.float64)
-    if n_goals < 1:
-        raise ValueError(f"n_goals must be >= 1, got {n_goals}")
+    try:
+        points = np.asarray(end_points, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as error:
+        raise ValueError(f"end points: not a numeric array ({error})") from None
+    if points.ndim != 2 or points.shape[0] < 1 or points.shape[1] < 1:
+        raise ValueError(f"end points: expected a non-empty (n_demos, dim) array, got shape {points.shape}")
+    if not np.isfinite(points).all():
+        raise ValueError("end points: non-finite value (NaN/inf)")
+    if not _is_int(n_goals) or n_goals < 1:
+        raise ValueError(f"n_goals must be an integer >= 1, got {n_goals!r}")
     if n_goals > len(points):
         raise ValueError(f"cannot find more goals ({n_goals}) than demonstrations ({len(points)})")
     n_distinct = len(np.unique(points, axis=0))
@@ -334,6 +368,51 @@ def kmeans_goals(
     rank = np.empty_like(order)
     rank[order] = np.arange(n_goals)
     return centroids[order], rank[labels]
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _check_settings(source: str, n_goals, window, margin, resample, smoothing, seed) -> None:
+    """The hyperparameters of :func:`prepare`, named as the config keys they come from."""
+    if not _is_int(n_goals) or n_goals < 1:
+        raise ValueError(f"{source}: n_goals must be an integer >= 1, got {n_goals!r}")
+    if not _is_int(window) or window < 1:
+        raise ValueError(f"{source}: window must be an integer >= 1, got {window!r}")
+    if not _is_real(margin) or not 0 <= margin < np.inf:
+        raise ValueError(f"{source}: workspace margin must be a finite number >= 0, got {margin!r}")
+    if resample is not None and (not _is_int(resample) or resample < 2):
+        raise ValueError(f"{source}: resample must be None or an integer >= 2, got {resample!r}")
+    if not _is_real(smoothing) or not 0 <= smoothing < np.inf:
+        raise ValueError(f"{source}: smoothing must be a finite number >= 0, got {smoothing!r}")
+    if not _is_int(seed) or seed < 0:
+        raise ValueError(f"{source}: seed must be an integer >= 0, got {seed!r}")
+
+
+def _check_goals(source: str, end_points: np.ndarray, n_goals: int) -> None:
+    n_demos, n_distinct = len(end_points), len(np.unique(end_points, axis=0))
+    if n_goals > n_demos:
+        raise ValueError(f"{source}: cannot find more goals (n_goals={n_goals}) than demonstrations ({n_demos})")
+    if n_goals > n_distinct:
+        raise ValueError(f"{source}: cannot find {n_goals} goals (n_goals): only {n_distinct} distinct end points "
+                         f"among the {n_demos} demonstrations")
+
+
+def _check_workspace(source: str, x_min: np.ndarray, x_max: np.ndarray) -> None:
+    """The bounds must survive the float32 the model keeps them in, with a non-zero width."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        lo, hi = x_min.astype(np.float32), x_max.astype(np.float32)
+        bad = ~(np.isfinite(lo) & np.isfinite(hi) & np.isfinite(hi - lo) & (hi > lo))
+    if bad.any():
+        axis = int(np.argmax(bad))
+        raise ValueError(f"{source}: coordinates out of range on axis {axis}: workspace [{x_min[axis]:g}, "
+                         f"{x_max[axis]:g}] is not representable in float32 with a non-zero width; rescale or "
+                         f"centre the data")
 
 
 def _as_f32(array) -> np.ndarray:
@@ -389,17 +468,41 @@ def prepare(
         numpy arrays: float32 ``demos (n_demos, T, dim)``, ``windows (n_demos, T, window, dim)``,
         ``goals (n_goals, dim)``, ``x_min``/``x_max``/``vel_min``/``vel_max (dim,)``; int32
         ``lengths`` and ``goal_ids (n_demos,)``.
+
+    Raises
+    ------
+    ValueError
+        Prefixed with ``source``: anything :func:`validate_demos` rejects; an out-of-range setting
+        (``n_goals``/``window`` < 1, negative or non-finite margin or smoothing, ``resample`` < 2); a
+        demonstration shorter than ``window`` (after resampling) or one that does not move; coordinates
+        whose workspace does not fit float32; more goals than demonstrations or distinct end points.
     """
+    _check_settings(source, n_goals, window, margin, resample, smoothing, seed)
     checked = validate_demos(demos, source)
     if smoothing > 0:
+        if checked[0].shape[1] > _MAX_SPLINE_DIM:
+            raise ValueError(f"{source}: smoothing works on at most {_MAX_SPLINE_DIM} coordinates (a FITPACK "
+                             f"limit), the demonstrations have {checked[0].shape[1]}; use smoothing=0")
         checked = [smooth_spline(demo, smoothing) for demo in checked]
     if resample is not None:
         checked = [resample_arclength(demo, resample) for demo in checked]
+    for i, demo in enumerate(checked):
+        if len(demo) < window:
+            raise ValueError(f"{source}: demo {i} has {len(demo)} points, fewer than the training window "
+                             f"(window={window}); use a smaller window or longer demonstrations")
     x_min, x_max = workspace_bounds(checked, margin)
+    _check_workspace(source, x_min, x_max)
     normalised = [normalize(demo, x_min, x_max) for demo in checked]
+    for i, demo in enumerate(normalised):
+        as_f32 = demo.astype(np.float32)
+        if (as_f32 == as_f32[0]).all():
+            raise ValueError(f"{source}: demo {i} does not move (all its {len(demo)} points are equal, within "
+                             f"float32 precision of the workspace); remove it")
+    end_points = np.stack([demo[-1] for demo in normalised])
+    _check_goals(source, end_points, n_goals)
     padded, lengths = pad_edge(normalised)
     windows = imitation_windows(padded, lengths, window)
-    goals, goal_ids = kmeans_goals(np.stack([demo[-1] for demo in normalised]), n_goals, seed)
+    goals, goal_ids = kmeans_goals(end_points, n_goals, seed)
     vel_min, vel_max = _step_bounds(normalised)
     return Dataset(
         demos=_as_f32(padded),
