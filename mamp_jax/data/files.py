@@ -28,8 +28,13 @@ def _is_supported(path: str) -> bool:
 
 def _resolve(pattern: str) -> list[str]:
     """Files named by a folder, a glob or a single path, in natural sort order."""
+    if not pattern.strip():
+        raise ValueError("files: empty path or pattern")
     if os.path.isdir(pattern):
-        names = [os.path.join(pattern, name) for name in os.listdir(pattern)]
+        try:
+            names = [os.path.join(pattern, name) for name in os.listdir(pattern)]
+        except OSError as error:
+            raise ValueError(f"{pattern}: cannot list folder ({error})") from None
         paths = [path for path in names if os.path.isfile(path) and _is_supported(path)]
         if not paths:
             raise ValueError(f"{pattern}: folder has no {'/'.join(SUPPORTED_SUFFIXES)} files")
@@ -54,6 +59,8 @@ def _split_array(array: np.ndarray, label: str) -> list[tuple[np.ndarray, str]]:
     if array.ndim == 2:
         return [(array, label)]
     if array.ndim == 3:
+        if len(array) == 0:
+            raise ValueError(f"{label}: holds no demonstrations (shape {array.shape})")
         if len(array) == 1:
             return [(array[0], label)]
         return [(demo, f"{label} (demo {i})") for i, demo in enumerate(array)]
@@ -65,12 +72,21 @@ def _read_npy(path: str) -> list[tuple[np.ndarray, str]]:
         array = np.load(path, allow_pickle=False)
     except Exception as error:  # numpy raises several types for corrupt files
         raise ValueError(f"{path}: cannot read .npy file ({error})") from None
+    if not isinstance(array, np.ndarray):  # np.load opens a zip archive whatever the suffix
+        array.close()
+        raise ValueError(f"{path}: is an .npz archive, not an .npy file; rename it to .npz")
     return _split_array(array, path)
 
 
 def _read_npz(path: str) -> list[tuple[np.ndarray, str]]:
     try:
-        with np.load(path, allow_pickle=False) as archive:
+        loaded = np.load(path, allow_pickle=False)
+    except Exception as error:
+        raise ValueError(f"{path}: cannot read .npz file ({error})") from None
+    if isinstance(loaded, np.ndarray):
+        raise ValueError(f"{path}: is an .npy array, not an .npz archive; rename it to .npy")
+    try:
+        with loaded as archive:
             arrays = [(archive[key], f"{path}[{key}]") for key in archive.files]
     except Exception as error:
         raise ValueError(f"{path}: cannot read .npz file ({error})") from None
@@ -82,7 +98,7 @@ def _read_npz(path: str) -> list[tuple[np.ndarray, str]]:
 def _is_number(text: str) -> bool:
     try:
         float(text)
-    except ValueError:
+    except (ValueError, OverflowError):
         return False
     return True
 
@@ -103,17 +119,23 @@ def _read_csv(path: str) -> list[tuple[np.ndarray, str]]:
     if not first_line:
         raise ValueError(f"{path}: .csv file has no data rows")
     fields = [field.strip() for field in first_line.split(",")]
-    has_header = not all(_is_number(field) for field in fields)
+    # A header names at least one column; an empty field alone (e.g. "1,") is a bad data row instead.
+    has_header = any(field and not _is_number(field) for field in fields)
     try:
-        table = np.loadtxt(path, delimiter=",", comments="#", ndmin=2, dtype=str)
-    except ValueError as error:
+        table = np.loadtxt(path, delimiter=",", comments="#", ndmin=2, dtype=str, encoding="utf-8")
+    except (ValueError, OSError) as error:
         raise ValueError(f"{path}: cannot parse .csv file ({error})") from None
     if has_header:
         table = table[1:]
+        if len(table) == 0:
+            raise ValueError(f"{path}: .csv file has a header line but no data rows")
     try:
         values = table.astype(np.float64)
-    except ValueError as error:
-        raise ValueError(f"{path}: non-numeric value in a data row ({error})") from None
+    except (ValueError, OverflowError):
+        numeric = np.vectorize(_is_number, otypes=[bool])(table)
+        row, column = (int(i) for i in np.argwhere(~numeric)[0])
+        raise ValueError(f"{path}: non-numeric value {str(table[row, column])!r} in data row {row} "
+                         f"(header excluded), column {column}") from None
     names = [field.lower() for field in fields] if has_header else []
     demo_column = next((names.index(name) for name in _DEMO_COLUMNS if name in names), None)
     if demo_column is None:
@@ -155,8 +177,9 @@ def load_files(pattern: str) -> list[np.ndarray]:
     Raises
     ------
     ValueError
-        Naming the file: no file found, unreadable file, wrong number of dimensions, NaN/inf (with the
-        demo and row), fewer than 2 points, or dimensions that differ between demos (both named).
+        Naming the file: no file found, unreadable file, wrong number of dimensions or a transposed
+        layout, NaN/inf (with the demo and row), a non-numeric CSV cell (with row and column), fewer than
+        2 points, dimensions that differ between demos (both named), or a demo that does not move.
     """
     pattern = os.fspath(pattern)
     parts = []
@@ -169,4 +192,8 @@ def load_files(pattern: str) -> list[np.ndarray]:
             raise ValueError(
                 f"dimension mismatch: {first_label} has dimension {dim} but {label} has {demo.shape[1]}"
             )
+    for (_, label), demo in zip(parts, demos):
+        if (demo == demo[0]).all():
+            raise ValueError(f"{label}: the demonstration does not move (all its {len(demo)} points are "
+                             f"{demo[0].tolist()}); remove it")
     return demos
