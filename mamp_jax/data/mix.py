@@ -46,8 +46,8 @@ def place_side_by_side(groups: Sequence[Sequence[np.ndarray]], spacing: float = 
     names = list(names) if names is not None else [f"group {i}" for i in range(len(groups))]
     if len(groups) < 2:
         raise ValueError(f"a side-by-side set needs at least 2 groups, got {len(groups)}")
-    if not spacing > 0:
-        raise ValueError(f"spacing must be > 0, got {spacing}")
+    if not 0 < spacing < np.inf:
+        raise ValueError(f"spacing must be a finite number > 0, got {spacing}")
     dims = {name: {np.asarray(d).shape[-1] for d in group} for name, group in zip(names, groups)}
     if any(not group for group in groups):
         raise ValueError(f"empty group among {names}")

@@ -82,7 +82,11 @@ def load_spec(spec: str) -> tuple[list[np.ndarray], str]:
         name, _, query = rest.partition("?")
         options = _parse_options(query, spec)
         suffix = "".join(f"_{key.replace('_', '')}{value}" for key, value in options.items())
-        return make_synthetic(name, **options), name + suffix
+        try:
+            demos = make_synthetic(name, **options)
+        except ValueError as error:
+            raise ValueError(f"{spec!r}: {error}") from None
+        return demos, name + suffix
     if kind == "files":
         return load_files(rest), _files_name(rest)
     if kind == "mix":
@@ -107,5 +111,8 @@ def _load_mix(rest: str, spec: str) -> tuple[list[np.ndarray], str]:
     if any(p.startswith("mix:") for p in parts):
         raise ValueError(f"{spec!r}: mixes cannot be nested")
     loaded = [load_spec(p) for p in parts]
-    demos = place_side_by_side([d for d, _ in loaded], spacing, names=parts)
+    try:
+        demos = place_side_by_side([d for d, _ in loaded], spacing, names=parts)
+    except ValueError as error:
+        raise ValueError(f"{spec!r}: {error}") from None
     return demos, "+".join(name for _, name in loaded)

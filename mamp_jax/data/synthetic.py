@@ -167,6 +167,8 @@ def make_synthetic(
         of :func:`synthetic_goals`; each ends within 0.3 units of its goal at (near) zero speed.
     """
     scenario = _scenario(name)
+    if seed < 0:
+        raise ValueError(f"seed must be >= 0, got {seed}")
     if demos_per_goal < 1:
         raise ValueError(f"demos_per_goal must be >= 1, got {demos_per_goal}")
     if n_points < 2:
