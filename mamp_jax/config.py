@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import json
+import math
+import numbers
 from collections.abc import Mapping
 from typing import Any
 
@@ -96,7 +99,20 @@ class Config:
     threshold: float = 2.0  # data units (mm for LASA): CONDOR's spurious-attractor threshold
 
     def __post_init__(self):
+        # Types first (a string where a number belongs would break the range checks below). ints are
+        # accepted for floats; bools are not numbers here.
+        accepted = {"int": numbers.Integral, "float": numbers.Real, "bool": bool, "str": str}
         problems = []
+        for field in dataclasses.fields(self):
+            value, kind = getattr(self, field.name), accepted.get(getattr(field.type, "__name__", field.type))
+            if kind is None:
+                continue
+            if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+                problems.append(f"{field.name}={value!r} (must be {field.type}, got {type(value).__name__})")
+            elif kind is numbers.Real and not math.isfinite(value):
+                problems.append(f"{field.name}={value!r} (must be a finite number)")
+        if problems:
+            raise ValueError("invalid config: " + "; ".join(problems))
         if self.method not in _VALID_METHODS:
             problems.append(f"method={self.method!r} (valid: {', '.join(_VALID_METHODS)})")
         if self.stability_loss not in _VALID_STABILITY:
@@ -111,16 +127,21 @@ class Config:
                             ("encoder_output", _VALID_ENCODER_OUTPUT)):
             if getattr(self, name) not in valid:
                 problems.append(f"{name}={getattr(self, name)!r} (valid: {', '.join(valid)})")
+        for name in ("grid_batch", "flow_layers", "flow_hidden"):
+            if getattr(self, name) < 1:
+                problems.append(f"{name}={getattr(self, name)} (must be >= 1)")
         single = self.method == "condor" or (self.latent_dynamics == "single" and self.method in _MULTI_CONDOR)
-        if single and self.n_goals != 1:
+        if single and self.n_goals > 1:
             problems.append(f"n_goals={self.n_goals} (method {self.method!r} with latent_dynamics="
                             f"{self.latent_dynamics!r} has a single attractor: use 1 goal or a multi-goal method)")
         if self.latent_dynamics == "partitioned" and self.n_goals != 2:
             problems.append(f"n_goals={self.n_goals} (latent_dynamics 'partitioned' has exactly 2 attractors)")
-        for name in ("sigma", "double_well", "mapping_distance", "lyapunov_rate", "correction_band"):
+        for name in ("sigma", "double_well", "mapping_distance", "lyapunov_rate", "correction_band", "learning_rate",
+                     "threshold"):
             if not getattr(self, name) > 0:
                 problems.append(f"{name}={getattr(self, name)} (must be > 0)")
-        for name in ("margin", "triplet_margin", "mapping_weight", "imitation_weight", "stability_weight"):
+        for name in ("margin", "triplet_margin", "mapping_weight", "imitation_weight", "stability_weight",
+                     "workspace_margin", "weight_decay", "fixed_gain", "correction_eps"):
             if getattr(self, name) < 0:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 0)")
         if not 0.0 < self.mapping_decay <= 1.0:
@@ -131,6 +152,11 @@ class Config:
             problems.append("select_every >= 0, select_grid >= 1, select_steps >= 0, select_points >= 2 required")
         if self.grid_steps < 0 or self.resample < 0 or self.smoothing < 0:
             problems.append("grid_steps, resample and smoothing must be >= 0")
+        if self.resample == 1:
+            problems.append("resample=1 (0 keeps the recorded points, else at least 2 points)")
+        elif 0 < self.resample < self.window:
+            problems.append(f"resample={self.resample} (the resampled demos would be shorter than window="
+                            f"{self.window})")
         if problems:
             raise ValueError("invalid config: " + "; ".join(problems))
 
@@ -138,7 +164,8 @@ class Config:
         """A copy with ``changes``; an unknown key is an error that names it."""
         unknown = sorted(set(changes) - {f.name for f in dataclasses.fields(self)})
         if unknown:
-            raise ValueError(f"unknown config key(s): {', '.join(unknown)} (known: {', '.join(field_names())})")
+            raise ValueError(f"unknown config key(s): {', '.join(unknown)}{_did_you_mean(unknown[0])} "
+                             f"(known: {', '.join(field_names())})")
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -154,6 +181,12 @@ class Config:
 
 def field_names() -> list[str]:
     return [f.name for f in dataclasses.fields(Config)]
+
+
+def _did_you_mean(key: str) -> str:
+    """``"; did you mean 'learning_rate'?"`` for a mistyped key, or ``""``."""
+    close = difflib.get_close_matches(str(key), field_names(), n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
 
 
 PRESETS: dict[str, Config] = {
@@ -218,7 +251,8 @@ def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
         if not sep:
             raise ValueError(f"override {item!r} is not of the form key=value")
         if key not in types:
-            raise ValueError(f"unknown config key {key!r} in --set {item!r} (known: {', '.join(types)})")
+            raise ValueError(f"unknown config key {key!r} in --set {item!r}{_did_you_mean(key)} "
+                             f"(known: {', '.join(types)})")
         kind = types[key]
         try:
             if kind in ("bool", bool):
