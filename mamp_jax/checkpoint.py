@@ -63,9 +63,8 @@ def load_params(path) -> Params:
 def save_run(run_dir, params: Params, config: Config, extra: dict | None = None) -> None:
     """Writes ``config.json`` (the config plus ``extra`` run information) and the params."""
     run_dir = Path(run_dir)
-    meta = {"config": config.to_dict(), **(extra or {})}
     save_params(run_dir / PARAMS_FILE, params)
-    atomic_write(run_dir / CONFIG_FILE, json.dumps(meta, indent=2, sort_keys=True))
+    write_meta(run_dir, config, extra or {})
 
 
 def load_run(run_dir) -> tuple[Params, Config, dict]:
@@ -80,3 +79,45 @@ def load_run(run_dir) -> tuple[Params, Config, dict]:
         raise ValueError(f"run {run_dir}: {CONFIG_FILE} is not valid JSON ({err})") from None
     config = Config.from_dict(meta.get("config", {}))
     return load_params(run_dir / PARAMS_FILE), config, meta
+
+
+TRAIN_STATE_FILE = "train_state.npz"
+
+
+def save_progress(path, progress) -> None:
+    """Writes a :class:`mamp_jax.train.Progress` (state arrays, chunks done, logs so far) atomically."""
+    import io
+
+    from .train import state_leaves
+
+    arrays = {f"leaf_{i:04d}": a for i, a in enumerate(state_leaves(progress.state))}
+    arrays.update({f"log_{k}": np.asarray(v) for k, v in progress.history.items()})
+    arrays["chunks_done"] = np.asarray(progress.chunks_done)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    atomic_write(path, buffer.getvalue())
+
+
+def load_progress(path):
+    """The :class:`mamp_jax.train.Progress` saved by :func:`save_progress`; its ``state`` is a list of
+    host arrays that :func:`mamp_jax.train.fit` puts back into the shape of a fresh state."""
+    from .train import Progress
+
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: no training checkpoint (was the run started with this version, and did it "
+                         "finish at least one checkpoint?)")
+    try:
+        with np.load(path) as f:
+            leaves = [f[k] for k in sorted(k for k in f.files if k.startswith("leaf_"))]
+            history = {k[4:]: f[k] for k in f.files if k.startswith("log_")}
+            chunks_done = int(f["chunks_done"])
+    except Exception as err:  # corrupt or foreign file
+        raise ValueError(f"{path}: not a mamp_jax training checkpoint ({err})") from None
+    return Progress(leaves, chunks_done, history)
+
+
+def write_meta(run_dir, config: Config, extra: dict) -> None:
+    """Writes (atomically replaces) ``config.json``: the config plus run information such as ``status``."""
+    meta = {"config": config.to_dict(), **extra}
+    atomic_write(Path(run_dir) / CONFIG_FILE, json.dumps(meta, indent=2, sort_keys=True))

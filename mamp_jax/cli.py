@@ -28,6 +28,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--out", default=None, help="run folder (default: runs/METHOD-DATA)")
     t.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
     t.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    t.add_argument("--resume", default=None, metavar="DIR",
+                   help="continue the interrupted run in DIR (its config and data; other options are ignored)")
 
     e = sub.add_parser("evaluate", help="re-evaluate a saved run, optionally on other data")
     e.add_argument("--run", required=True, help="run folder written by 'mamp train'")
@@ -61,10 +63,28 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"mamp {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        where = getattr(args, "resume", None) or getattr(args, "_out", None)
+        hint = f"; continue with: mamp train --resume {where}" if where else ""
+        print(f"mamp {args.command}: interrupted{hint}", file=sys.stderr)
+        return 130
+    except Exception as err:
+        from .train import NumericalFault
+
+        if not isinstance(err, NumericalFault):
+            raise
+        print(f"mamp {args.command}: error: {err}", file=sys.stderr)
+        return 3
     return 1
 
 
 def _train(args) -> int:
+    if args.resume:
+        from .pipeline import resume_job
+
+        metrics = resume_job(args.resume, progress=not args.no_progress)
+        _print_summary(args.resume, metrics)
+        return 0
     overrides = parse_overrides(args.set)
     if args.goals is not None:
         overrides["n_goals"] = args.goals
@@ -80,10 +100,15 @@ def _train(args) -> int:
     from .pipeline import train_job
 
     out = args.out or f"runs/{args.method}-{args.data.replace(':', '_').replace('/', '_').replace('*', 'x')}"
+    args._out = out
     metrics = train_job(config, args.data, out, n_seeds=args.seeds, seed=args.seed, progress=not args.no_progress)
-    summary = {k: metrics[k]["mean"] for k in ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")}
-    print(json.dumps({"out": out, **summary, "train_seconds": metrics["run"]["train_seconds"]}, indent=2))
+    _print_summary(out, metrics)
     return 0
+
+
+def _print_summary(out, metrics: dict) -> None:
+    summary = {k: metrics[k]["mean"] for k in ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")}
+    print(json.dumps({"out": str(out), **summary, "train_seconds": metrics["run"]["train_seconds"]}, indent=2))
 
 
 if __name__ == "__main__":

@@ -76,6 +76,10 @@ class Config:
     weight_decay: float = 1e-4
     iterations: int = 41_000
     chunk: int = 500
+    grad_clip: float = 0.0  # clip the global gradient norm to this value before AdamW; 0 = off
+    # Training-state checkpoints (for `mamp train --resume`) every this many iterations, rounded up to a
+    # whole chunk; 0 = only at the end. Each one is written atomically.
+    checkpoint_every: int = 0
     saturate: bool = True
     unroll: bool = True  # unroll the imitation window: ~1.3x faster steps on CPU and GPU
     # Run the stability starts through the first steps of the imitation rollout as one batch: the same
@@ -157,6 +161,8 @@ class Config:
         elif 0 < self.resample < self.window:
             problems.append(f"resample={self.resample} (the resampled demos would be shorter than window="
                             f"{self.window})")
+        if self.grad_clip < 0 or self.checkpoint_every < 0:
+            problems.append(f"grad_clip={self.grad_clip}, checkpoint_every={self.checkpoint_every} (must be >= 0)")
         if problems:
             raise ValueError("invalid config: " + "; ".join(problems))
 

@@ -13,13 +13,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import plot
-from .checkpoint import atomic_write, load_run, save_run
+from .checkpoint import (CONFIG_FILE, TRAIN_STATE_FILE, atomic_write, load_progress, load_run, save_progress,
+                         save_run, write_meta)
 from .config import Config
 from .data import Dataset, denormalize, load_spec, prepare
 from .evaluate import Evaluation, evaluate, summarize
 from .methods import build_model
 from .model import Model, Params, goals_data_units
-from .train import FitResult, fit_method, seed_keys
+from .train import FitResult, NumericalFault, Progress, fit_method, seed_keys
 
 
 class Prepared(NamedTuple):
@@ -52,17 +53,46 @@ def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Confi
 
 
 def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int = 0,
-              progress: bool = True) -> dict:
+              progress: bool = True, resume: Progress | None = None) -> dict:
     """Trains ``n_seeds`` models in one vmapped program, evaluates them and writes the run folder.
 
-    Writes ``config.json``, ``params.msgpack`` (leading seed axis), ``metrics.json``, ``losses.npz`` and
-    the plots under ``plots/``. Returns the metrics dictionary.
+    Writes ``config.json`` first (with ``"status": "training"``), then, every ``config.checkpoint_every``
+    iterations, ``train_state.npz`` (everything :func:`resume_job` needs); at the end ``params.msgpack``
+    (leading seed axis), ``metrics.json``, ``losses.npz``, the plots under ``plots/`` and the status
+    ``"complete"``. Every file is written atomically. On Ctrl-C the last finished chunk is checkpointed
+    (status ``"interrupted"``); on a NaN/inf the last good state stays checkpointed, ``fault.json``
+    says where it happened (status ``"diverged"``) and :class:`~mamp_jax.train.NumericalFault` is raised.
+    Returns the metrics dictionary.
     """
     out_dir = Path(out_dir)
-    prepared = prepare_spec(spec, config)
+    prepared = prepare_spec(spec, config)  # bad data fails here, before anything is written
     model = build_model(config, prepared.dataset.dim)
-    result: FitResult = fit_method(config, prepared.dataset, seed_keys(seed, n_seeds), progress=progress,
-                                   desc=f"{config.method} {prepared.name}")
+    run_info = {"data": spec, "seed": seed, "n_seeds": n_seeds}
+    write_meta(out_dir, config, {**run_info, "status": "training"})
+    latest: list[Progress] = []
+
+    def on_chunk(p: Progress):
+        latest[:] = [p]
+        every = config.checkpoint_every
+        if every and p.iterations_done // every > (p.iterations_done - _last_chunk(config, p)) // every:
+            save_progress(out_dir / TRAIN_STATE_FILE, p)
+
+    try:
+        result: FitResult = fit_method(config, prepared.dataset, seed_keys(seed, n_seeds), progress=progress,
+                                       desc=f"{config.method} {prepared.name}", resume=resume, on_chunk=on_chunk)
+    except KeyboardInterrupt:
+        if latest:
+            save_progress(out_dir / TRAIN_STATE_FILE, latest[0])
+        write_meta(out_dir, config, {**run_info, "status": "interrupted",
+                                     "iterations_done": latest[0].iterations_done if latest else 0})
+        raise
+    except NumericalFault as fault:
+        if fault.last_good.chunks_done:
+            save_progress(out_dir / TRAIN_STATE_FILE, fault.last_good)
+        atomic_write(out_dir / "fault.json", json.dumps({"message": str(fault), "iteration": fault.iteration,
+                                                         "runs": fault.runs, "loss_terms": fault.terms}, indent=2))
+        write_meta(out_dir, config, {**run_info, "status": "diverged", "fault_iteration": fault.iteration})
+        raise
     start = time.perf_counter()
     evaluation = jax.block_until_ready(evaluate_run(model, result.params, prepared, config))
     eval_seconds = time.perf_counter() - start
@@ -74,12 +104,36 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
         "iterations_per_second": config.iterations / max(result.seconds, 1e-9), "device": device_description(),
         "grid": config.grid, "grid_steps": config.grid_steps, "threshold": config.threshold,
         "selected_iteration": [int(v) for v in result.selected_step],
+        "resumed_from_iteration": resume.iterations_done if resume is not None else None,
     }
-    save_run(out_dir, result.params, config, {"data": spec, "seed": seed, "n_seeds": n_seeds})
-    atomic_write(out_dir / "metrics.json", json.dumps(metrics, indent=2))
+    save_run(out_dir, result.params, config, {**run_info, "status": "writing results"})
     _save_losses(out_dir / "losses.npz", result.logs)
     write_plots(out_dir, model, result.params, prepared, evaluation, result.logs)
+    atomic_write(out_dir / "metrics.json", json.dumps(metrics, indent=2))
+    write_meta(out_dir, config, {**run_info, "status": "complete"})
+    (out_dir / TRAIN_STATE_FILE).unlink(missing_ok=True)  # the params are saved; nothing left to resume
     return metrics
+
+
+def _last_chunk(config: Config, p: Progress) -> int:
+    from .train import chunk_lengths
+
+    return chunk_lengths(config)[p.chunks_done - 1]
+
+
+def resume_job(run_dir, *, progress: bool = True) -> dict:
+    """Continues an interrupted ``mamp train`` run from its ``train_state.npz`` to the end; the result is
+    the one the uninterrupted run gives (bit for bit on CPU)."""
+    run_dir = Path(run_dir)
+    if not (run_dir / CONFIG_FILE).is_file():
+        raise ValueError(f"--resume {run_dir}: no {CONFIG_FILE} (is this a folder written by 'mamp train'?)")
+    meta = json.loads((run_dir / CONFIG_FILE).read_text())
+    if meta.get("status") == "complete":
+        raise ValueError(f"--resume {run_dir}: the run is already complete")
+    config = Config.from_dict(meta["config"])
+    saved = load_progress(run_dir / TRAIN_STATE_FILE)
+    return train_job(config, meta["data"], run_dir, n_seeds=meta.get("n_seeds", 1), seed=meta.get("seed", 0),
+                     progress=progress, resume=saved)
 
 
 def _save_losses(path: Path, logs: dict) -> None:

@@ -46,7 +46,10 @@ class Trainer(NamedTuple):
 
 
 def make_optimizer(config: Config) -> optax.GradientTransformation:
-    return optax.adamw(config.learning_rate, weight_decay=config.weight_decay)
+    adamw = optax.adamw(config.learning_rate, weight_decay=config.weight_decay)
+    if config.grad_clip > 0:  # before AdamW, so a single huge gradient cannot dominate its moments
+        return optax.chain(optax.clip_by_global_norm(config.grad_clip), adamw)
+    return adamw
 
 
 def make_trainer(config: Config, dim: int) -> Trainer:
@@ -126,14 +129,47 @@ class FitResult(NamedTuple):
     selected_step: np.ndarray  # (n_runs,) iteration at which each returned model was taken
 
 
+class Progress(NamedTuple):
+    """Where a chunked training run stands: enough to continue it exactly (see :func:`fit`'s ``resume``).
+
+    ``state`` is the :class:`TrainState` (leading run axis), ``chunks_done`` the number of finished
+    chunks of :func:`chunk_lengths`, ``history`` the logs so far (each ``(n_runs, iterations_done)``).
+    """
+
+    state: TrainState
+    chunks_done: int
+    history: dict[str, np.ndarray]
+
+    @property
+    def iterations_done(self) -> int:
+        return int(next(iter(self.history.values())).shape[1]) if self.history else 0
+
+
+class NumericalFault(RuntimeError):
+    """A loss or a parameter became NaN/inf. ``last_good`` is the :class:`Progress` before the faulty chunk."""
+
+    def __init__(self, message: str, iteration: int, terms: dict[str, list[float]], runs: list[int],
+                 last_good: Progress):
+        super().__init__(message)
+        self.iteration, self.terms, self.runs, self.last_good = iteration, terms, runs, last_good
+
+
 def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: bool = True,
-        desc: str = "train") -> FitResult:
+        desc: str = "train", resume: Progress | None = None,
+        on_chunk: Callable[[Progress], None] | None = None) -> FitResult:
     """Trains one model per key, all in one vmapped program, in chunks of ``config.chunk`` iterations.
 
     Args:
         data: a :class:`~mamp_jax.data.Dataset`; with ``data_axis=0`` a stack of datasets of equal
             shapes, one per key (e.g. all LASA shapes trained at once).
         keys: ``(n_runs,)`` PRNG keys.
+        resume: a :class:`Progress` saved by an earlier, interrupted call with the same arguments; the
+            run continues from it and ends exactly where an uninterrupted run would.
+        on_chunk: called with the :class:`Progress` after every finished, finite chunk (checkpointing).
+
+    Raises:
+        NumericalFault: a loss term or a parameter is NaN/inf after a chunk; it names the first bad
+            iteration and the loss terms there, and carries the last good progress.
     """
     from tqdm.auto import tqdm
 
@@ -143,35 +179,94 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     # A single run is traced without vmap: batched matmuls of batch 1 are slower on CPU.
     batch = _over_runs if keys.shape[0] > 1 or data_axis is not None else _single_run
     state = jax.jit(batch(trainer.init, data_axis))(keys, data)
+    chunks = chunk_lengths(config)
+    done, history = 0, {}
+    if resume is not None:
+        state = _restore_like(state, resume.state)
+        done, history = resume.chunks_done, {k: np.asarray(v) for k, v in resume.history.items()}
+        if not 0 <= done <= len(chunks):
+            raise ValueError(f"resume: {done} chunks done, but the config has {len(chunks)}")
 
     @functools.cache
     def compiled(n):  # one compilation per chunk length (at most two: full and remainder)
-        return jax.jit(batch(lambda s, d: trainer.run(s, d, n), data_axis), donate_argnums=0)
+        # No buffer donation: the state before a chunk is the fallback if the chunk turns out non-finite.
+        return jax.jit(batch(lambda s, d: trainer.run(s, d, n), data_axis))
 
-    chunks = chunk_lengths(config)
+    all_finite = jax.jit(lambda tree: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)])))
 
-    history: dict[str, list] = {}
     start = time.perf_counter()
     first = None
-    with tqdm(total=config.iterations, desc=desc, disable=not progress, unit="it") as bar:
-        for n in chunks:
-            state, logs = compiled(n)(state, data)
-            logs = jax.device_get(logs)
+    with tqdm(total=config.iterations, initial=sum(chunks[:done]), desc=desc, disable=not progress,
+              unit="it") as bar:
+        for n in chunks[done:]:
+            new_state, logs = compiled(n)(state, data)
+            logs = {k: np.asarray(v) for k, v in jax.device_get(logs).items()}
             if first is None:
                 first = time.perf_counter() - start
-            for name, values in logs.items():
-                history.setdefault(name, []).append(np.asarray(values))
+            if not (all(np.isfinite(v).all() for v in logs.values()) and bool(all_finite(new_state.net))):
+                raise _fault(logs, Progress(state, done, history), sum(chunks[:done]))
+            state, done = new_state, done + 1
+            history = {name: np.concatenate([history[name], v], axis=1) if name in history else v
+                       for name, v in logs.items()}
             bar.update(n)
             bar.set_postfix({k: f"{float(np.mean(v[:, -1])):.4g}" for k, v in logs.items()})
+            if on_chunk is not None:
+                on_chunk(Progress(state, done, history))
     seconds = time.perf_counter() - start
-    logs = {k: np.concatenate(v, axis=1) for k, v in history.items()}
     params = batch(trainer.params, data_axis)(state, data)
     best_step = np.asarray(state.best_step).reshape(-1)
-    return FitResult(params, logs, seconds, first or 0.0, best_step)
+    return FitResult(params, history, seconds, first or 0.0, best_step)
+
+
+def _fault(logs: dict[str, np.ndarray], last_good: Progress, offset: int) -> NumericalFault:
+    """The fault of a chunk: first iteration whose loss terms are non-finite (in any run), and those terms."""
+    bad = np.zeros_like(next(iter(logs.values())), bool)  # (n_runs, n)
+    for v in logs.values():
+        bad |= ~np.isfinite(v)
+    if bad.any():
+        index = int(np.argmax(bad.any(axis=0)))
+        runs = [int(r) for r in np.flatnonzero(bad[:, index])]
+        what = "loss"
+    else:  # the losses stayed finite but the update that ended the chunk was not
+        index = bad.shape[1] - 1
+        runs = list(range(bad.shape[0]))
+        what = "parameters"
+    iteration = offset + index + 1
+    terms = {k: [float(x) for x in v[:, index]] for k, v in logs.items()}
+    shown = ", ".join(f"{k}={v[runs[0]]:.4g}" for k, v in terms.items())
+    return NumericalFault(f"training stopped: non-finite {what} at iteration {iteration} (run {runs[0]}"
+                          f"{f' and {len(runs) - 1} more' if len(runs) > 1 else ''}; {shown}); the last good "
+                          f"state is from iteration {offset}. Try a lower learning_rate or --set grad_clip=1.0",
+                          iteration, terms, runs, last_good)
+
+
+def _restore_like(template: TrainState, saved) -> TrainState:
+    """``saved`` (a TrainState, or its leaves as host arrays) put into the structure of ``template``."""
+    leaves, treedef = jax.tree.flatten(template)
+    saved_leaves = jax.tree.leaves(saved) if isinstance(saved, TrainState) else list(saved)
+    if len(saved_leaves) != len(leaves):
+        raise ValueError(f"resume: the saved state has {len(saved_leaves)} arrays, this config needs {len(leaves)}")
+    out = []
+    for i, (t, v) in enumerate(zip(leaves, saved_leaves)):
+        if jax.dtypes.issubdtype(t.dtype, jax.dtypes.prng_key):
+            v = v if jax.dtypes.issubdtype(getattr(v, "dtype", None), jax.dtypes.prng_key) else \
+                jax.random.wrap_key_data(jnp.asarray(v), impl=jax.random.key_impl(t))
+        elif tuple(np.shape(v)) != tuple(t.shape) or np.asarray(v).dtype != t.dtype:
+            raise ValueError(f"resume: saved array {i} is {np.asarray(v).dtype}{tuple(np.shape(v))}, the config "
+                             f"needs {t.dtype}{tuple(t.shape)} (different config or data?)")
+        out.append(jnp.asarray(v))
+    return jax.tree.unflatten(treedef, out)
+
+
+def state_leaves(state: TrainState) -> list[np.ndarray]:
+    """Host copies of the state's arrays (PRNG keys as their raw data), in tree order, for saving."""
+    return [np.asarray(jax.random.key_data(x)) if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+            else np.asarray(x) for x in jax.tree.leaves(state)]
 
 
 def fit_method(config: Config, data, keys, *, data_axis: int | None = None, progress: bool = True,
-               desc: str = "train") -> FitResult:
+               desc: str = "train", resume: Progress | None = None,
+               on_chunk: Callable[[Progress], None] | None = None) -> FitResult:
     """:func:`fit` for any method: one model per key, returned as params of
     :func:`mamp_jax.methods.build_model`.
 
@@ -179,7 +274,8 @@ def fit_method(config: Config, data, keys, *, data_axis: int | None = None, prog
     (vmapped over runs x goals) and regrouped: net leaves ``(n_runs, n_goals, ...)``.
     """
     if config.method != "stacked_condor":
-        return fit(config, data, keys, data_axis=data_axis, progress=progress, desc=desc)
+        return fit(config, data, keys, data_axis=data_axis, progress=progress, desc=desc, resume=resume,
+                   on_chunk=on_chunk)
     from .data.preprocess import stack_datasets
     from .methods import stacked
 
@@ -193,7 +289,7 @@ def fit_method(config: Config, data, keys, *, data_axis: int | None = None, prog
         split = stacked.split_by_goal(run)
         per_goal += [jax.tree.map(lambda a, k=k: np.asarray(a)[k], split) for k in range(n_goals)]
     result = fit(stacked.single_goal_config(config), stack_datasets(per_goal), stacked.goal_keys(keys, n_goals),
-                 data_axis=0, progress=progress, desc=desc)
+                 data_axis=0, progress=progress, desc=desc, resume=resume, on_chunk=on_chunk)
     net = jax.tree.map(lambda a: jnp.reshape(a, (n_runs, n_goals) + a.shape[1:]), result.params.net)
     stats = jax.tree.map(lambda *xs: jnp.stack(xs), *[stats_from_dataset(run) for run in runs])
     # Logs and selected iterations per run: averaged / earliest over the run's goals.
