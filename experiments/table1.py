@@ -124,7 +124,8 @@ def main():
     ap.add_argument("--iterations", type=int, default=None)
     ap.add_argument("--grid", type=int, default=100)
     ap.add_argument("--grid-steps", type=int, default=500)
-    ap.add_argument("--threshold", type=float, default=2.0, help="spurious threshold, data units")
+    ap.add_argument("--threshold", type=float, default=5.0,
+                    help="spurious threshold, data units (default 5, the thesis' epsilon of 5 px for Table 1)")
     ap.add_argument("--scaling", default="", help="also run multi_condor with these goal counts, e.g. 5,8")
     ap.add_argument("--lair", default=str(LAIR), help="folder of the LAIR demonstrations")
     ap.add_argument("--out", default=str(RESULTS / "table1"), help="output path without extension")
