@@ -5,6 +5,7 @@ from __future__ import annotations
 import glob
 import os
 import re
+import warnings
 
 import numpy as np
 
@@ -67,7 +68,17 @@ def _split_array(array: np.ndarray, label: str) -> list[tuple[np.ndarray, str]]:
     raise ValueError(f"{label}: expected an array of shape (T, d), (1, T, d) or (n, T, d), got {array.shape}")
 
 
+_NPY_MAGIC, _ZIP_MAGIC = b"\x93NUMPY", b"PK\x03\x04"
+
+
 def _read_npy(path: str) -> list[tuple[np.ndarray, str]]:
+    try:
+        with open(path, "rb") as file:
+            magic = file.read(6)
+    except OSError as error:
+        raise ValueError(f"{path}: cannot read .npy file ({error})") from None
+    if not magic.startswith((_NPY_MAGIC, _ZIP_MAGIC)):  # numpy would call anything else pickled data
+        raise ValueError(f"{path}: cannot read .npy file (no NumPy header: not written by numpy.save)")
     try:
         array = np.load(path, allow_pickle=False)
     except Exception as error:  # numpy raises several types for corrupt files
@@ -118,11 +129,17 @@ def _read_csv(path: str) -> list[tuple[np.ndarray, str]]:
         raise ValueError(f"{path}: cannot read .csv file ({error})") from None
     if not first_line:
         raise ValueError(f"{path}: .csv file has no data rows")
+    if "," not in first_line:
+        other = next((sep for sep in (";", "\t", "|") if sep in first_line), None)
+        if other is not None:
+            raise ValueError(f"{path}: .csv files must be comma separated, the first line uses {other!r}")
     fields = [field.strip() for field in first_line.split(",")]
     # A header names at least one column; an empty field alone (e.g. "1,") is a bad data row instead.
     has_header = any(field and not _is_number(field) for field in fields)
     try:
-        table = np.loadtxt(path, delimiter=",", comments="#", ndmin=2, dtype=str, encoding="utf-8")
+        with warnings.catch_warnings():  # numpy warns about blank lines, which are fine here
+            warnings.filterwarnings("ignore", message="Input line", category=UserWarning)
+            table = np.loadtxt(path, delimiter=",", comments="#", ndmin=2, dtype=str, encoding="utf-8")
     except (ValueError, OSError) as error:
         raise ValueError(f"{path}: cannot parse .csv file ({error})") from None
     if has_header:

@@ -172,7 +172,10 @@ def resample_arclength(demo: np.ndarray, n_points: int) -> np.ndarray:
     if not _is_int(n_points) or n_points < 2:
         raise ValueError(f"resample: n_points must be an integer >= 2, got {n_points!r}")
     demo = np.asarray(demo, dtype=np.float64)
-    steps = np.linalg.norm(np.diff(demo, axis=0), axis=1)
+    # Distances of the demo scaled to unit size: tiny coordinates would underflow when squared.
+    scale = np.abs(demo).max() if demo.size else 0.0
+    unit = demo / scale if 0.0 < scale < np.inf else demo
+    steps = np.linalg.norm(np.diff(unit, axis=0), axis=1)
     # np.interp needs strictly increasing distances: drop points that do not move.
     moving = np.concatenate([[True], steps > 0])
     points = demo[moving]
