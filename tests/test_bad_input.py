@@ -217,10 +217,14 @@ def test_bad_input_raises_a_value_error_naming_input_and_problem(name, trigger, 
         trigger(tmp_path)
 
 
+def _names(cases) -> list[str]:
+    return [c.values[0] if hasattr(c, "values") else c[0] for c in cases]
+
+
 def test_case_names_are_unique_and_regexes_compile():
-    names = [c.values[0] if hasattr(c, "values") else c[0] for c in CASES]
+    names = _names(CASES) + _names(CLI_CASES)
     assert len(names) == len(set(names))
-    for case in CASES:
+    for case in CASES + CLI_CASES:
         re.compile(case.values[2] if hasattr(case, "values") else case[2])
 
 
@@ -235,10 +239,9 @@ def test_readme_troubleshooting_table_lists_every_case():
     section = _troubleshooting_section()
     rows = [line for line in section.splitlines() if line.startswith("| `")]
     listed = {re.match(r"\| `([^`]+)`", row).group(1) for row in rows}
-    names = {c.values[0] if hasattr(c, "values") else c[0] for c in CASES}
+    names = set(_names(CASES)) | set(_names(CLI_CASES))
     assert not names - listed, f"cases missing from the README troubleshooting table: {sorted(names - listed)}"
-    cli_names = {name for name, *_ in CLI_CASES}
-    stale = listed - names - cli_names - set(IMAGE_CASES)
+    stale = listed - names - set(IMAGE_CASES)
     assert not stale, f"README troubleshooting rows with no test case: {sorted(stale)}"
     for name in IMAGE_CASES:  # listed for the contour loader to come
         row = next(row for row in rows if row.startswith(f"| `{name}`"))
@@ -261,13 +264,12 @@ CLI_CASES = [
     ("cli-negative-workspace-margin", ["--set", "workspace_margin=-1"], r"workspace_margin=-1.0 \(must be >= 0\)"),
     ("cli-unknown-lasa-shape", ["--data", "lasa:Sshap"], r"Did you mean 'Sshape'\?"),
     ("cli-zero-seeds", ["--seeds", "0"], r"--seeds 0: must be >= 1"),
+    lair(("cli-lair-goals-more-than-demos", ["--data", f"files:{LAIR / 'two'}", "--goals", "7"],
+          r"than demonstrations \(6\)")),
 ]
-if LAIR.is_dir():
-    CLI_CASES.append(("cli-lair-goals-more-than-demos", ["--data", f"files:{LAIR / 'two'}", "--goals", "7"],
-                      r"than demonstrations \(6\)"))
 
 
-@pytest.mark.parametrize(("name", "argv", "message"), CLI_CASES, ids=[c[0] for c in CLI_CASES])
+@pytest.mark.parametrize(("name", "argv", "message"), CLI_CASES, ids=[_case_id(c) for c in CLI_CASES])
 def test_cli_bad_input_exits_2_and_writes_nothing(name, argv, message, tmp_path, capsys):
     out = tmp_path / "run"
     code = main(["train", "--preset", "tiny", "--no-progress", "--out", str(out), *argv])
