@@ -77,7 +77,12 @@ def load_run(run_dir) -> tuple[Params, Config, dict]:
         meta = json.loads(config_path.read_text())
     except json.JSONDecodeError as err:
         raise ValueError(f"run {run_dir}: {CONFIG_FILE} is not valid JSON ({err})") from None
-    config = Config.from_dict(meta.get("config", {}))
+    if not isinstance(meta, dict) or not isinstance(meta.get("config", {}), dict):
+        raise ValueError(f"run {run_dir}: {CONFIG_FILE} has no 'config' mapping")
+    try:
+        config = Config.from_dict(meta.get("config", {}))
+    except ValueError as err:
+        raise ValueError(f"run {run_dir}: {CONFIG_FILE}: {err}") from None
     return load_params(run_dir / PARAMS_FILE), config, meta
 
 

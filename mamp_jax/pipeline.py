@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import platform
+import shutil
 import time
 from pathlib import Path
 from typing import NamedTuple
@@ -68,6 +69,7 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     prepared = prepare_spec(spec, config)  # bad data fails here, before anything is written
     model = build_model(config, prepared.dataset.dim)
     run_info = {"data": spec, "seed": seed, "n_seeds": n_seeds}
+    fresh = resume is None and not out_dir.exists()
     write_meta(out_dir, config, {**run_info, "status": "training"})
     latest: list[Progress] = []
 
@@ -80,6 +82,10 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     try:
         result: FitResult = fit_method(config, prepared.dataset, seed_keys(seed, n_seeds), progress=progress,
                                        desc=f"{config.method} {prepared.name}", resume=resume, on_chunk=on_chunk)
+    except ValueError:
+        if fresh and not latest:  # rejected before the first chunk: leave no run folder behind
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
     except KeyboardInterrupt:
         if latest:
             save_progress(out_dir / TRAIN_STATE_FILE, latest[0])
@@ -190,6 +196,10 @@ def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evalu
 def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, steps: int | None = None,
                  out_file=None) -> dict:
     """Re-evaluates a saved run (optionally on other data) and writes the metrics JSON."""
+    if grid is not None and grid < 2:
+        raise ValueError(f"--grid {grid}: need at least 2 points per axis")
+    if steps is not None and steps < 0:
+        raise ValueError(f"--steps {steps}: must be >= 0")
     params, config, meta = load_run(run_dir)
     spec = spec or meta.get("data")
     if not spec:

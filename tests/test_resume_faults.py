@@ -171,3 +171,27 @@ def test_same_config_and_seed_give_identical_run_files(tmp_path):
     b = json.loads((tmp_path / "b" / "metrics.json").read_text())
     a.pop("run"), b.pop("run")  # timings differ
     assert a == b
+
+
+def test_run_folder_errors_name_the_file_and_rejected_runs_leave_nothing(tmp_path, monkeypatch, capsys):
+    from mamp_jax.checkpoint import load_run
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"config": {"hiden": 3}}))
+    with pytest.raises(ValueError, match=r"run .*run: config.json: .*hiden"):
+        load_run(run)
+    (run / "config.json").write_text(json.dumps({"config": [1, 2]}))
+    with pytest.raises(ValueError, match="no 'config' mapping"):
+        load_run(run)
+    assert main(["evaluate", "--run", str(run), "--grid", "0"]) == 2
+    assert "--grid 0" in capsys.readouterr().err
+
+    # A run rejected inside training (here: a resume state of another config) removes the folder it made.
+    def reject(*args, **kwargs):
+        raise ValueError("resume: saved array 0 is wrong")
+
+    monkeypatch.setattr(pipeline, "fit_method", reject)
+    out = tmp_path / "rejected"
+    assert main(_cli_args(out)) == 2
+    assert not out.exists()
