@@ -1,4 +1,4 @@
-"""Evaluation metrics for reproduced motions."""
+"""Evaluation metrics for reproduced motions and for the stability of the learned goals."""
 
 from .curves import chamfer as chamfer
 from .curves import curve_metrics as curve_metrics
@@ -8,14 +8,24 @@ from .curves import frechet as frechet
 from .curves import frechet_batch as frechet_batch
 from .curves import rmse as rmse
 from .curves import rmse_batch as rmse_batch
+from .stability import GoalLinearization as GoalLinearization
+from .stability import GoalStability as GoalStability
+from .stability import classify as classify_goals
+from .stability import goal_linearization as goal_linearization
+from .stability import goal_stability as goal_stability
 
 __all__ = [
+    "GoalLinearization",
+    "GoalStability",
     "chamfer",
+    "classify_goals",
     "curve_metrics",
     "dtw",
     "dtw_batch",
     "frechet",
     "frechet_batch",
+    "goal_linearization",
+    "goal_stability",
     "rmse",
     "rmse_batch",
 ]
