@@ -1,7 +1,17 @@
-"""Evaluation of trained models: reproduction metrics on demonstrations and the spurious grid.
+"""Evaluation of trained models: reproduction metrics on demonstrations, the spurious grid and the goals'
+stability.
 
 Everything is measured in data units. Parameters may carry leading run axes (seeds, datasets): the
 evaluation is vmapped over them.
+
+The stability report (:func:`goal_report`, the ``goals_stable`` and ``goal_stability`` keys of
+:func:`summarize`) checks each goal of the learned task-space policy with
+:mod:`mamp_jax.metrics.stability`: it must be a fixed point up to the spurious threshold (the Newton
+estimate of the fixed point next to it within ``threshold`` data units) whose Jacobian has eigenvalues
+with negative real parts (of ``J - I``, the per-step field) and spectral radius below 1 (of ``J``, the
+step), taken by central differences over ``GOAL_RADIUS`` (normalised units) around the goal.
+Eigenvalues are scale-free (the same in normalised and data units). Together with % spurious
+and the mean goal distance of the grid it tells a multistable model from one that only imitates.
 """
 
 from __future__ import annotations
@@ -16,8 +26,13 @@ import numpy as np
 from .data.types import denormalize, normalize
 from .metrics.curves import curve_metrics
 from .metrics.grid import GridResult, classify_ends, end_states, grid_points
+from .metrics.stability import GoalLinearization, GoalStability, classify, goal_linearization
 from .model import Model, Params, goals_data_units
 from .rollout import rollout
+
+GOAL_RADIUS = 1e-3
+"""Half-step (normalised units) of the central differences that give the policy's Jacobian at each goal:
+the linearisation at a 1e-3 scale of the workspace, see :mod:`mamp_jax.metrics.stability`."""
 
 
 class Evaluation(NamedTuple):
@@ -28,6 +43,7 @@ class Evaluation(NamedTuple):
     dtw: jnp.ndarray  # (n_demos,)
     frechet: jnp.ndarray  # (n_demos,)
     grid: GridResult  # starts and ends in data units
+    goals: GoalLinearization  # the policy's residual and Jacobian at each goal, see goal_report
 
 
 def reproduce(model: Model, params: Params, starts, n_steps: int):
@@ -50,7 +66,9 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
     ends_norm = end_states(lambda z: model.step_normalized(params, z), starts_norm, grid_steps, grid_batch)
     result = classify_ends(denormalize(starts_norm, s.x_min, s.x_max), denormalize(ends_norm, s.x_min, s.x_max),
                            goals_data_units(s), threshold)
-    return Evaluation(reproductions, curves["rmse"], curves["dtw"], curves["frechet"], result)
+    goals = goal_linearization(lambda z: model.step_normalized(params, z), s.goals, scale=0.5 * (s.x_max - s.x_min),
+                               tolerance=threshold, radius=GOAL_RADIUS)
+    return Evaluation(reproductions, curves["rmse"], curves["dtw"], curves["frechet"], result, goals)
 
 
 def evaluate(model: Model, params: Params, demos, lengths, *, grid: int, grid_steps: int, threshold: float,
@@ -74,12 +92,25 @@ def _compiled_evaluate(model: Model, grid, grid_steps, threshold, grid_batch, ru
     return jax.jit(fn)
 
 
+def goal_report(evaluation: Evaluation) -> GoalStability:
+    """Eigenvalues and verdict per goal (numpy, computed on the host), with the run axes in front."""
+    return classify(evaluation.goals)
+
+
 def summarize(evaluation: Evaluation) -> dict:
     """JSON-ready metrics: mean/std over runs and the per-run values.
 
     ``rmse``/``dtwd``/``frechet`` are averaged over demonstrations within a run; ``spurious_pct`` is the
     percentage of grid starts ending farther than the threshold from every goal; ``goal_distance`` is
     the mean distance of the grid end states to their nearest goal.
+
+    The goals' stability (see :func:`goal_report`): ``goals_stable`` is one boolean, True when every goal of
+    every run is a stable equilibrium. ``goal_stability`` holds ``per_seed`` (that verdict per run), the
+    worst goal of each run as mean/std/per_seed entries ``max_real`` (largest real part of the eigenvalues
+    of ``J - I``), ``spectral_radius`` (of ``J``) and ``offset`` (data units from the goal to the fixed
+    point next to it; must be within the evaluation threshold), and ``goals``: per run, one entry per goal
+    with ``stable``, ``near_equilibrium``, ``residual`` and ``offset`` (data units), ``max_real``,
+    ``spectral_radius`` and ``eigenvalues`` as ``[real, imag]`` pairs. Non-finite numbers are ``null``.
     """
     per_run = {
         "rmse": np.asarray(evaluation.rmse).mean(axis=-1),
@@ -88,9 +119,43 @@ def summarize(evaluation: Evaluation) -> dict:
         "spurious_pct": np.asarray(evaluation.grid.spurious_pct),
         "goal_distance": np.asarray(evaluation.grid.mean_goal_distance),
     }
-    out = {}
-    for name, values in per_run.items():
-        values = np.atleast_1d(values).astype(float)
-        out[name] = {"mean": float(values.mean()), "std": float(values.std()),
-                     "per_seed": [float(v) for v in values.reshape(-1)]}
+    out = {name: _mean_std(values) for name, values in per_run.items()}
+
+    report = goal_report(evaluation)
+    n_goals = report.stable.shape[-1]
+    flat = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[report.stable.ndim - 1:]), report)
+    stable_runs = np.all(flat.stable, axis=-1)
+    out["goals_stable"] = bool(np.all(stable_runs))
+    out["goal_stability"] = {
+        "per_seed": [bool(v) for v in stable_runs],
+        # The worst goal of each run: NaN (a diverged model) counts as the worst.
+        "max_real": _mean_std(_worst(flat.max_real)),
+        "spectral_radius": _mean_std(_worst(flat.spectral_radius)),
+        "offset": _mean_std(_worst(flat.offset)),
+        "goals": [[{
+            "stable": bool(flat.stable[r, g]),
+            "near_equilibrium": bool(flat.near_equilibrium[r, g]),
+            "residual": _finite(flat.residual[r, g]),
+            "offset": _finite(flat.offset[r, g]),
+            "max_real": _finite(flat.max_real[r, g]),
+            "spectral_radius": _finite(flat.spectral_radius[r, g]),
+            "eigenvalues": [[_finite(e.real), _finite(e.imag)] for e in flat.eigenvalues[r, g]],
+        } for g in range(n_goals)] for r in range(flat.stable.shape[0])],
+    }
     return out
+
+
+def _mean_std(values) -> dict:
+    values = np.atleast_1d(values).astype(float)
+    return {"mean": float(values.mean()), "std": float(values.std()),
+            "per_seed": [float(v) for v in values.reshape(-1)]}
+
+
+def _worst(values):
+    """Per run, the largest value over the goals (last axis); NaN if any is NaN."""
+    return np.max(values, axis=-1)
+
+
+def _finite(value):
+    value = float(value)
+    return value if np.isfinite(value) else None
