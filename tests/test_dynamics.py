@@ -172,3 +172,40 @@ def test_mapping_references_are_distinct_and_separated():
 def test_teacher_forcing_weight_decays_geometrically():
     assert float(losses.decayed_weight(2.0, 1.0, 500)) == 2.0
     np.testing.assert_allclose(float(losses.decayed_weight(2.0, 0.99, 100)), 2.0 * 0.99**100, rtol=1e-5)
+
+
+def test_the_property_tests_cover_every_field():
+    """A new entry in dynamics.FIELDS must be added to the goal-stability property tests."""
+    for test in (test_goals_are_stable_equilibria, test_stability_check_passes_every_field_and_fails_it_reversed):
+        names = [m.args[1] for m in test.pytestmark if m.name == "parametrize"][0]
+        assert sorted(names) == sorted(dynamics.FIELDS), test.__name__
+
+
+@pytest.mark.parametrize("name", sorted(dynamics.FIELDS))
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 10_000), dim=st.integers(2, 8), n_goals=st.integers(1, 4),
+       gain=st.floats(0.02, 1.0), sigma=st.floats(0.3, 3.0))
+def test_stability_check_passes_every_field_and_fails_it_reversed(name, seed, dim, n_goals, gain, sigma):
+    """The training discretisation ``y + field(y)`` (Euler, step 1) through the goal-stability check of
+    mamp_jax.metrics.stability: every stable equilibrium passes; with the field reversed (goals become
+    repellers) the same check fails. The partitioned system's goals are arbitrary here: its stable
+    equilibria are :func:`dynamics.partitioned_equilibria`, not the goals."""
+    from mamp_jax.metrics.stability import classify, goal_linearization
+
+    rng = np.random.default_rng(seed)
+    if name == "single":
+        n_goals = 1
+    goals = jnp.asarray(separated_goals(rng, n_goals if name != "partitioned" else 2, dim, sigma), jnp.float32)
+    field, params = field_and_params(name, rng, gain, sigma)
+    f = lambda y: field(y, goals, params)
+    points = dynamics.partitioned_equilibria(goals) if name == "partitioned" else goals
+    tolerance = 0.05 * sigma * n_goals if name == "additive_gravitational" else 1e-3 * max(sigma, 1.0)
+    # Both maps in one compiled call (compilation dominates the test's time).
+    both = jax.jit(lambda p: [goal_linearization(lambda y, s=s: y + s * f(y), p, tolerance=tolerance)
+                              for s in (1.0, -1.0)])(points)
+    result, reversed_ = (classify(lin) for lin in both)
+    assert result.stable.all(), result
+    np.testing.assert_array_less(result.max_real, 0.0)
+    np.testing.assert_array_less(result.spectral_radius, 1.0)
+    assert not reversed_.stable.any()
+    assert np.all(reversed_.max_real > 0)
