@@ -108,6 +108,7 @@ def _train(args) -> int:
 
 def _print_summary(out, metrics: dict) -> None:
     summary = {k: metrics[k]["mean"] for k in ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")}
+    summary["goals_stable"] = metrics.get("goals_stable")
     print(json.dumps({"out": str(out), **summary, "train_seconds": metrics["run"]["train_seconds"]}, indent=2))
 
 

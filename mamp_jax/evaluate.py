@@ -75,8 +75,14 @@ def evaluate(model: Model, params: Params, demos, lengths, *, grid: int, grid_st
              grid_batch: int | None = None, run_axes: int = 1, demos_batched: bool = False) -> Evaluation:
     """:func:`evaluate_one` vmapped over ``run_axes`` leading axes of ``params`` (and of the demos when
     ``demos_batched``), compiled as one program (once per model and settings, reused across calls)."""
+    if grid < 2 or grid ** model.dim > MAX_GRID_POINTS:
+        raise ValueError(f"grid={grid} in {model.dim}-D is {grid ** model.dim} starts (need >= 2 per axis and at "
+                         f"most {MAX_GRID_POINTS:.0e}; lower --grid for high-dimensional data)")
     fn = _compiled_evaluate(model, grid, grid_steps, threshold, grid_batch, run_axes, demos_batched)
     return fn(params, jnp.asarray(demos, jnp.float32), jnp.asarray(lengths))
+
+
+MAX_GRID_POINTS = 10**8  # the ends alone are 0.8 GB per run in 2-D at this size
 
 
 @functools.lru_cache(maxsize=32)

@@ -204,7 +204,16 @@ CASES = [
      r"resample=5 \(the resampled demos would be shorter than window=15\)"),
     ("unknown-method", lambda d: Config(method="condr"), r"method='condr' \(valid: condor"),
     ("unknown-preset", lambda d: preset("huge"), r"unknown preset 'huge' \(valid: condor"),
+    ("grid-too-large-for-dimension", lambda d: _evaluate_grid(100, dim=6), r"grid=100 in 6-D is 1000000000000 starts"),
+    ("grid-below-2", lambda d: _evaluate_grid(1, dim=2), r"grid=1 in 2-D .*need >= 2 per axis"),
 ]
+
+
+def _evaluate_grid(grid, dim):
+    from mamp_jax.evaluate import evaluate
+    from mamp_jax.methods import build_model
+
+    return evaluate(build_model(preset("tiny"), dim), None, None, None, grid=grid, grid_steps=1, threshold=1.0)
 
 
 def _case_id(case):
