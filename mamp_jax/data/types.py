@@ -61,3 +61,28 @@ def denormalize(z, x_min, x_max):
 def denormalize_displacement(dz, x_min, x_max):
     """Scales a displacement in normalised units back to data units (no offset)."""
     return dz * 0.5 * (x_max - x_min)
+
+
+class Contour(NamedTuple):
+    """A closed goal curve (every point a goal) with its hard negatives, for the continuous case.
+
+    Normalised to the box ``[-1, 1]^2`` spanned by ``x_min``/``x_max`` exactly like demonstrations, so the
+    same models, grids and plots apply. Array sizes are fixed by the loader's arguments (the contour is
+    resampled at uniform arc length), so contours of different shapes stack and vmap.
+
+    Attributes:
+        points: ``(n_points, 2)`` contour points in traversal order (normalised).
+        theta: ``(n_points,)`` orientation assigned uniformly along the ordered contour, in ``[-pi, pi)``.
+        negatives: ``(n_negatives, 2)`` hard negatives near the curve: points of the dilated (outer) and
+            eroded (inner) contours, or of scaled copies for analytic shapes (normalised).
+        negative_ring: ``(n_negatives,)`` which ring each negative comes from: ``k >= 1`` for the k-th
+            outer ring, ``-k`` for the k-th inner ring.
+        x_min, x_max: ``(2,)`` workspace bounds in data units (pixels for images), margin included.
+    """
+
+    points: jnp.ndarray
+    theta: jnp.ndarray
+    negatives: jnp.ndarray
+    negative_ring: jnp.ndarray
+    x_min: jnp.ndarray
+    x_max: jnp.ndarray
