@@ -11,10 +11,13 @@ from collections.abc import Mapping
 from typing import Any
 
 _MULTI_CONDOR = ("multi_condor", "multi_condor_no_tf", "multi_condor_stability_tf", "multi_condor_bc")
-_VALID_METHODS = ("condor", *_MULTI_CONDOR, "stacked_condor", "stable_node")
+_VALID_METHODS = ("condor", *_MULTI_CONDOR, "stacked_condor", "stable_node", "continuous")
 _VALID_STABILITY = ("contrastive", "triplet")
 _VALID_DYNAMICS = ("single", "gaussian", "gaussian_normalized", "partitioned", "additive_gaussian",
-                   "additive_gravitational")
+                   "additive_gravitational", "circle", "circle_mean")
+_CURVE_DYNAMICS = ("circle", "circle_mean")
+_VALID_RADIAL = ("logistic", "squared")
+_VALID_ORIENTATION = ("none", "mse_theta", "mse_z", "contrastive_theta", "contrastive_z")
 _VALID_REFS = ("onehot", "random")
 _VALID_ENCODER_OUTPUT = ("gelu", "linear")
 
@@ -69,6 +72,21 @@ class Config:
     lyapunov_rate: float = 0.01  # alpha: V must decrease at least like exp(-alpha t), t in steps
     correction_band: float = 1e-3  # s
     correction_eps: float = 0.0  # eps; 0 keeps the exact Lyapunov decrease
+    # Continuous case (method "continuous", mamp_jax.methods.continuous): a closed curve of goals mapped
+    # onto the latent unit circle. beta(|y|^2) is the circle's radial gain, clipped to
+    # [circle_beta_min, circle_beta_max]; circle_radial "logistic" is rdot = beta r (1 - r), "squared" the
+    # thesis' printed beta r (1 - r)^2 (not attracting from outside).
+    circle_radial: str = "logistic"
+    circle_beta_min: float = 0.005
+    circle_beta_max: float = 0.0997
+    norm_weight: float = 1.0  # contrastive norm (eq. 13): curve onto |y[:2]| = 1, negatives off it
+    norm_margin: float = 0.1  # epsilon of eq. 13, on (|y[:2]|^2 - 1)^2
+    hard_negatives: bool = True  # negatives = hard negatives + random workspace points (else random only)
+    orientation_loss: str = "mse_z"  # none | mse_theta | mse_z | contrastive_theta | contrastive_z
+    orientation_weight: float = 1.0
+    orientation_margin: float = 0.01  # tolerance of the contrastive orientation losses
+    contour_points: int = 1000  # the contour is resampled to this many points at uniform arc length
+    contour_speed: float = 0.05  # largest per-step displacement (normalised units) the decoder can output
     # Optimisation.
     batch_size: int = 250
     window: int = 15
@@ -128,6 +146,7 @@ class Config:
             if getattr(self, name) < 2:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 2)")
         for name, valid in (("latent_dynamics", _VALID_DYNAMICS), ("mapping_refs", _VALID_REFS),
+                            ("circle_radial", _VALID_RADIAL), ("orientation_loss", _VALID_ORIENTATION),
                             ("encoder_output", _VALID_ENCODER_OUTPUT)):
             if getattr(self, name) not in valid:
                 problems.append(f"{name}={getattr(self, name)!r} (valid: {', '.join(valid)})")
@@ -161,6 +180,18 @@ class Config:
         elif 0 < self.resample < self.window:
             problems.append(f"resample={self.resample} (the resampled demos would be shorter than window="
                             f"{self.window})")
+        curve_method, curve_field = self.method == "continuous", self.latent_dynamics in _CURVE_DYNAMICS
+        if curve_method != curve_field:
+            problems.append(f"method={self.method!r} with latent_dynamics={self.latent_dynamics!r} (the curve fields "
+                            f"{', '.join(_CURVE_DYNAMICS)} go with method 'continuous' and only with it)")
+        if not 0.0 < self.circle_beta_min <= self.circle_beta_max < 2.0:
+            problems.append(f"circle_beta_min={self.circle_beta_min}, circle_beta_max={self.circle_beta_max} "
+                            "(need 0 < min <= max < 2 for a stable unit circle)")
+        for name in ("norm_weight", "norm_margin", "orientation_weight", "orientation_margin"):
+            if getattr(self, name) < 0:
+                problems.append(f"{name}={getattr(self, name)} (must be >= 0)")
+        if self.contour_points < 8 or not self.contour_speed > 0:
+            problems.append(f"contour_points={self.contour_points} (>= 8), contour_speed={self.contour_speed} (> 0)")
         if self.grad_clip < 0 or self.checkpoint_every < 0:
             problems.append(f"grad_clip={self.grad_clip}, checkpoint_every={self.checkpoint_every} (must be >= 0)")
         if problems:
@@ -225,6 +256,10 @@ METHODS: dict[str, dict[str, Any]] = {
     "stacked_condor": dict(method="stacked_condor", latent_dynamics="single", mapping_weight=0.0),
     # baseline: StableNODE, a Lyapunov-corrected neural ODE through a coupling-layer bijection
     "stable_node": dict(method="stable_node", latent_dynamics="single", mapping_weight=0.0),
+    # a closed curve of goals (an object's contour) on the latent unit circle; the encoder must reach
+    # negative latent values, so its output is linear
+    "continuous": dict(method="continuous", latent_dynamics="circle", mapping_weight=0.0, imitation_weight=0.0,
+                       encoder_output="linear", n_goals=1),
 }
 
 

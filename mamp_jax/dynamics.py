@@ -25,7 +25,11 @@ import jax
 import jax.numpy as jnp
 
 __all__ = [
+    "CURVE_FIELDS",
+    "CircleParams",
     "FIELDS",
+    "circle",
+    "circle_to_mean",
     "MixtureParams",
     "PartitionedParams",
     "additive_gaussian",
@@ -184,6 +188,62 @@ def partitioned_equilibria(latent_goals):
     centre = jnp.mean(jnp.asarray(latent_goals), axis=0)
     return jnp.stack([centre.at[-1].set(-1.0), centre.at[-1].set(1.0)])
 
+
+class CircleParams(NamedTuple):
+    """Parameters of the curve fields :func:`circle` and :func:`circle_to_mean`.
+
+    Attributes:
+        beta: radial gain of the unit circle in the first two components (scalar or ``(..., 1)``, e.g. the
+            output of the beta network). ``r = 1`` is stable for an Euler step of size 1 when ``0 < beta < 2``
+            (monotone for ``beta <= 1``).
+        alpha: gain of the remaining components (scalar or ``(..., latent_dim)``; only ``[..., 2:]`` is used).
+    """
+
+    beta: jax.Array | float
+    alpha: jax.Array | float
+
+
+RADIAL = ("logistic", "squared")
+
+
+def _circle_plane(y, beta, radial: str):
+    """The first two components' velocity: ``rdot (cos theta, sin theta)`` with ``thetadot = 0`` (eq. 12).
+
+    With ``thetadot = 0`` the chain rule of eq. 12 reduces to ``(rdot / r) * y[:2]``, which is smooth at
+    ``r = 0`` (no atan2 needed). ``radial``: ``"logistic"`` is ``rdot = beta r (1 - r)``, attracting onto
+    ``r = 1`` from both sides; ``"squared"`` is the thesis' printed ``rdot = beta r (1 - r)^2``, which is
+    positive on both sides of ``r = 1``: it pulls states from inside onto the circle but pushes states
+    outside it farther out (kept to show that, see ``tests/test_continuous.py``).
+    """
+    plane = y[..., :2]
+    r = jnp.sqrt(jnp.sum(plane**2, axis=-1, keepdims=True) + 1e-12)
+    rate = beta * (1.0 - r) if radial == "logistic" else beta * (1.0 - r) ** 2  # rdot / r
+    return rate * plane
+
+
+def circle(y, latent_goals, params: CircleParams, radial: str = "logistic"):
+    """Unit-circle attractor in ``y[:2]`` (every angle an equilibrium), ``ydot[2:] = -alpha y[2:]``.
+
+    The stable set is the circle ``{r = 1, y[2:] = 0}``: only the contour attracts. ``latent_goals`` is
+    unused (the curve is fixed by construction; the contrastive-norm loss maps the contour onto it).
+    """
+    alpha = jnp.broadcast_to(params.alpha, y.shape)[..., 2:]
+    return jnp.concatenate([_circle_plane(y, params.beta, radial), -alpha * y[..., 2:]], axis=-1)
+
+
+def circle_to_mean(y, latent_goals, params: CircleParams, radial: str = "logistic"):
+    """:func:`circle` with ``y[2:]`` pulled towards the mean latent goal instead of 0.
+
+    ``latent_goals`` ``(n_points, latent_dim)``: the encoded contour. Its mean's remaining components are
+    where the inside of the shape also settles (the thesis' second option, section 5.2.1).
+    """
+    centre = jnp.mean(jnp.asarray(latent_goals), axis=0)[2:]
+    alpha = jnp.broadcast_to(params.alpha, y.shape)[..., 2:]
+    return jnp.concatenate([_circle_plane(y, params.beta, radial), alpha * (centre - y[..., 2:])], axis=-1)
+
+
+# Curve attractors: a whole closed curve of equilibria (the continuous case, thesis section 3.2).
+CURVE_FIELDS = {"circle": circle, "circle_mean": circle_to_mean}
 
 FIELDS = {
     "single": single_attractor,

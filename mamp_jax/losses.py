@@ -106,3 +106,63 @@ def decayed_weight(weight: float, decay: float, step):
     if decay == 1.0:
         return jnp.asarray(weight, jnp.float32)
     return weight * jnp.power(jnp.float32(decay), jnp.asarray(step, jnp.float32))
+
+
+# --- Continuous case (thesis section 3.2) -------------------------------------------------------------
+
+
+def contrastive_norm(y_curve, y_negative, margin: float):
+    """The contrastive norm (eq. 13): curve points onto ``|y[:2]| = 1``, negatives away from it.
+
+    ``y_curve`` ``(n, latent)`` encodes points of the goal curve: ``((|y[:2]|^2 - 1)^2)`` is pulled to 0.
+    ``y_negative`` ``(m, latent)`` encodes hard negatives and random workspace points: the hinge
+    ``max(0, margin - (|y[:2]|^2 - 1)^2)`` pushes them at least ``margin`` off the circle in that measure
+    (without negatives the encoder maps the whole workspace onto the circle).
+    """
+    on = (jnp.sum(y_curve[..., :2] ** 2, axis=-1) - 1.0) ** 2
+    off = (jnp.sum(y_negative[..., :2] ** 2, axis=-1) - 1.0) ** 2
+    return jnp.mean(on) + jnp.mean(jax.nn.relu(margin - off))
+
+
+def latent_angle(y):
+    """``theta = atan2(y[1], y[0])`` of latent states ``(..., latent)``, in ``(-pi, pi]``."""
+    return jnp.arctan2(y[..., 1], y[..., 0])
+
+
+def angle_features(theta):
+    """``z(theta) = (sin theta, cos theta)``: continuous across the +-pi cut."""
+    return jnp.stack([jnp.sin(theta), jnp.cos(theta)], axis=-1)
+
+
+ORIENTATION_LOSSES = ("none", "mse_theta", "mse_z", "contrastive_theta", "contrastive_z")
+
+
+def orientation(y_curve, theta, kind: str, margin: float):
+    """The orientation mapping: curve point ``i`` to the latent angle ``theta[i]`` assigned along the curve.
+
+    ``kind``: ``"mse_theta"`` (MSE on the angle itself: discontinuous at +-pi), ``"mse_z"`` (MSE on
+    :func:`angle_features`), ``"contrastive_theta"`` / ``"contrastive_z"`` (the same distances with a
+    tolerance: ``max(0, d - margin)`` per point, so deviations below ``margin`` cost nothing), ``"none"``.
+
+    The thesis prints the contrastive form as ``max(0, margin - MSE)``; that hinge is zero only when the
+    prediction is *far* from its target and would push orientations apart, the opposite of the stated
+    intent ("encourages similarity while tolerating small deviations"), so the tolerance form is used.
+    ``z`` of the prediction is ``y[:2] / |y[:2]|``: no atan2 is differentiated for the ``_z`` variants.
+    """
+    if kind == "none":
+        return jnp.zeros((), jnp.float32)
+    if kind.endswith("_theta"):
+        d = (latent_angle(y_curve) - theta) ** 2
+    else:
+        plane = y_curve[..., :2]
+        unit = plane / jnp.sqrt(jnp.sum(plane**2, axis=-1, keepdims=True) + 1e-12)
+        predicted = jnp.stack([unit[..., 1], unit[..., 0]], axis=-1)  # (sin, cos) = (y1, y0) / r
+        d = jnp.sum((predicted - angle_features(theta)) ** 2, axis=-1) / 2.0
+    if kind.startswith("contrastive"):
+        d = jax.nn.relu(d - margin)
+    return jnp.mean(d)
+
+
+def wrapped_angle_error(predicted, target):
+    """``|predicted - target|`` on the circle, in ``[0, pi]`` (radians)."""
+    return jnp.abs(jnp.mod(predicted - target + jnp.pi, 2.0 * jnp.pi) - jnp.pi)

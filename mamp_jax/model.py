@@ -64,11 +64,12 @@ class Model(NamedTuple):
 
 def make_model(config: Config, dim: int) -> Model:
     """Builds the model functions for ``dim``-dimensional states."""
-    net_init, encode_net, decode_net, gains_net = nn.build(
+    curve = config.latent_dynamics in dynamics.CURVE_FIELDS
+    net_init, encode_net, decode_net, gains_net, beta_net = nn.build(
         config.hidden, config.n_layers, config.latent_dim, dim, config.adaptive_gains,
-        linear_output=config.encoder_output == "linear",
+        linear_output=config.encoder_output == "linear", beta_net=curve,
     )
-    field = dynamics.FIELDS[config.latent_dynamics]
+    field = (dynamics.CURVE_FIELDS if curve else dynamics.FIELDS)[config.latent_dynamics]
 
     def init(key, stats: Stats) -> Params:
         return Params(net=net_init(key), stats=stats)
@@ -107,6 +108,9 @@ def make_model(config: Config, dim: int) -> Model:
             gains = dynamics.bounded_gains(gains_net(params.net, y), config.gain_min, config.gain_max)
         else:
             gains = config.fixed_gain
+        if curve:
+            beta = config.circle_beta_min + beta_net(params.net, y) * (config.circle_beta_max - config.circle_beta_min)
+            return field(y, goals, dynamics.CircleParams(beta, gains), radial=config.circle_radial)
         if config.latent_dynamics == "single":
             return field(y, goals, gains)
         if config.latent_dynamics == "partitioned":

@@ -68,20 +68,37 @@ class GainNet(nn.Module):
         return nn.sigmoid(_dense(self.latent_dim, h.shape[-1])(h))
 
 
-def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains: bool, linear_output: bool = False):
-    """Returns ``(init, encode, decode, gains)`` pure functions over a dict of Flax variables."""
+class BetaNet(nn.Module):
+    """beta(|y|^2) in ``(0, 1)``: the radial gain of the unit-circle field, from the latent norm only."""
+
+    hidden: int = 16
+
+    @nn.compact
+    def __call__(self, y):
+        norm2 = jnp.sum(y**2, axis=-1, keepdims=True)
+        h = nn.gelu(_dense(self.hidden, 1)(norm2))
+        return nn.sigmoid(_dense(1, self.hidden)(h))
+
+
+def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains: bool, linear_output: bool = False,
+          beta_net: bool = False):
+    """Returns ``(init, encode, decode, gains, beta)`` pure functions over a dict of Flax variables."""
     encoder = Encoder(hidden=(hidden,) * (n_layers - 1), latent_dim=latent_dim, linear_output=linear_output)
     decoder = Decoder(hidden=(hidden,) * (n_layers - 1), out_dim=dim)
     gain_net = GainNet(latent_dim=latent_dim)
+    beta_module = BetaNet()
 
     def init(key):
         k_enc, k_dec, k_gain = jax.random.split(key, 3)
+        k_beta = jax.random.fold_in(key, 1)  # a separate stream: the other networks' init is unchanged
         net = {
             "encoder": encoder.init(k_enc, jnp.zeros((dim,)))["params"],
             "decoder": decoder.init(k_dec, jnp.zeros((latent_dim,)))["params"],
         }
         if adaptive_gains:
             net["gains"] = gain_net.init(k_gain, jnp.zeros((latent_dim,)))["params"]
+        if beta_net:
+            net["beta"] = beta_module.init(k_beta, jnp.zeros((latent_dim,)))["params"]
         return net
 
     def encode(net, x):
@@ -93,4 +110,7 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
     def gains(net, y):
         return gain_net.apply({"params": net["gains"]}, y)
 
-    return init, encode, decode, gains
+    def beta(net, y):
+        return beta_module.apply({"params": net["beta"]}, y)
+
+    return init, encode, decode, gains, beta

@@ -35,6 +35,8 @@ def score(model: Model, params: Params, data, config: Config) -> Score:
     ends = end_states(step, starts, config.select_steps)
     grid = classify_ends(starts, denormalize(ends, s.x_min, s.x_max), goals_data_units(s), config.threshold)
 
+    if hasattr(data, "theta"):  # the continuous case: every contour point is a goal, no demos to compare
+        return Score(jnp.sum(grid.spurious).astype(jnp.float32), jnp.mean(grid.goal_distance))
     T = data.demos.shape[1]
     stride = max(1, T // config.select_points)
     reproduced = jnp.swapaxes(rollout(step, data.demos[:, 0], T - 1), 0, 1)[:, ::stride]

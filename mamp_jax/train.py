@@ -116,7 +116,7 @@ def chunk_lengths(config: Config) -> list[int]:
 
 def make_train(config: Config, data) -> Callable:
     """A pure ``train(key) -> (Params, logs)`` for ``data``; jit it, vmap it over keys."""
-    trainer = make_trainer(config, data.demos.shape[-1])
+    trainer = make_trainer(config, data.goals.shape[-1])
     data = jax.tree.map(jnp.asarray, data)
     return lambda key: trainer.train(key, data)
 
@@ -173,7 +173,7 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     """
     from tqdm.auto import tqdm
 
-    trainer = make_trainer(config, data.demos.shape[-1])
+    trainer = make_trainer(config, data.goals.shape[-1])
     data = jax.tree.map(jnp.asarray, data)
     keys = jnp.asarray(keys)
     # A single run is traced without vmap: batched matmuls of batch 1 are slower on CPU.

@@ -16,6 +16,10 @@ def make_method(config: Config, dim: int) -> Method:
         from .stable_node import make_stable_node
 
         return make_stable_node(config, dim)
+    if config.method == "continuous":
+        from .continuous import make_continuous
+
+        return make_continuous(config, dim)
     if config.method not in _FACTORIES:
         raise ValueError(f"method {config.method!r} has no single-model loss (it is trained by fit_method)")
     return _FACTORIES[config.method](config, dim)

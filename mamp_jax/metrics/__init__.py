@@ -1,5 +1,8 @@
 """Evaluation metrics for reproduced motions and for the stability of the learned goals."""
 
+from .contour import chamfer_mean as chamfer_mean
+from .contour import chamfer_squared as chamfer_squared
+from .contour import nearest_distances as nearest_distances
 from .curves import chamfer as chamfer
 from .curves import curve_metrics as curve_metrics
 from .curves import dtw as dtw
@@ -18,6 +21,8 @@ __all__ = [
     "GoalLinearization",
     "GoalStability",
     "chamfer",
+    "chamfer_mean",
+    "chamfer_squared",
     "classify_goals",
     "curve_metrics",
     "dtw",
@@ -26,6 +31,7 @@ __all__ = [
     "frechet_batch",
     "goal_linearization",
     "goal_stability",
+    "nearest_distances",
     "rmse",
     "rmse_batch",
 ]

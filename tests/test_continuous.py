@@ -1,0 +1,117 @@
+"""The continuous case: unit-circle latent field, contrastive norm and orientation losses, training."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mamp_jax import dynamics, losses
+from mamp_jax.config import preset
+from mamp_jax.data.types import Contour, normalize
+from mamp_jax.evaluate_contour import evaluate_contour, summarize_contour
+from mamp_jax.methods.continuous import continuous_data, make_continuous
+from mamp_jax.train import fit, seed_keys
+
+PARAMS = dynamics.CircleParams(beta=0.1, alpha=0.05)
+
+
+def _radius_after_step(r, radial, latent=4):
+    y = jnp.zeros(latent).at[0].set(r * np.cos(0.7)).at[1].set(r * np.sin(0.7))
+    y1 = y + dynamics.circle(y, None, PARAMS, radial=radial)
+    return float(jnp.linalg.norm(y1[:2])), y1
+
+
+@pytest.mark.parametrize("r", [0.3, 0.8, 1.2, 2.0])
+def test_logistic_radius_moves_towards_the_unit_circle_from_both_sides(r):
+    r1, _ = _radius_after_step(r, "logistic")
+    assert abs(r1 - 1.0) < abs(r - 1.0)
+    assert (r1 - 1.0) * (r - 1.0) > 0  # no overshoot for beta <= 1
+
+
+@pytest.mark.parametrize("r", [1.2, 2.0])
+def test_thesis_squared_form_pushes_states_outside_the_circle_farther_out(r):
+    r1, _ = _radius_after_step(r, "squared")
+    assert r1 > r  # rdot = beta r (1 - r)^2 > 0 outside: r = 1 is not attracting from outside
+    inside, _ = _radius_after_step(0.5, "squared")
+    assert 0.5 < inside < 1.0  # ... while from inside it is
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.floats(0.05, 3.0), st.integers(3, 8))
+def test_closed_form_equals_the_polar_chain_rule_and_keeps_the_angle(theta, r, latent):
+    y = jnp.zeros(latent).at[0].set(r * np.cos(theta)).at[1].set(r * np.sin(theta)).at[2:].set(0.3)
+    ydot = dynamics.circle(y, None, PARAMS)
+    rdot = PARAMS.beta * r * (1 - r)  # eq. 11 (logistic form), thetadot = 0
+    np.testing.assert_allclose(ydot[:2], [rdot * np.cos(theta), rdot * np.sin(theta)], rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(ydot[2:], -PARAMS.alpha * 0.3, rtol=1e-5)
+    y1 = y + ydot
+    np.testing.assert_allclose(np.arctan2(y1[1], y1[0]), theta, atol=1e-5)  # no angular drift
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.floats(-np.pi, np.pi), st.integers(3, 6))
+def test_every_circle_point_is_an_equilibrium_attracting_radially_and_neutral_along_it(theta, latent):
+    y = jnp.zeros(latent).at[0].set(np.cos(theta)).at[1].set(np.sin(theta))
+    np.testing.assert_allclose(dynamics.circle(y, None, PARAMS), 0.0, atol=1e-6)
+    J = jax.jacfwd(lambda v: dynamics.circle(v, None, PARAMS))(y)
+    eig = np.sort(np.linalg.eigvals(np.asarray(J)).real)
+    # radial -beta, the other components -alpha, and 0 along the circle (a curve of equilibria)
+    np.testing.assert_allclose(eig, np.sort([-PARAMS.beta, 0.0] + [-PARAMS.alpha] * (latent - 2)), atol=1e-5)
+
+
+def test_circle_to_mean_pulls_the_remaining_components_to_the_mean_latent_goal():
+    goals = jnp.array([[1.0, 0.0, 2.0, -1.0], [0.0, 1.0, 4.0, 1.0]])
+    y = jnp.array([0.0, 1.0, 3.0, 0.0])  # on the circle, rest at the goals' mean (3, 0)
+    np.testing.assert_allclose(dynamics.circle_to_mean(y, goals, PARAMS), 0.0, atol=1e-6)
+    away = dynamics.circle_to_mean(y.at[2].set(0.0), goals, PARAMS)
+    assert away[2] > 0
+
+
+def test_contrastive_norm_and_orientation_losses():
+    angles = jnp.linspace(-np.pi + 0.05, np.pi - 0.05, 50)  # off the +-pi cut (see below)
+    on = jnp.stack([jnp.cos(angles), jnp.sin(angles), jnp.zeros(50)], -1)
+    far = 2.0 * on
+    assert float(losses.contrastive_norm(on, far, 0.1)) == pytest.approx(0.0, abs=1e-6)
+    assert float(losses.contrastive_norm(on, on, 0.1)) == pytest.approx(0.1, abs=1e-5)  # negatives on it
+    assert float(losses.contrastive_norm(far, far, 0.1)) > 1.0
+    for kind in ("mse_theta", "mse_z", "contrastive_theta", "contrastive_z"):
+        assert float(losses.orientation(on, angles, kind, 0.01)) == pytest.approx(0.0, abs=1e-6), kind
+        assert float(losses.orientation(on, angles + 1.0, kind, 0.01)) > 0.1, kind
+    # Across the +-pi cut the angle MSE sees a 2 pi jump, z(theta) does not.
+    near_cut = jnp.array([[np.cos(np.pi - 0.01), np.sin(np.pi - 0.01), 0.0]])
+    target = jnp.array([-np.pi + 0.01])
+    assert float(losses.orientation(near_cut, target, "mse_theta", 0.0)) > 30
+    assert float(losses.orientation(near_cut, target, "mse_z", 0.0)) < 1e-3
+    # The contrastive forms tolerate deviations below the margin.
+    assert float(losses.orientation(on, angles + 0.05, "contrastive_z", 0.01)) == 0.0
+    assert float(losses.orientation(on, angles + 0.05, "mse_z", 0.01)) > 0.0
+    assert float(losses.orientation(on, angles, "none", 0.0)) == 0.0
+
+
+def circle_contour(n=200, radius=30.0, centre=(50.0, 50.0)):
+    """A hand-made circular contour (data units) with rings at 1.2x and 0.8x, in a 0..100 workspace."""
+    t = np.linspace(-np.pi, np.pi, n, endpoint=False)
+    ring = lambda s: np.stack([centre[0] + s * radius * np.cos(t), centre[1] + s * radius * np.sin(t)], -1)
+    lo, hi = np.zeros(2), np.full(2, 100.0)
+    negatives = np.concatenate([ring(1.2), ring(0.8)])
+    return Contour(normalize(ring(1.0), lo, hi), t, normalize(negatives, lo, hi),
+                   np.r_[np.ones(n), -np.ones(n)].astype(np.int32), lo, hi)
+
+
+def test_training_maps_the_contour_onto_the_latent_circle_and_the_grid_onto_the_contour():
+    config = preset("tiny", "continuous").replace(iterations=3000, chunk=500, grid=12, grid_steps=300,
+                                                  threshold=3.0, batch_size=64)
+    contour = circle_contour()
+    data = continuous_data(contour, config)
+    result = fit(config, data, seed_keys(0, 1), progress=False)
+    model = make_continuous(config).model
+    ev = evaluate_contour(model, result.params, contour.theta, grid=config.grid, grid_steps=config.grid_steps,
+                          threshold=config.threshold)
+    report = summarize_contour(ev)
+    assert report["latent_radius"]["mean"] == pytest.approx(1.0, abs=0.1)
+    assert report["orientation_error"]["mean"] < 0.3  # radians
+    assert report["spurious_pct"]["mean"] < 5.0  # measured 0.0 (1500 iterations: 23.6)
+    assert report["chamfer_fraction"]["mean"] < 0.15  # measured 0.089: the ends do not yet cover the circle
+    assert report["contour_size"] == pytest.approx(60 * np.sqrt(2), rel=0.02)
