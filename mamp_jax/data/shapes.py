@@ -363,8 +363,12 @@ def _largest_gap(points: np.ndarray) -> tuple[float, int, float]:
 
 
 _OPEN_HINT = "pass a closed curve sampled along its whole length, straight edges included"
-_IMAGE_HINT = ("the shape has parts about 1 px thin (spurs or bridges) that a nearest-neighbour ordering cannot "
-               "follow; clean up or thicken the shape")
+_IMAGE_HINT = ("the outline has 1 px threads (spurs or bridges) that a nearest-neighbour ordering cannot follow, "
+               "even after opening the shape with a 3x3 square; clean up or thicken the shape")
+
+
+class _GapError(ValueError):
+    """A ring that is not closed (or could not be ordered into one closed curve)."""
 
 
 def _ordered_ring(points: np.ndarray, label: str, what: str, ordered: bool, hint: str = _OPEN_HINT) -> np.ndarray:
@@ -379,7 +383,7 @@ def _ordered_ring(points: np.ndarray, label: str, what: str, ordered: bool, hint
     if gap > GAP_FACTOR * median:
         after = (at + 1) % len(points)
         how = "in the given order" if ordered else "after nearest-neighbour ordering"
-        raise ValueError(
+        raise _GapError(
             f"{label}: {what} is not closed: the step from point {at} to point {after} ({how}) is {gap:.3g}, "
             f"{gap / median:.0f}x the median spacing {median:.3g} (at most {GAP_FACTOR:g}x allowed); {hint}"
         )
@@ -495,7 +499,10 @@ def contour_from_points(
     n_per_ring = _check_count(n_per_ring, "n_per_ring", label)
     margin = _check_margin(margin, label)
     outer, inner = _check_scales(outer_scales, inner_scales, label)
-    curve = _ordered_ring(_numeric_points(points, label), label, "the contour", bool(ordered))
+    try:
+        curve = _ordered_ring(_numeric_points(points, label), label, "the contour", bool(ordered))
+    except _GapError as error:
+        raise ValueError(str(error)) from None
     span = np.ptp(curve, axis=0)
     if abs(_signed_area(curve)) <= 1e-9 * float(span.max()) ** 2:
         raise ValueError(f"{label}: the contour encloses no area (its points lie on a line)")
@@ -667,8 +674,11 @@ def contour_from_image(
     class is the foreground), and the largest outermost contour (``RETR_EXTERNAL``, ``CHAIN_APPROX_NONE``)
     by ``cv2.contourArea`` is the goal curve. The filled curve is dilated 3 times in succession and eroded
     once with a 13x13 elliptical kernel; the largest outer contour of each gives the rings +1, +2, +3 and
-    -1. Points are in pixels with y up: ``(col, H - 1 - row)``. Each ring is ordered by
-    :func:`order_contour` and resampled (see the module docstring).
+    -1 (the eroded shape is first opened with a 3x3 square, which drops the 1 px threads that necks about as
+    wide as the kernel erode to). If the outline itself has 1 px threads (spurs, bridges) that the ordering
+    cannot follow around one closed curve, the filled shape is opened with a 3x3 square and everything is
+    extracted again from its largest piece. Points are in pixels with y up: ``(col, H - 1 - row)``. Each
+    ring is ordered by :func:`order_contour` and resampled (see the module docstring).
 
     Parameters
     ----------
@@ -694,8 +704,8 @@ def contour_from_image(
         Naming the image: a missing path, a folder, an empty or non-image file, a file OpenCV cannot decode,
         an array of the wrong dtype or shape, a blank image (no foreground), a foreground filling the
         image (touching all four borders), a largest shape smaller than 20 contour points or 100 px^2,
-        a shape thinner than the erosion kernel (no inner contour), or a contour that cannot be ordered
-        into one closed curve.
+        a shape too thin for the erosion kernel (less than 100 px^2 left: no inner contour), or a contour
+        that cannot be ordered into one closed curve (1 px threads).
     """
     is_path = isinstance(image_or_path, (str, os.PathLike))
     label = str(name) if name is not None else (os.fspath(image_or_path) if is_path else "image")
@@ -727,19 +737,41 @@ def contour_from_image(
     pad = N_DILATIONS * (KERNEL_SIZE // 2) + 2
     mask = np.zeros((height + 2 * pad, width + 2 * pad), dtype=np.uint8)
     cv2.drawContours(mask, [shape + pad], -1, 255, thickness=cv2.FILLED)
+    try:
+        rings = _image_rings(cv2, mask, shape + pad, height, pad, label)
+    except _GapError as error:
+        # 1 px threads (spurs, bridges) of the outline: open the shape with a 3x3 square, try its largest piece.
+        opened = cv2.morphologyEx(mask, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3)))
+        piece = _largest_contour(cv2, opened)
+        if piece is None or len(piece) < MIN_CONTOUR_POINTS or cv2.contourArea(piece) < MIN_CONTOUR_AREA:
+            raise ValueError(str(error)) from None
+        mask = np.zeros_like(mask)
+        cv2.drawContours(mask, [piece], -1, 255, thickness=cv2.FILLED)
+        try:
+            rings = _image_rings(cv2, mask, piece, height, pad, label)
+        except _GapError:
+            raise ValueError(str(error)) from None
+    return _assemble(rings[0][1], rings[1:], n_points, n_per_ring, margin, label)
+
+
+def _image_rings(cv2, mask: np.ndarray, shape, height: int, pad: int, label: str) -> list[tuple[int, np.ndarray]]:
+    """The ordered contour (ring 0) and negative rings of the filled, padded ``mask``, in data units."""
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (KERNEL_SIZE, KERNEL_SIZE))
-    found = [(0, shape + pad)]
+    found = [(0, shape)]
     grown = mask
     for k in range(1, N_DILATIONS + 1):
         grown = cv2.dilate(grown, kernel)
         found.append((k, _largest_contour(cv2, grown)))
     shrunk = mask
+    thread = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
     for k in range(1, N_EROSIONS + 1):
         shrunk = cv2.erode(shrunk, kernel)
-        inner = _largest_contour(cv2, shrunk)
-        if inner is None or len(inner) < 3:
-            raise ValueError(f"{label}: the shape is thinner than the {KERNEL_SIZE}x{KERNEL_SIZE} erosion kernel "
-                             f"everywhere: no inner contour for the hard negatives; use a thicker shape")
+        # Necks about as wide as the kernel erode to 1 px threads, which no nearest-neighbour order follows.
+        inner = _largest_contour(cv2, cv2.morphologyEx(shrunk, cv2.MORPH_OPEN, thread))
+        if inner is None or cv2.contourArea(inner) < MIN_CONTOUR_AREA:
+            raise ValueError(f"{label}: the shape is too thin for the {KERNEL_SIZE}x{KERNEL_SIZE} erosion kernel: "
+                             f"what is left of it is smaller than {MIN_CONTOUR_AREA:g} px^2, no inner contour for "
+                             f"the hard negatives; use a thicker shape")
         found.append((-k, inner))
     rings = []
     for ring_id, contour in found:
@@ -747,7 +779,7 @@ def contour_from_image(
         data = np.stack([pixels[:, 0], (height - 1) - pixels[:, 1]], axis=1)
         what = "the contour" if ring_id == 0 else f"negative ring {ring_id:+d}"
         rings.append((ring_id, _ordered_ring(data, label, what, ordered=False, hint=_IMAGE_HINT)))
-    return _assemble(rings[0][1], rings[1:], n_points, n_per_ring, margin, label)
+    return rings
 
 
 # ---------------------------------------------------------------------------------------- built-in images
