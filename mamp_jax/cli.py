@@ -17,7 +17,8 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--method", default="multi_condor", choices=sorted(METHODS),
                    help="learning method (default: multi_condor)")
     t.add_argument("--data", default="synthetic:two_goals",
-                   help="lasa:NAME | synthetic:NAME | files:GLOB (default: synthetic:two_goals)")
+                   help="lasa:NAME | synthetic:NAME | files:GLOB | mix:A+B; for --method continuous: "
+                        "image:PATH | image:builtin/NAME | shape:NAME (default: synthetic:two_goals)")
     t.add_argument("--preset", default="condor", choices=sorted(PRESETS), help="hyperparameter preset")
     t.add_argument("--goals", type=int, default=None,
                    help="number of goals, found by k-means of the demos' end points (default: 1 for condor, the "
@@ -107,8 +108,11 @@ def _train(args) -> int:
 
 
 def _print_summary(out, metrics: dict) -> None:
-    summary = {k: metrics[k]["mean"] for k in ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")}
-    summary["goals_stable"] = metrics.get("goals_stable")
+    keys = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance", "chamfer_mean", "chamfer_fraction",
+            "orientation_error")
+    summary = {k: metrics[k]["mean"] for k in keys if k in metrics}
+    if "goals_stable" in metrics:
+        summary["goals_stable"] = metrics["goals_stable"]
     print(json.dumps({"out": str(out), **summary, "train_seconds": metrics["run"]["train_seconds"]}, indent=2))
 
 

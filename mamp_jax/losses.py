@@ -111,15 +111,23 @@ def decayed_weight(weight: float, decay: float, step):
 # --- Continuous case (thesis section 3.2) -------------------------------------------------------------
 
 
-def contrastive_norm(y_curve, y_negative, margin: float):
+def contrastive_norm(y_curve, y_negative, margin: float, rest_target=None):
     """The contrastive norm (eq. 13): curve points onto ``|y[:2]| = 1``, negatives away from it.
 
     ``y_curve`` ``(n, latent)`` encodes points of the goal curve: ``((|y[:2]|^2 - 1)^2)`` is pulled to 0.
     ``y_negative`` ``(m, latent)`` encodes hard negatives and random workspace points: the hinge
     ``max(0, margin - (|y[:2]|^2 - 1)^2)`` pushes them at least ``margin`` off the circle in that measure
     (without negatives the encoder maps the whole workspace onto the circle).
+
+    ``rest_target`` (broadcastable to ``y[..., 2:]``): where the remaining components of the latent field
+    settle (0, or the contour's mean latent goal). The curve term then also pulls ``y[2:]`` there, so the
+    encoded contour lies on the latent attractor set itself, not only above the circle: without it the
+    contour points are no equilibria of the latent field and the flow crosses the contour (measured: every
+    grid start of the star ended at one interior point, 100 % spurious). ``None`` leaves ``y[2:]`` free.
     """
     on = (jnp.sum(y_curve[..., :2] ** 2, axis=-1) - 1.0) ** 2
+    if rest_target is not None:
+        on = on + jnp.sum((y_curve[..., 2:] - rest_target) ** 2, axis=-1)
     off = (jnp.sum(y_negative[..., :2] ** 2, axis=-1) - 1.0) ** 2
     return jnp.mean(on) + jnp.mean(jax.nn.relu(margin - off))
 

@@ -7,7 +7,7 @@ import platform
 import shutil
 import time
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -25,19 +25,33 @@ from .train import FitResult, NumericalFault, Progress, fit_method, seed_keys
 
 
 class Prepared(NamedTuple):
-    dataset: Dataset  # normalised, for training
+    dataset: Dataset  # normalised, for training (a ContinuousData for the continuous case)
     demos: np.ndarray  # (n_demos, T, dim) the same demonstrations in data units, edge-padded
     lengths: np.ndarray  # (n_demos,)
     name: str
+    contour: Any = None  # the Contour of the continuous case, else None
 
 
 def prepare_spec(spec: str, config: Config) -> Prepared:
-    """Loads a data spec (``lasa:NAME``, ``synthetic:NAME``, ``files:GLOB``) and preprocesses it."""
+    """Loads a data spec (``lasa:NAME``, ``synthetic:NAME``, ``files:GLOB``; for the continuous method
+    ``image:PATH``, ``image:builtin/NAME`` or ``shape:NAME``) and preprocesses it."""
+    if config.method == "continuous":
+        return _prepare_contour(spec, config)
     raw, name = load_spec(spec)
     dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
                       resample=config.resample or None, smoothing=config.smoothing, source=spec)
     demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
     return Prepared(dataset, demos, np.asarray(dataset.lengths), name)
+
+
+def _prepare_contour(spec: str, config: Config) -> Prepared:
+    from .data.shapes import load_contour_spec
+    from .methods.continuous import continuous_data
+
+    contour, name = load_contour_spec(spec, n_points=config.contour_points)
+    data = continuous_data(contour, config)
+    empty = np.zeros((0, 2, 2), np.float32)
+    return Prepared(data, empty, np.zeros(0, np.int32), name, contour)
 
 
 def device_description() -> str:
@@ -48,6 +62,12 @@ def device_description() -> str:
 
 def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Config, *, grid=None,
                  grid_steps=None) -> Evaluation:
+    if prepared.contour is not None:
+        from .evaluate_contour import evaluate_contour
+
+        return evaluate_contour(model, params, prepared.contour.theta, grid=grid or config.grid,
+                                grid_steps=config.grid_steps if grid_steps is None else grid_steps,
+                                threshold=config.threshold, grid_batch=config.grid_batch, run_axes=1)
     return evaluate(model, params, prepared.demos, prepared.lengths, grid=grid or config.grid,
                     grid_steps=config.grid_steps if grid_steps is None else grid_steps,
                     threshold=config.threshold, grid_batch=config.grid_batch, run_axes=1)
@@ -103,7 +123,7 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     evaluation = jax.block_until_ready(evaluate_run(model, result.params, prepared, config))
     eval_seconds = time.perf_counter() - start
 
-    metrics = summarize(evaluation)
+    metrics = summarize_any(evaluation)
     metrics["run"] = {
         "method": config.method, "data": spec, "seeds": list(range(seed, seed + n_seeds)),
         "iterations": config.iterations, "train_seconds": result.seconds, "eval_seconds": eval_seconds,
@@ -166,9 +186,18 @@ def field_on_grid(model: Model, params: Params, bounds, n: int = 60):
     return xs, ys, np.asarray(velocity)
 
 
+def summarize_any(evaluation) -> dict:
+    """:func:`~mamp_jax.evaluate.summarize`, or its continuous-case counterpart for a contour evaluation."""
+    from .evaluate_contour import ContourEvaluation, summarize_contour
+
+    return summarize_contour(evaluation) if isinstance(evaluation, ContourEvaluation) else summarize(evaluation)
+
+
 def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evaluation: Evaluation,
                 logs: dict | None = None, run: int = 0) -> list[Path]:
     """Writes the standard figures of run ``run`` (seed index) under ``out_dir/plots``."""
+    if prepared.contour is not None:
+        return _write_contour_plots(out_dir, model, params, prepared, evaluation, logs, run)
     plots_dir = Path(out_dir) / "plots"
     p = first_run(params, run)
     ev = jax.device_get(first_run(evaluation, run))
@@ -193,6 +222,27 @@ def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evalu
     return written
 
 
+def _write_contour_plots(out_dir, model, params, prepared, evaluation, logs, run) -> list[Path]:
+    from .data.types import denormalize as to_data
+
+    plots_dir = Path(out_dir) / "plots"
+    p = first_run(params, run)
+    ev = jax.device_get(first_run(evaluation, run))
+    s = p.stats
+    bounds = (np.asarray(s.x_min), np.asarray(s.x_max))
+    contour = np.asarray(goals_data_units(s))
+    negatives = np.asarray(to_data(prepared.contour.negatives, s.x_min, s.x_max))
+    latent = np.asarray(jax.jit(model.encode_normalized)(p, s.goals))
+    xs, ys, vel = field_on_grid(model, p, bounds)
+    written = [plot.contour_figure(plots_dir / "contour_field.png", xs, ys, vel, contour,
+                                   np.asarray(prepared.contour.theta), negatives, np.asarray(ev.grid.ends),
+                                   np.asarray(ev.grid.spurious), latent, bounds,
+                                   title=f"{prepared.name}: learned field, grid ends")]
+    if logs:
+        written.append(plot.losses(plots_dir / "losses.png", logs))
+    return written
+
+
 def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, steps: int | None = None,
                  out_file=None) -> dict:
     """Re-evaluates a saved run (optionally on other data) and writes the metrics JSON."""
@@ -211,7 +261,7 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
                          f"{np.asarray(params.stats.x_min).shape[-1]}")
     params = jax.tree.map(jnp.asarray, params)
     evaluation = evaluate_run(model, params, prepared, config, grid=grid, grid_steps=steps)
-    metrics = summarize(evaluation)
+    metrics = summarize_any(evaluation)
     metrics["run"] = {"run_dir": str(run_dir), "data": spec, "grid": grid or config.grid,
                       "grid_steps": config.grid_steps if steps is None else steps, "threshold": config.threshold}
     out_file = Path(out_file) if out_file else Path(run_dir) / "evaluation.json"

@@ -148,3 +148,48 @@ def _smooth(values, width: int = 50):
         return values
     kernel = np.ones(width) / width
     return np.convolve(values, kernel, mode="valid")
+
+
+# --- Continuous case -------------------------------------------------------------------------------
+
+
+def contour_panel(ax, xs, ys, velocity, contour, bounds, title: str, negatives=None, ends=None, spurious=None,
+                  theta=None) -> None:
+    """Streamlines of the learned field with the goal contour (coloured by its assigned angle ``theta``),
+    optional hard negatives (grey dots) and grid end points (black; spurious ones red)."""
+    ax.streamplot(xs, ys, velocity[..., 0], velocity[..., 1], color=np.linalg.norm(velocity, axis=-1),
+                  cmap="viridis", density=0.9, linewidth=0.6, arrowsize=0.6)
+    if negatives is not None:
+        ax.plot(negatives[:, 0], negatives[:, 1], ".", color="0.6", ms=1.0)
+    closed = np.concatenate([contour, contour[:1]])
+    if theta is None:
+        ax.plot(closed[:, 0], closed[:, 1], "-", color="tab:red", lw=1.5)
+    else:
+        ax.scatter(contour[:, 0], contour[:, 1], c=theta, cmap="hsv", s=3, vmin=-np.pi, vmax=np.pi, zorder=3)
+    if ends is not None:
+        good = ~spurious if spurious is not None else np.ones(len(ends), bool)
+        ax.plot(ends[good, 0], ends[good, 1], ".", color="k", ms=2.5, zorder=4)
+        if spurious is not None and spurious.any():
+            ax.plot(ends[spurious, 0], ends[spurious, 1], "x", color="red", ms=4, zorder=5)
+    ax.set_xlim(bounds[0][0], bounds[1][0])
+    ax.set_ylim(bounds[0][1], bounds[1][1])
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.set_title(title, fontsize=8)
+
+
+def contour_figure(path, xs, ys, velocity, contour, theta, negatives, ends, spurious, latent, bounds,
+                   title="learned contour field"):
+    """Two panels: the task-space field (contour, negatives, grid ends) and the encoded contour in the
+    latent plane ``psi(x)[:2]`` coloured by the assigned angle, with the unit circle."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.8))
+    contour_panel(a, xs, ys, velocity, contour, bounds, title, negatives, ends, spurious, theta)
+    t = np.linspace(-np.pi, np.pi, 200)
+    b.plot(np.cos(t), np.sin(t), "k--", lw=0.8)
+    b.scatter(latent[:, 0], latent[:, 1], c=theta, cmap="hsv", s=4, vmin=-np.pi, vmax=np.pi)
+    b.set_aspect("equal")
+    b.set_title("contour in the latent plane psi(x)[:2] (colour: assigned angle)", fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -90,7 +90,9 @@ def make_continuous(config: Config, dim: int = 2) -> Method:
         y_latent = rollout(lambda v: v + model.latent_field(params, v, y_curve), y_task[0], horizon)
         stability = losses.stability(y_task, y_latent, config.stability_loss, config.margin,
                                      config.latent_step_margin)
-        norm = losses.contrastive_norm(y_curve, y_negative, config.norm_margin)
+        # The remaining components' equilibrium: 0, or the contour's mean latent goal ("circle_mean").
+        rest = 0.0 if config.latent_dynamics == "circle" else jnp.mean(y_curve[:, 2:], axis=0)
+        norm = losses.contrastive_norm(y_curve, y_negative, config.norm_margin, rest)
         orientation = losses.orientation(y_curve, theta, config.orientation_loss, config.orientation_margin)
         total = config.stability_weight * stability + config.norm_weight * norm + \
             config.orientation_weight * orientation

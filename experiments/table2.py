@@ -1,0 +1,178 @@
+"""The thesis' Table 2: orientation-mapping losses of the continuous case, on the star; and its figures.
+
+Every variant trains ``--seeds`` models as one vmapped program on the same contour. Reported (mean ±
+std over seeds): the latent orientation error (mean wrapped angle per contour point, radians, and its
+sum over the contour points, the thesis' convention), the Chamfer distance between the contour and
+the grid end points (the thesis' squared form in px^2, the plain form in px and as a fraction of the
+shape's size), and % spurious (grid ends farther than ``--threshold`` px from the contour).
+
+Usage::
+
+    python experiments/table2.py [--preset contour] [--seeds 5] [--shape image:builtin/star]
+                                 [--figures shapes,negatives,dynamics]
+
+Writes ``experiments/results/table2.{md,json}`` and ``table2_variants.png`` (one field per variant);
+with ``--figures``: ``table2_shapes.png`` (the best variant on shapes from simple to complex),
+``table2_negatives.png`` (the ablation without hard negatives, with and without the orientation loss,
+like the thesis' Fig. 30) and ``table2_dynamics.png`` (remaining latent components to 0 or to the mean
+latent goal, Fig. 29).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from mamp_jax.checkpoint import atomic_write
+from mamp_jax.config import PRESETS, parse_overrides, preset
+from mamp_jax.evaluate_contour import evaluate_contour, summarize_contour
+from mamp_jax.methods import build_model
+from mamp_jax.pipeline import device_description, field_on_grid, first_run, prepare_spec
+from mamp_jax.plot import _plt, contour_panel, save_figure
+from mamp_jax.train import fit, seed_keys
+
+RESULTS = Path(__file__).with_name("results")
+VARIANTS = ["none", "contrastive_theta", "contrastive_z", "mse_theta", "mse_z"]
+LABELS = {"none": "without orientation mapping", "contrastive_theta": "contrastive on theta",
+          "contrastive_z": "contrastive on z(theta)", "mse_theta": "MSE on theta", "mse_z": "MSE on z(theta)"}
+SHAPES = ["shape:circle", "image:builtin/heart", "image:builtin/star", "image:builtin/hand"]
+METRICS = ("orientation_error", "orientation_error_sum", "chamfer", "chamfer_mean", "chamfer_fraction",
+           "spurious_pct", "goal_distance", "latent_radius")
+# The contour preset: CONDOR's networks; every variant and seed of the table has to fit the GPU budget.
+PRESETS.setdefault("contour", PRESETS["condor"].replace(iterations=10_000, select_every=1000, threshold=5.0,
+                                                        grid_steps=500))
+
+
+def train_variant(spec: str, config, n_seeds: int, seed: int, desc: str):
+    prepared = prepare_spec(spec, config)
+    result = fit(config, prepared.dataset, seed_keys(seed, n_seeds), desc=desc)
+    model = build_model(config, 2)
+    start = time.perf_counter()
+    ev = jax.block_until_ready(evaluate_contour(model, result.params, prepared.contour.theta, grid=config.grid,
+                                                grid_steps=config.grid_steps, threshold=config.threshold,
+                                                grid_batch=config.grid_batch))
+    return prepared, model, result, ev, time.perf_counter() - start
+
+
+def panel(ax, prepared, model, params, ev, title: str):
+    p = first_run(params)
+    g = jax.device_get(first_run(ev.grid))
+    s = p.stats
+    bounds = (np.asarray(s.x_min), np.asarray(s.x_max))
+    xs, ys, vel = field_on_grid(model, p, bounds, n=40)
+    from mamp_jax.data.types import denormalize
+
+    contour_panel(ax, xs, ys, vel, np.asarray(denormalize(s.goals, s.x_min, s.x_max)), bounds, title,
+                  ends=np.asarray(g.ends), spurious=np.asarray(g.spurious),
+                  theta=np.asarray(prepared.contour.theta))
+
+
+def figure(path: Path, panels: list, ncols: int | None = None):
+    plt = _plt()
+    ncols = ncols or len(panels)
+    nrows = -(-len(panels) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.3 * ncols, 3.4 * nrows), squeeze=False)
+    for ax, args in zip(axes.flat, panels):
+        panel(ax, *args)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.axis("off")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=100)
+
+
+def fmt(cell: dict, digits: int = 2) -> str:
+    return f"{cell['mean']:.{digits}f} ± {cell['std']:.{digits}f}"
+
+
+def markdown(table: dict) -> str:
+    s = table["summary"]
+    lines = ["# Table 2: orientation-mapping losses (continuous case)", "",
+             f"Contour `{s['shape']}` ({s['contour_points']} points, size {s['contour_size']:.0f} data units: the "
+             f"bounding-box diagonal), preset `{s['preset']}` ({s['iterations']} iterations), {s['seeds']} seeds, "
+             f"trained on {s['device']}. Grid {s['grid']}x{s['grid']} over the workspace, {s['grid_steps']} Euler "
+             f"steps; spurious = grid end farther than {s['threshold']} data units from the contour. Orientation "
+             "error: wrapped |atan2(psi(x)[1], psi(x)[0]) - theta| per contour point, mean (rad) and sum over the "
+             "points (the thesis' convention). Chamfer: the thesis' squared form (data units^2), the plain form "
+             f"(data units) and the plain form over the size. Overrides: {s['overrides'] or 'none'}. {s['date']}.",
+             "", "| orientation loss | orientation error (rad) | orientation error (sum) | Chamfer (sq.) | "
+             "Chamfer | Chamfer / size | % spurious | latent radius | train s |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for variant, row in table["rows"].items():
+        lines.append(f"| {LABELS.get(variant, variant)} | {fmt(row['orientation_error'], 3)} | "
+                     f"{fmt(row['orientation_error_sum'], 1)} | {fmt(row['chamfer'])} | {fmt(row['chamfer_mean'])} | "
+                     f"{fmt(row['chamfer_fraction'], 4)} | {fmt(row['spurious_pct'])} | "
+                     f"{fmt(row['latent_radius'], 3)} | {row['train_seconds']:.0f} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--preset", default="contour")
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--shape", default="image:builtin/star")
+    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--iterations", type=int, default=None)
+    ap.add_argument("--figures", default="", help="extra figures: shapes, negatives, dynamics (comma-separated)")
+    ap.add_argument("--out", default=str(RESULTS / "table2"), help="output path without extension")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
+    args = ap.parse_args()
+    overrides = parse_overrides(args.set)
+    if args.iterations:
+        overrides["iterations"] = args.iterations
+    base = preset(args.preset, "continuous").replace(**overrides)
+    out = Path(args.out)
+    table = {"summary": {"device": device_description(), "preset": args.preset, "iterations": base.iterations,
+                         "seeds": args.seeds, "shape": args.shape, "grid": base.grid, "grid_steps": base.grid_steps,
+                         "threshold": base.threshold, "contour_points": base.contour_points, "overrides": args.set,
+                         "date": time.strftime("%Y-%m-%d")}, "rows": {}}
+    panels = []
+    for variant in [v for v in args.variants.split(",") if v]:
+        config = base.replace(orientation_loss=variant)
+        prepared, model, result, ev, eval_s = train_variant(args.shape, config, args.seeds, args.seed,
+                                                            f"{variant} x{args.seeds}")
+        row = summarize_contour(ev)
+        table["summary"]["contour_size"] = row.pop("contour_size")
+        row.update(train_seconds=result.seconds, eval_seconds=eval_s)
+        table["rows"][variant] = row
+        panels.append((prepared, model, result.params, ev, LABELS[variant]))
+        print(f"{variant}: " + ", ".join(f"{k} {row[k]['mean']:.4g}" for k in METRICS), flush=True)
+        atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+    atomic_write(out.with_suffix(".md"), markdown(table))
+    figure(out.with_name(out.name + "_variants.png"), panels)
+    best = base.replace(orientation_loss="mse_z")
+    figures = {f for f in args.figures.split(",") if f}
+    if "shapes" in figures:
+        runs = []
+        for spec in SHAPES:
+            prepared, model, result, ev, _ = train_variant(spec, best, 1, args.seed, spec)
+            runs.append((prepared, model, result.params, ev, f"{prepared.name}: "
+                         f"{float(np.asarray(ev.grid.spurious_pct)[0]):.1f} % spurious"))
+        figure(out.with_name(out.name + "_shapes.png"), runs)
+    if "negatives" in figures:
+        runs = []
+        for label, config in [("no hard negatives, no orientation loss",
+                               best.replace(hard_negatives=False, orientation_loss="none")),
+                              ("no hard negatives, MSE on z(theta)", best.replace(hard_negatives=False)),
+                              ("hard negatives, MSE on z(theta)", best)]:
+            prepared, model, result, ev, _ = train_variant(args.shape, config, 1, args.seed, label)
+            runs.append((prepared, model, result.params, ev, label))
+        figure(out.with_name(out.name + "_negatives.png"), runs)
+    if "dynamics" in figures:
+        runs = []
+        for label, config in [("rest to 0: only the contour attracts", best),
+                              ("rest to the mean latent goal", best.replace(latent_dynamics="circle_mean"))]:
+            prepared, model, result, ev, _ = train_variant(args.shape, config, 1, args.seed, label)
+            runs.append((prepared, model, result.params, ev, label))
+        figure(out.with_name(out.name + "_dynamics.png"), runs)
+    print(markdown(table))
+
+
+if __name__ == "__main__":
+    main()
