@@ -15,7 +15,15 @@ import pytest
 
 from mamp_jax.cli import main
 from mamp_jax.config import Config, parse_overrides, preset
-from mamp_jax.data import kmeans_goals, load_files, load_spec, prepare
+from mamp_jax.data import (
+    contour_from_image,
+    contour_from_points,
+    kmeans_goals,
+    load_contour_spec,
+    load_files,
+    load_spec,
+    prepare,
+)
 from mamp_jax.pipeline import prepare_spec
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,6 +69,28 @@ def _lair_plus_3d(d: Path):
     _npy(d / "space", "a.npy", np.stack([T, T, T], 1))
     _npy(d / "space", "b.npy", np.stack([T, -T, T], 1))
     return load_spec(f"mix:files:{LAIR / 'two'}+files:{d / 'space'}")
+
+
+def _png(folder: Path, name: str, image, truncate: int | None = None) -> str:
+    import cv2
+
+    ok, encoded = cv2.imencode(".png", np.asarray(image, dtype=np.uint8))
+    assert ok
+    return _bytes(folder, name, encoded.tobytes()[:truncate])
+
+
+def _canvas(value: int = 255, size: int = 120) -> np.ndarray:
+    return np.full((size, size), value, dtype=np.uint8)
+
+
+def _with_square(image: np.ndarray, corner: int, side: int, value: int) -> np.ndarray:
+    image = image.copy()
+    image[corner:corner + side, corner:corner + side] = value
+    return image
+
+
+_ANGLE = 2 * np.pi * np.arange(300) / 300
+ARC = 10.0 * np.stack([np.cos(_ANGLE), np.sin(_ANGLE)], axis=1)[:200]  # two thirds of a circle: not closed
 
 
 def lair(case):
@@ -206,6 +236,31 @@ CASES = [
     ("unknown-preset", lambda d: preset("huge"), r"unknown preset 'huge' \(valid: condor"),
     ("grid-too-large-for-dimension", lambda d: _evaluate_grid(100, dim=6), r"grid=100 in 6-D is 1000000000000 starts"),
     ("grid-below-2", lambda d: _evaluate_grid(1, dim=2), r"grid=1 in 2-D .*need >= 2 per axis"),
+    # ------------------------------------------------------------ contours (image:, shape:, point arrays)
+    ("missing-image", lambda d: contour_from_image(str(d / "nope.png")), r"nope\.png: no such image file"),
+    ("not-an-image-file", lambda d: contour_from_image(_text(d, "notes.txt", "a circle\n")),
+     r"notes\.txt: not an image file \(OpenCV recognises no image format in it\)"),
+    ("unreadable-image", lambda d: contour_from_image(_png(d, "cut.png", _with_square(_canvas(), 40, 40, 0), 60)),
+     r"cut\.png: unreadable image: OpenCV recognises the format but cannot decode the file \(corrupt or truncated"),
+    ("blank-image", lambda d: contour_from_image(_png(d, "white.png", _canvas())),
+     r"white\.png: blank image \(every pixel is 255\): no foreground shape"),
+    ("full-image", lambda d: contour_from_image(_png(d, "inverted.png", _with_square(_canvas(0), 40, 40, 255))),
+     r"inverted\.png: the foreground fills the image \(the shape touches all four borders\)"),
+    ("tiny-contour", lambda d: contour_from_image(_png(d, "dot.png", _with_square(_canvas(), 50, 5, 0))),
+     r"dot\.png: tiny contour: the largest shape has 16 contour points and an area of 16 px\^2 \(need >= 20 "
+     r"points and >= 100 px\^2\)"),
+    ("too-thin-shape", lambda d: contour_from_image(_png(d, "bar.png", _with_square(_canvas(), 20, 80, 0)[:, :30])),
+     r"bar\.png: the shape is too thin for the 13x13 erosion kernel"),
+    ("image-wrong-dtype", lambda d: contour_from_image(np.ones((50, 50))), r"image: expected a uint8 image"),
+    ("open-contour", lambda d: contour_from_points(ARC, ordered=True, name="arc"),
+     r"arc: the contour is not closed: the step from point 199 to point 0 \(in the given order\) is 17\.4, 83x "
+     r"the median spacing"),
+    ("unknown-contour-spec", lambda d: load_contour_spec("img:cat.png"),
+     r"bad contour spec 'img:cat\.png'; valid forms: image:PATH"),
+    ("unknown-builtin-image", lambda d: load_contour_spec("image:builtin/hart"),
+     r"'image:builtin/hart': unknown built-in image 'hart'\. Did you mean 'heart'\? Valid names: circle, star"),
+    ("unknown-analytic-shape", lambda d: load_contour_spec("shape:hexagon"),
+     r"'shape:hexagon': unknown analytic shape 'hexagon'\. Valid shapes: circle, triangle, star, heart"),
 ]
 
 
@@ -250,14 +305,8 @@ def test_readme_troubleshooting_table_lists_every_case():
     listed = {re.match(r"\| `([^`]+)`", row).group(1) for row in rows}
     names = set(_names(CASES)) | set(_names(CLI_CASES))
     assert not names - listed, f"cases missing from the README troubleshooting table: {sorted(names - listed)}"
-    stale = listed - names - set(IMAGE_CASES)
+    stale = listed - names
     assert not stale, f"README troubleshooting rows with no test case: {sorted(stale)}"
-    for name in IMAGE_CASES:  # listed for the contour loader to come
-        row = next(row for row in rows if row.startswith(f"| `{name}`"))
-        assert "(added with the contour issue)" in row
-
-
-IMAGE_CASES = ("unreadable-image", "open-contour", "tiny-contour")
 
 # ---------------------------------------------------------------- the command line: exit code 2, stderr
 
