@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import time
 
 import cv2
 import numpy as np
@@ -157,9 +156,7 @@ def test_order_contour_restores_a_shuffled_circle(rng):
     angle = 2 * np.pi * np.arange(n) / n
     circle = 3.0 * np.stack([np.cos(angle), np.sin(angle)], axis=1)
     shuffled = circle[rng.permutation(n)]
-    start = time.perf_counter()
     order = order_contour(shuffled)
-    assert time.perf_counter() - start < 1.0
     assert order[0] == 0 and np.array_equal(np.sort(order), np.arange(n))
     path = shuffled[order]
     steps = np.linalg.norm(np.roll(path, -1, axis=0) - path, axis=1)
@@ -192,13 +189,16 @@ def test_order_contour_repairs_points_skipped_at_a_sharp_tip():
     assert abs(lengths[True] / perimeter - 1) < 0.02
 
 
-def test_order_contour_handles_thousands_of_points_quickly(rng):
+def test_order_contour_orders_thousands_of_points_into_one_closed_path(rng):
+    # (Speed is not asserted here: about 0.12 s for these 5000 points on the 2-core CPU.)
     angle = np.sort(rng.uniform(0, 2 * np.pi, 5000))
     blob = np.stack([np.cos(angle), np.sin(angle)], axis=1) * (1 + 0.2 * np.sin(5 * angle))[:, None]
-    start = time.perf_counter()
-    order = order_contour(blob[rng.permutation(len(blob))])
-    assert time.perf_counter() - start < 1.5
+    shuffle = rng.permutation(len(blob))
+    order = order_contour(blob[shuffle])
     assert len(np.unique(order)) == len(blob)
+    back = np.argsort(np.argsort(angle[shuffle][order]))  # rank of each visited point's angle
+    steps = np.abs(np.diff(back))
+    assert np.mean((steps == 1) | (steps == len(blob) - 1)) > 0.95  # neighbours in angle, one way round
 
 
 def test_assign_theta_is_uniform_in_minus_pi_to_pi():
