@@ -82,6 +82,10 @@ class Config:
     norm_weight: float = 1.0  # contrastive norm (eq. 13): curve onto |y[:2]| = 1, negatives off it
     norm_margin: float = 0.1  # epsilon of eq. 13, on (|y[:2]|^2 - 1)^2
     hard_negatives: bool = True  # negatives = hard negatives + random workspace points (else random only)
+    # "symmetric": eq. 13 (negatives off the circle either way); "signed" (default): outside negatives to
+    # r > 1, inside ones to r < 1 (losses.signed_norm). Star, quick networks, 8000 iterations, same seed:
+    # 11.7 % spurious with eq. 13 (the far field points at the box corners), 1.2 % signed.
+    norm_sides: str = "signed"
     orientation_loss: str = "mse_z"  # none | mse_theta | mse_z | contrastive_theta | contrastive_z
     orientation_weight: float = 1.0
     orientation_margin: float = 0.01  # tolerance of the contrastive orientation losses
@@ -147,6 +151,7 @@ class Config:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 2)")
         for name, valid in (("latent_dynamics", _VALID_DYNAMICS), ("mapping_refs", _VALID_REFS),
                             ("circle_radial", _VALID_RADIAL), ("orientation_loss", _VALID_ORIENTATION),
+                            ("norm_sides", ("symmetric", "signed")),
                             ("encoder_output", _VALID_ENCODER_OUTPUT)):
             if getattr(self, name) not in valid:
                 problems.append(f"{name}={getattr(self, name)!r} (valid: {', '.join(valid)})")

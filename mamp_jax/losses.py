@@ -132,6 +132,33 @@ def contrastive_norm(y_curve, y_negative, margin: float, rest_target=None):
     return jnp.mean(on) + jnp.mean(jax.nn.relu(margin - off))
 
 
+def signed_norm(y_curve, y_negative, side, margin: float, rest_target=None):
+    """A one-sided contrastive norm: negatives outside the curve to ``|y[:2]|^2 >= 1 + sqrt(margin)``, inside
+    to ``<= 1 - sqrt(margin)`` (``side`` ``(m,)``: +1 outside, -1 inside).
+
+    Eq. 13 only asks negatives to be off the circle, either way; then the latent radius need not grow
+    monotonically across the contour and the circle's logistic pull can point away from the contour in
+    task space. With sides the radius orders inside < contour < outside, the same threshold
+    (``|r^2 - 1| >= sqrt(margin)``) as eq. 13. The curve term is :func:`contrastive_norm`'s.
+    """
+    on = (jnp.sum(y_curve[..., :2] ** 2, axis=-1) - 1.0) ** 2
+    if rest_target is not None:
+        on = on + jnp.sum((y_curve[..., 2:] - rest_target) ** 2, axis=-1)
+    excess = jnp.sum(y_negative[..., :2] ** 2, axis=-1) - 1.0
+    return jnp.mean(on) + jnp.mean(jax.nn.relu(jnp.sqrt(margin) - side * excess) ** 2)
+
+
+def inside_closed_curve(points, curve):
+    """``(n,)`` True where ``points`` ``(n, 2)`` are inside the closed polygon ``curve`` ``(m, 2)`` (winding
+    number; vectorised over points and edges)."""
+    a = curve[None, :, :] - points[:, None, :]
+    b = jnp.roll(curve, -1, axis=0)[None, :, :] - points[:, None, :]
+    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    dot = jnp.sum(a * b, axis=-1)
+    winding = jnp.sum(jnp.arctan2(cross, dot), axis=-1) / (2.0 * jnp.pi)
+    return jnp.abs(winding) > 0.5
+
+
 def latent_angle(y):
     """``theta = atan2(y[1], y[0])`` of latent states ``(..., latent)``, in ``(-pi, pi]``."""
     return jnp.arctan2(y[..., 1], y[..., 0])

@@ -115,3 +115,18 @@ def test_training_maps_the_contour_onto_the_latent_circle_and_the_grid_onto_the_
     assert report["spurious_pct"]["mean"] < 5.0  # measured 0.0 (1500 iterations: 23.6)
     assert report["chamfer_fraction"]["mean"] < 0.15  # measured 0.089: the ends do not yet cover the circle
     assert report["contour_size"] == pytest.approx(60 * np.sqrt(2), rel=0.02)
+
+
+def test_inside_test_and_signed_norm_order_the_latent_radius_across_the_curve():
+    t = np.linspace(-np.pi, np.pi, 100, endpoint=False)
+    square_ish = np.stack([np.cos(t), np.sin(t)], -1) * (1 + 0.3 * np.cos(4 * t))[:, None]
+    points = jnp.array([[0.0, 0.0], [0.5, 0.0], [1.2, 0.0], [3.0, 3.0], [0.0, -0.6]])
+    np.testing.assert_array_equal(losses.inside_closed_curve(points, jnp.asarray(square_ish)),
+                                  [True, True, True, False, True])
+    on = jnp.stack([jnp.cos(t), jnp.sin(t)], -1)
+    side = jnp.array([1.0, -1.0])
+    good = jnp.array([[1.5, 0.0], [0.3, 0.0]])  # outside beyond the circle, inside within it
+    assert float(losses.signed_norm(on, good, side, 0.1)) == pytest.approx(0.0, abs=1e-6)
+    swapped = jnp.array([[0.3, 0.0], [1.5, 0.0]])  # eq. 13 accepts both; the signed form does not
+    assert float(losses.contrastive_norm(on, swapped, 0.1)) == pytest.approx(0.0, abs=1e-6)
+    assert float(losses.signed_norm(on, swapped, side, 0.1)) > 0.5

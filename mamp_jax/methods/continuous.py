@@ -30,6 +30,7 @@ class ContinuousData(NamedTuple):
         goals: ``(n_points, 2)`` the ordered contour: every point is a goal.
         theta: ``(n_points,)`` the orientation assigned to each contour point.
         negatives: ``(n_negatives, 2)`` hard negatives near the contour.
+        negative_ring: ``(n_negatives,)`` +k for the k-th outer ring, -k for the k-th inner ring.
         x_min, x_max: ``(2,)`` workspace bounds in data units.
         vel_min, vel_max: ``(2,)`` the decoder's output range per step (``-/+ config.contour_speed``).
         demos: optional :class:`~mamp_jax.data.Dataset` of demonstrations ending on the curve (same
@@ -39,6 +40,7 @@ class ContinuousData(NamedTuple):
     goals: jnp.ndarray
     theta: jnp.ndarray
     negatives: jnp.ndarray
+    negative_ring: jnp.ndarray
     x_min: jnp.ndarray
     x_max: jnp.ndarray
     vel_min: jnp.ndarray
@@ -59,7 +61,8 @@ def continuous_data(contour: Contour, config: Config, demos: Dataset | None = No
         raise ValueError(f"demos for a contour must be 2-D, got dim {demos.dim}")
     speed = np.full(2, config.contour_speed, np.float32)
     return ContinuousData(jnp.asarray(points), jnp.asarray(contour.theta, jnp.float32),
-                          jnp.asarray(contour.negatives, jnp.float32), jnp.asarray(contour.x_min, jnp.float32),
+                          jnp.asarray(contour.negatives, jnp.float32), jnp.asarray(contour.negative_ring, jnp.int32),
+                          jnp.asarray(contour.x_min, jnp.float32),
                           jnp.asarray(contour.x_max, jnp.float32), jnp.asarray(-speed), jnp.asarray(speed), demos)
 
 
@@ -79,8 +82,11 @@ def make_continuous(config: Config, dim: int = 2) -> Method:
         x0 = jax.random.uniform(k_space, (batch, dim), minval=-1.0, maxval=1.0)
         states = rollout(lambda z: model.step_normalized(params, z), x0, horizon)  # (horizon + 1, B, 2)
         points = [states.reshape(-1, dim), curve]
+        ring = None
         if config.hard_negatives:
-            points.append(data.negatives[jax.random.randint(k_negative, (batch,), 0, data.negatives.shape[0])])
+            picked = jax.random.randint(k_negative, (batch,), 0, data.negatives.shape[0])
+            points.append(data.negatives[picked])
+            ring = data.negative_ring[picked]
         y = model.encode_normalized(params, jnp.concatenate(points))  # one encoder pass for every set
         y_task = y[: (horizon + 1) * batch].reshape(horizon + 1, batch, -1)
         y_curve = y[(horizon + 1) * batch:(horizon + 2) * batch]
@@ -92,7 +98,14 @@ def make_continuous(config: Config, dim: int = 2) -> Method:
                                      config.latent_step_margin)
         # The remaining components' equilibrium: 0, or the contour's mean latent goal ("circle_mean").
         rest = 0.0 if config.latent_dynamics == "circle" else jnp.mean(y_curve[:, 2:], axis=0)
-        norm = losses.contrastive_norm(y_curve, y_negative, config.norm_margin, rest)
+        if config.norm_sides == "signed":
+            outside = ~losses.inside_closed_curve(x0, data.goals)
+            side = jnp.where(outside, 1.0, -1.0)
+            if config.hard_negatives:
+                side = jnp.concatenate([jnp.where(ring > 0, 1.0, -1.0), side])
+            norm = losses.signed_norm(y_curve, y_negative, side, config.norm_margin, rest)
+        else:
+            norm = losses.contrastive_norm(y_curve, y_negative, config.norm_margin, rest)
         orientation = losses.orientation(y_curve, theta, config.orientation_loss, config.orientation_margin)
         total = config.stability_weight * stability + config.norm_weight * norm + \
             config.orientation_weight * orientation
