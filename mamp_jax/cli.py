@@ -95,6 +95,8 @@ def _train(args) -> int:
         overrides["n_goals"] = synthetic_n_goals(args.data.partition(":")[2].partition("?")[0])
     if args.iterations is not None:
         overrides["iterations"] = args.iterations
+    if args.method == "continuous" and not args.data.startswith(("image:", "shape:")):
+        overrides.setdefault("imitation_weight", 1.0)  # demonstrations given: imitate them (circle through goals)
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: must be >= 1")
     config = preset(args.preset, args.method).replace(**overrides)

@@ -44,14 +44,26 @@ def prepare_spec(spec: str, config: Config) -> Prepared:
     return Prepared(dataset, demos, np.asarray(dataset.lengths), name)
 
 
-def _prepare_contour(spec: str, config: Config) -> Prepared:
-    from .data.shapes import load_contour_spec
-    from .methods.continuous import continuous_data
+CONTOUR_PREFIXES = ("image:", "shape:")
 
-    contour, name = load_contour_spec(spec, n_points=config.contour_points)
-    data = continuous_data(contour, config)
-    empty = np.zeros((0, 2, 2), np.float32)
-    return Prepared(data, empty, np.zeros(0, np.int32), name, contour)
+
+def _prepare_contour(spec: str, config: Config) -> Prepared:
+    """A contour spec (``image:``/``shape:``), or demonstrations: then the goal curve is the circle through
+    their ``n_goals`` goals (the thesis' Fig. 31) and the demonstrations are imitated too."""
+    from .data.shapes import load_contour_spec
+    from .methods.continuous import circle_through_goals, continuous_data
+
+    if spec.startswith(CONTOUR_PREFIXES):
+        contour, name = load_contour_spec(spec, n_points=config.contour_points)
+        empty = np.zeros((0, 2, 2), np.float32)
+        return Prepared(continuous_data(contour, config), empty, np.zeros(0, np.int32), name, contour)
+    raw, name = load_spec(spec)
+    dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
+                      resample=config.resample or None, smoothing=config.smoothing, source=spec)
+    contour, dataset = circle_through_goals(dataset, config, source=spec)
+    demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
+    return Prepared(continuous_data(contour, config, dataset), demos, np.asarray(dataset.lengths),
+                    f"{name} (circle through {config.n_goals} goals)", contour)
 
 
 def device_description() -> str:
@@ -237,7 +249,8 @@ def _write_contour_plots(out_dir, model, params, prepared, evaluation, logs, run
     written = [plot.contour_figure(plots_dir / "contour_field.png", xs, ys, vel, contour,
                                    np.asarray(prepared.contour.theta), negatives, np.asarray(ev.grid.ends),
                                    np.asarray(ev.grid.spurious), latent, bounds,
-                                   title=f"{prepared.name}: learned field, grid ends")]
+                                   title=f"{prepared.name}: learned field, grid ends",
+                                   demos=prepared.demos, lengths=prepared.lengths)]
     if logs:
         written.append(plot.losses(plots_dir / "losses.png", logs))
     return written

@@ -180,12 +180,15 @@ def contour_panel(ax, xs, ys, velocity, contour, bounds, title: str, negatives=N
 
 
 def contour_figure(path, xs, ys, velocity, contour, theta, negatives, ends, spurious, latent, bounds,
-                   title="learned contour field"):
-    """Two panels: the task-space field (contour, negatives, grid ends) and the encoded contour in the
-    latent plane ``psi(x)[:2]`` coloured by the assigned angle, with the unit circle."""
+                   title="learned contour field", demos=None, lengths=None):
+    """Two panels: the task-space field (contour, negatives, grid ends, optional demonstrations in white)
+    and the encoded contour in the latent plane ``psi(x)[:2]`` coloured by the assigned angle."""
     plt = _plt()
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.8))
     contour_panel(a, xs, ys, velocity, contour, bounds, title, negatives, ends, spurious, theta)
+    if demos is not None and len(demos):
+        _draw_demos(a, demos, lengths, color="white", lw=2.2, zorder=6)
+        _draw_demos(a, demos, lengths, color="tab:red", lw=1.0, zorder=7)
     t = np.linspace(-np.pi, np.pi, 200)
     b.plot(np.cos(t), np.sin(t), "k--", lw=0.8)
     b.scatter(latent[:, 0], latent[:, 1], c=theta, cmap="hsv", s=4, vmin=-np.pi, vmax=np.pi)

@@ -60,10 +60,69 @@ def continuous_data(contour: Contour, config: Config, demos: Dataset | None = No
     if demos is not None and demos.dim != 2:
         raise ValueError(f"demos for a contour must be 2-D, got dim {demos.dim}")
     speed = np.full(2, config.contour_speed, np.float32)
+    low, high = -speed, speed
+    if demos is not None:  # the decoder must also reach the demonstrations' speeds
+        low = np.minimum(low, np.asarray(demos.vel_min, np.float32))
+        high = np.maximum(high, np.asarray(demos.vel_max, np.float32))
+        demos = jax.tree.map(jnp.asarray, demos)
     return ContinuousData(jnp.asarray(points), jnp.asarray(contour.theta, jnp.float32),
                           jnp.asarray(contour.negatives, jnp.float32), jnp.asarray(contour.negative_ring, jnp.int32),
                           jnp.asarray(contour.x_min, jnp.float32),
-                          jnp.asarray(contour.x_max, jnp.float32), jnp.asarray(-speed), jnp.asarray(speed), demos)
+                          jnp.asarray(contour.x_max, jnp.float32), jnp.asarray(low), jnp.asarray(high), demos)
+
+
+def _fit_circle(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Centre and radius of the circle through ``points`` ``(n, 2)``: the midpoint circle for two, the
+    algebraic least-squares (Kasa) fit for three or more (exact through three points)."""
+    if len(points) == 2:
+        return points.mean(axis=0), float(np.linalg.norm(points[1] - points[0]) / 2)
+    A = np.c_[2 * points, np.ones(len(points))]
+    b = np.sum(points**2, axis=1)
+    (cx, cy, c), *_ = np.linalg.lstsq(A, b, rcond=None)
+    centre = np.array([cx, cy])
+    return centre, float(np.sqrt(max(c + centre @ centre, 0.0)))
+
+
+def _rebox(data: Dataset, lo, hi) -> Dataset:
+    """``data`` re-normalised to the box ``[lo, hi]`` (data units) instead of its own."""
+    old_lo, old_hi = np.asarray(data.x_min), np.asarray(data.x_max)
+    to_new = lambda z: 2.0 * ((np.asarray(z) + 1.0) * 0.5 * (old_hi - old_lo) + old_lo - lo) / (hi - lo) - 1.0
+    scale = (old_hi - old_lo) / (hi - lo)  # displacements
+    return data._replace(demos=to_new(data.demos), windows=to_new(data.windows), goals=to_new(data.goals),
+                         x_min=np.asarray(lo, np.float32), x_max=np.asarray(hi, np.float32),
+                         vel_min=np.asarray(data.vel_min) * scale, vel_max=np.asarray(data.vel_max) * scale)
+
+
+def circle_through_goals(data: Dataset, config: Config, source: str = "demos") -> tuple[Contour, Dataset]:
+    """The goal curve of demonstrations: the circle through their goals (thesis Fig. 31), as a
+    :class:`~mamp_jax.data.Contour`, and the demonstrations re-normalised to the common workspace."""
+    from ..data.shapes import contour_from_points
+    from ..data.types import denormalize, normalize
+
+    goals = np.asarray(denormalize(data.goals, data.x_min, data.x_max), np.float64)
+    if data.dim != 2:
+        raise ValueError(f"{source}: the continuous case needs 2-D demonstrations, got dim {data.dim}")
+    if len(goals) < 2:
+        raise ValueError(f"{source}: a circle through the goals needs at least 2 goals (--goals N), got "
+                         f"{len(goals)}")
+    spread = np.linalg.svd(goals - goals.mean(axis=0), compute_uv=False)
+    collinear = len(goals) > 2 and spread[-1] < 1e-3 * spread[0]
+    centre, radius = _fit_circle(goals)
+    if collinear or not radius > 0 or not np.isfinite(radius):
+        raise ValueError(f"{source}: the {len(goals)} goals are collinear or equal; no circle passes through "
+                         "them")
+    t = np.linspace(0.0, 2.0 * np.pi, 4 * config.contour_points, endpoint=False)
+    circle = centre + radius * np.stack([np.cos(t), np.sin(t)], axis=-1)
+    contour = contour_from_points(circle, ordered=True, n_points=config.contour_points,
+                                  margin=config.workspace_margin, name=f"{source} (circle through the goals)")
+    lo = np.minimum(np.asarray(contour.x_min), np.asarray(data.x_min))
+    hi = np.maximum(np.asarray(contour.x_max), np.asarray(data.x_max))
+    c_lo, c_hi = np.asarray(contour.x_min), np.asarray(contour.x_max)
+    moved = lambda z: normalize(denormalize(np.asarray(z), c_lo, c_hi), lo, hi)
+    contour = contour._replace(points=moved(contour.points).astype(np.float32),
+                               negatives=moved(contour.negatives).astype(np.float32),
+                               x_min=lo.astype(np.float32), x_max=hi.astype(np.float32))
+    return contour, _rebox(data, lo, hi)
 
 
 def make_continuous(config: Config, dim: int = 2) -> Method:
