@@ -39,7 +39,8 @@ from mamp_jax.train import fit, seed_keys
 RESULTS = Path(__file__).with_name("results")
 VARIANTS = ["none", "contrastive_theta", "contrastive_z", "mse_theta", "mse_z"]
 LABELS = {"none": "without orientation mapping", "contrastive_theta": "contrastive on theta",
-          "contrastive_z": "contrastive on z(theta)", "mse_theta": "MSE on theta", "mse_z": "MSE on z(theta)"}
+          "contrastive_z": "contrastive on z(theta)", "mse_theta": "MSE on theta", "mse_z": "MSE on z(theta)",
+          "mse_z_symmetric_norm": "MSE on z(theta), eq. 13 norm (negatives off the circle either way)"}
 SHAPES = ["shape:circle", "image:builtin/heart", "image:builtin/star", "image:builtin/hand"]
 METRICS = ("orientation_error", "orientation_error_sum", "chamfer", "chamfer_mean", "chamfer_fraction",
            "spurious_pct", "goal_distance", "latent_radius")
@@ -98,7 +99,9 @@ def markdown(table: dict) -> str:
              f"steps; spurious = grid end farther than {s['threshold']} data units from the contour. Orientation "
              "error: wrapped |atan2(psi(x)[1], psi(x)[0]) - theta| per contour point, mean (rad) and sum over the "
              "points (the thesis' convention). Chamfer: the thesis' squared form (data units^2), the plain form "
-             f"(data units) and the plain form over the size. Overrides: {s['overrides'] or 'none'}. {s['date']}.",
+             "(data units) and the plain form over the size. Norm loss: signed (outside negatives beyond the "
+             "circle, inside ones within) unless the row says eq. 13. "
+             f"Overrides: {s['overrides'] or 'none'}. {s['date']}.",
              "", "| orientation loss | orientation error (rad) | orientation error (sum) | Chamfer (sq.) | "
              "Chamfer | Chamfer / size | % spurious | latent radius | train s |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -119,6 +122,11 @@ def main():
     ap.add_argument("--shape", default="image:builtin/star")
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--iterations", type=int, default=None)
+    ap.add_argument("--threshold", type=float, default=5.0, help="spurious threshold, data units (px for images)")
+    ap.add_argument("--grid", type=int, default=100)
+    ap.add_argument("--grid-steps", type=int, default=500)
+    ap.add_argument("--no-symmetric-row", action="store_true",
+                    help="skip the row of the best variant with the thesis' symmetric norm (eq. 13)")
     ap.add_argument("--figures", default="", help="extra figures: shapes, negatives, dynamics (comma-separated)")
     ap.add_argument("--out", default=str(RESULTS / "table2"), help="output path without extension")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
@@ -126,7 +134,8 @@ def main():
     overrides = parse_overrides(args.set)
     if args.iterations:
         overrides["iterations"] = args.iterations
-    base = preset(args.preset, "continuous").replace(**overrides)
+    base = preset(args.preset, "continuous").replace(threshold=args.threshold, grid=args.grid,
+                                                     grid_steps=args.grid_steps, **overrides)
     out = Path(args.out)
     table = {"summary": {"device": device_description(), "preset": args.preset, "iterations": base.iterations,
                          "seeds": args.seeds, "shape": args.shape, "grid": base.grid, "grid_steps": base.grid_steps,
@@ -144,8 +153,18 @@ def main():
         panels.append((prepared, model, result.params, ev, LABELS[variant]))
         print(f"{variant}: " + ", ".join(f"{k} {row[k]['mean']:.4g}" for k in METRICS), flush=True)
         atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+    if not args.no_symmetric_row:  # the thesis' eq. 13 (negatives off the circle either way), best variant
+        config = base.replace(orientation_loss="mse_z", norm_sides="symmetric")
+        prepared, model, result, ev, eval_s = train_variant(args.shape, config, args.seeds, args.seed,
+                                                            f"mse_z symmetric x{args.seeds}")
+        row = summarize_contour(ev)
+        row.pop("contour_size")
+        row.update(train_seconds=result.seconds, eval_seconds=eval_s)
+        table["rows"]["mse_z_symmetric_norm"] = row
+        panels.append((prepared, model, result.params, ev, LABELS["mse_z_symmetric_norm"]))
+        atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
     atomic_write(out.with_suffix(".md"), markdown(table))
-    figure(out.with_name(out.name + "_variants.png"), panels)
+    figure(out.with_name(out.name + "_variants.png"), panels, ncols=3)
     best = base.replace(orientation_loss="mse_z")
     figures = {f for f in args.figures.split(",") if f}
     if "shapes" in figures:
