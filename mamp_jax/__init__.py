@@ -11,11 +11,17 @@ from .checkpoint import save_run as save_run
 from .config import PRESETS as PRESETS
 from .config import Config as Config
 from .config import preset as preset
+from .data import Contour as Contour
 from .data import Dataset as Dataset
+from .data import load_contour_spec as load_contour_spec
 from .data import load_spec as load_spec
 from .data import prepare as prepare
 from .evaluate import evaluate as evaluate
 from .evaluate import summarize as summarize
+from .evaluate_contour import evaluate_contour as evaluate_contour
+from .evaluate_contour import summarize_contour as summarize_contour
+from .methods.continuous import ContinuousData as ContinuousData
+from .methods.continuous import continuous_data as continuous_data
 from .model import Model as Model
 from .model import Params as Params
 from .model import Stats as Stats
@@ -27,7 +33,8 @@ from .train import make_trainer as make_trainer
 from .train import seed_keys as seed_keys
 
 __all__ = [
-    "Config", "Dataset", "Model", "PRESETS", "Params", "Stats", "evaluate", "fit", "load_run", "load_spec",
-    "make_model", "make_train", "make_trainer", "prepare", "preset", "rollout", "save_run", "seed_keys",
-    "summarize",
+    "Config", "ContinuousData", "Contour", "Dataset", "Model", "PRESETS", "Params", "Stats", "continuous_data",
+    "evaluate", "evaluate_contour", "fit", "load_contour_spec", "load_run", "load_spec", "make_model",
+    "make_train", "make_trainer", "prepare", "preset", "rollout", "save_run", "seed_keys", "summarize",
+    "summarize_contour",
 ]
