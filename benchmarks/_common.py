@@ -31,9 +31,9 @@ def timed(fn, *args, repeats: int = 3):
 
 def report(name: str, figures: dict) -> None:
     """Prints ``figures`` as JSON and appends it to ``benchmarks/results.jsonl``."""
-    from mamp_jax.pipeline import device_description
-
     import os
+
+    from mamp_jax.pipeline import device_description
 
     row = {"benchmark": name, "device": device_description(), "jax": jax.__version__,
            "date": time.strftime("%Y-%m-%d"), "xla_flags": os.environ.get("XLA_FLAGS", ""), **figures}

@@ -15,7 +15,7 @@ import numpy as np
 
 from .data.types import denormalize
 from .losses import latent_angle, wrapped_angle_error
-from .metrics.contour import chamfer_mean, chamfer_squared, nearest_distances
+from .metrics.contour import chamfer_mean, chamfer_squared
 from .metrics.grid import GridResult, end_states, grid_points
 from .model import Model, Params, goals_data_units
 

@@ -14,8 +14,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import plot
-from .checkpoint import (CONFIG_FILE, TRAIN_STATE_FILE, atomic_write, load_progress, load_run, save_progress,
-                         save_run, write_meta)
+from .checkpoint import (
+    CONFIG_FILE,
+    TRAIN_STATE_FILE,
+    atomic_write,
+    load_progress,
+    load_run,
+    save_progress,
+    save_run,
+    write_meta,
+)
 from .config import Config
 from .data import Dataset, denormalize, load_spec, prepare
 from .evaluate import Evaluation, evaluate, summarize
