@@ -406,8 +406,9 @@ def _check_goals(source: str, end_points: np.ndarray, n_goals: int) -> None:
                          f"among the {n_demos} demonstrations")
 
 
-def _check_workspace(source: str, x_min: np.ndarray, x_max: np.ndarray) -> None:
-    """The bounds must survive the float32 the model keeps them in, with a non-zero width."""
+def check_workspace(source: str, x_min: np.ndarray, x_max: np.ndarray) -> None:
+    """The bounds must survive the float32 the model keeps them in, with a non-zero width (else a
+    ``ValueError`` naming ``source``)."""
     with np.errstate(over="ignore", invalid="ignore"):
         lo, hi = x_min.astype(np.float32), x_max.astype(np.float32)
         bad = ~(np.isfinite(lo) & np.isfinite(hi) & np.isfinite(hi - lo) & (hi > lo))
@@ -494,7 +495,7 @@ def prepare(
             raise ValueError(f"{source}: demo {i} has {len(demo)} points, fewer than the training window "
                              f"(window={window}); use a smaller window or longer demonstrations")
     x_min, x_max = workspace_bounds(checked, margin)
-    _check_workspace(source, x_min, x_max)
+    check_workspace(source, x_min, x_max)
     normalised = [normalize(demo, x_min, x_max) for demo in checked]
     for i, demo in enumerate(normalised):
         as_f32 = demo.astype(np.float32)

@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .preprocess import workspace_bounds
+from .preprocess import check_workspace, workspace_bounds
 from .types import Contour, denormalize, normalize
 
 __all__ = [
@@ -399,14 +399,7 @@ def _assemble(curve: np.ndarray, rings: Sequence[tuple[int, np.ndarray]], n_poin
     points = resample_closed(curve, n_points)
     negatives = [resample_closed(ring, n_per_ring) for _, ring in rings]
     x_min, x_max = workspace_bounds([points, *negatives], margin)
-    with np.errstate(over="ignore", invalid="ignore"):
-        lo, hi = x_min.astype(np.float32), x_max.astype(np.float32)
-        bad = ~(np.isfinite(lo) & np.isfinite(hi) & np.isfinite(hi - lo) & (hi > lo))
-    if bad.any():
-        axis = int(np.argmax(bad))
-        raise ValueError(f"{label}: coordinates out of range on axis {axis}: workspace [{x_min[axis]:g}, "
-                         f"{x_max[axis]:g}] is not representable in float32 with a non-zero width; rescale "
-                         f"or centre the points")
+    check_workspace(label, x_min, x_max)
     negative_ring = np.concatenate([np.full(n_per_ring, ring_id, dtype=np.int32) for ring_id, _ in rings])
     return Contour(
         points=normalize(points, x_min, x_max).astype(np.float32),
