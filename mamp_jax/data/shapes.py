@@ -406,8 +406,8 @@ def _assemble(curve: np.ndarray, rings: Sequence[tuple[int, np.ndarray]], n_poin
         theta=assign_theta(n_points).astype(np.float32),
         negatives=normalize(np.concatenate(negatives, axis=0), x_min, x_max).astype(np.float32),
         negative_ring=negative_ring,
-        x_min=lo,
-        x_max=hi,
+        x_min=x_min.astype(np.float32),
+        x_max=x_max.astype(np.float32),
     )
 
 
