@@ -102,3 +102,16 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path):
         failing_write()
     assert target.read_bytes() == b"old"
     assert os.listdir(tmp_path) == ["out.bin"]
+
+
+def test_atomic_write_gives_the_usual_permissions(tmp_path):
+    import os
+    import stat
+
+    from mamp_jax.checkpoint import atomic_write
+
+    atomic_write(tmp_path / "a.json", "{}")
+    mode = stat.S_IMODE(os.stat(tmp_path / "a.json").st_mode)
+    mask = os.umask(0)
+    os.umask(mask)
+    assert mode == 0o666 & ~mask  # not mkstemp's 0600
