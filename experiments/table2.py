@@ -171,8 +171,7 @@ def main():
         runs = []
         for spec in SHAPES:
             prepared, model, result, ev, _ = train_variant(spec, best, 1, args.seed, spec)
-            runs.append((prepared, model, result.params, ev, f"{prepared.name}: "
-                         f"{float(np.asarray(ev.grid.spurious_pct)[0]):.1f} % spurious"))
+            runs.append((prepared, model, result.params, ev, _titled(prepared.name, ev, table, "shapes")))
         figure(out.with_name(out.name + "_shapes.png"), runs)
     if "negatives" in figures:
         runs = []
@@ -181,16 +180,24 @@ def main():
                               ("no hard negatives, MSE on z(theta)", best.replace(hard_negatives=False)),
                               ("hard negatives, MSE on z(theta)", best)]:
             prepared, model, result, ev, _ = train_variant(args.shape, config, 1, args.seed, label)
-            runs.append((prepared, model, result.params, ev, label))
+            runs.append((prepared, model, result.params, ev, _titled(label, ev, table, "negatives")))
         figure(out.with_name(out.name + "_negatives.png"), runs)
     if "dynamics" in figures:
         runs = []
         for label, config in [("rest to 0: only the contour attracts", best),
                               ("rest to the mean latent goal", best.replace(latent_dynamics="circle_mean"))]:
             prepared, model, result, ev, _ = train_variant(args.shape, config, 1, args.seed, label)
-            runs.append((prepared, model, result.params, ev, label))
+            runs.append((prepared, model, result.params, ev, _titled(label, ev, table, "dynamics")))
         figure(out.with_name(out.name + "_dynamics.png"), runs)
+    atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
     print(markdown(table))
+
+
+def _titled(label: str, ev, table: dict, group: str) -> str:
+    """``label`` with the run's % spurious and Chamfer fraction; also recorded in the table's JSON."""
+    row = {k: v["mean"] for k, v in summarize_contour(ev).items() if isinstance(v, dict)}
+    table.setdefault("figures", {}).setdefault(group, {})[label] = row
+    return f"{label}\n{row['spurious_pct']:.1f} % spurious, Chamfer/size {row['chamfer_fraction']:.3f}"
 
 
 if __name__ == "__main__":
