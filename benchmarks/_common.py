@@ -38,5 +38,7 @@ def report(name: str, figures: dict) -> None:
     row = {"benchmark": name, "device": device_description(), "jax": jax.__version__,
            "date": time.strftime("%Y-%m-%d"), "xla_flags": os.environ.get("XLA_FLAGS", ""), **figures}
     print(json.dumps(row, indent=2))
+    if os.environ.get("MAMP_BENCH_NO_RECORD"):  # tests run the scripts without adding rows
+        return
     with open(Path(__file__).with_name("results.jsonl"), "a") as f:
         f.write(json.dumps(row) + "\n")

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.slow
 def test_soak_1e5_iterations_and_1e6_grid_points_in_bounded_memory():
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    env = {**os.environ, "PYTHONUNBUFFERED": "1", "MAMP_BENCH_NO_RECORD": "1"}
     proc = subprocess.run([sys.executable, "soak.py", "--iterations", "100000", "--grid", "1000", "--steps", "500"],
                           cwd=ROOT / "benchmarks", capture_output=True, text=True, env=env, check=True)
     row = json.loads(proc.stdout[proc.stdout.index("{"):])
