@@ -15,7 +15,7 @@ import numpy as np
 
 from .data.types import denormalize
 from .losses import latent_angle, wrapped_angle_error
-from .metrics.contour import chamfer_mean, chamfer_squared
+from .metrics.contour import nearest_distances, nearest_points
 from .metrics.grid import GridResult, end_states, grid_points
 from .model import Model, Params, goals_data_units
 
@@ -50,17 +50,16 @@ def evaluate_contour_one(model: Model, params: Params, theta, *, grid: int, grid
     ends = denormalize(end_states(lambda z: model.step_normalized(params, z), starts, grid_steps, grid_batch),
                        s.x_min, s.x_max)
 
-    def nearest(p):
-        d2 = jnp.sum((contour - p) ** 2, axis=-1)
-        i = jnp.argmin(d2)
-        return jnp.sqrt(d2[i]), i
-
-    distance, index = jax.lax.map(nearest, ends, batch_size=min(4096, ends.shape[0]))
+    # Each direction of the nearest-point search once: ends -> contour (spurious, goal distance, Chamfer)
+    # and contour -> ends (the Chamfer's coverage half).
+    distance, index = nearest_points(ends, contour, batch=4096)
+    coverage = nearest_distances(contour, ends)
     result = GridResult(denormalize(starts, s.x_min, s.x_max), ends, index, distance, ~(distance <= threshold))
     y = model.encode_normalized(params, s.goals)
     size = jnp.linalg.norm(jnp.max(contour, axis=0) - jnp.min(contour, axis=0))
-    return ContourEvaluation(result, chamfer_squared(contour, ends), chamfer_mean(contour, ends), size,
-                             wrapped_angle_error(latent_angle(y), theta),
+    chamfer = jnp.mean(coverage**2) + jnp.mean(distance**2)  # = metrics.contour.chamfer_squared
+    chamfer_plain = 0.5 * (jnp.mean(coverage) + jnp.mean(distance))  # = metrics.contour.chamfer_mean
+    return ContourEvaluation(result, chamfer, chamfer_plain, size, wrapped_angle_error(latent_angle(y), theta),
                              jnp.linalg.norm(y[..., :2], axis=-1))
 
 

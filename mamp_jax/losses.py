@@ -125,11 +125,16 @@ def contrastive_norm(y_curve, y_negative, margin: float, rest_target=None):
     contour points are no equilibria of the latent field and the flow crosses the contour (measured: every
     grid start of the star ended at one interior point, 100 % spurious). ``None`` leaves ``y[2:]`` free.
     """
+    off = (jnp.sum(y_negative[..., :2] ** 2, axis=-1) - 1.0) ** 2
+    return _on_curve(y_curve, rest_target) + jnp.mean(jax.nn.relu(margin - off))
+
+
+def _on_curve(y_curve, rest_target):
+    """The norm losses' curve term: ``(|y[:2]|^2 - 1)^2`` plus, with ``rest_target``, ``|y[2:] - target|^2``."""
     on = (jnp.sum(y_curve[..., :2] ** 2, axis=-1) - 1.0) ** 2
     if rest_target is not None:
         on = on + jnp.sum((y_curve[..., 2:] - rest_target) ** 2, axis=-1)
-    off = (jnp.sum(y_negative[..., :2] ** 2, axis=-1) - 1.0) ** 2
-    return jnp.mean(on) + jnp.mean(jax.nn.relu(margin - off))
+    return jnp.mean(on)
 
 
 def signed_norm(y_curve, y_negative, side, margin: float, rest_target=None):
@@ -141,11 +146,8 @@ def signed_norm(y_curve, y_negative, side, margin: float, rest_target=None):
     task space. With sides the radius orders inside < contour < outside, the same threshold
     (``|r^2 - 1| >= sqrt(margin)``) as eq. 13. The curve term is :func:`contrastive_norm`'s.
     """
-    on = (jnp.sum(y_curve[..., :2] ** 2, axis=-1) - 1.0) ** 2
-    if rest_target is not None:
-        on = on + jnp.sum((y_curve[..., 2:] - rest_target) ** 2, axis=-1)
     excess = jnp.sum(y_negative[..., :2] ** 2, axis=-1) - 1.0
-    return jnp.mean(on) + jnp.mean(jax.nn.relu(jnp.sqrt(margin) - side * excess) ** 2)
+    return _on_curve(y_curve, rest_target) + jnp.mean(jax.nn.relu(jnp.sqrt(margin) - side * excess) ** 2)
 
 
 def inside_closed_curve(points, curve):

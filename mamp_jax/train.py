@@ -192,8 +192,6 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
         # No buffer donation: the state before a chunk is the fallback if the chunk turns out non-finite.
         return jax.jit(batch(lambda s, d: trainer.run(s, d, n), data_axis))
 
-    all_finite = jax.jit(lambda tree: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)])))
-
     start = time.perf_counter()
     first = None
     with tqdm(total=config.iterations, initial=sum(chunks[:done]), desc=desc, disable=not progress,
@@ -203,7 +201,7 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
             logs = {k: np.asarray(v) for k, v in jax.device_get(logs).items()}
             if first is None:
                 first = time.perf_counter() - start
-            if not (all(np.isfinite(v).all() for v in logs.values()) and bool(all_finite(new_state.net))):
+            if not (all(np.isfinite(v).all() for v in logs.values()) and bool(_all_finite(new_state.net))):
                 raise _fault(logs, Progress(state, done, history), sum(chunks[:done]))
             state, done = new_state, done + 1
             history = {name: np.concatenate([history[name], v], axis=1) if name in history else v
@@ -216,6 +214,12 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     params = batch(trainer.params, data_axis)(state, data)
     best_step = np.asarray(state.best_step).reshape(-1)
     return FitResult(params, history, seconds, first or 0.0, best_step)
+
+
+@jax.jit
+def _all_finite(tree) -> jax.Array:
+    """True when no leaf of ``tree`` holds a NaN or inf (one compiled program per tree structure)."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
 
 def _fault(logs: dict[str, np.ndarray], last_good: Progress, offset: int) -> NumericalFault:

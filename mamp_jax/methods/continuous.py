@@ -17,7 +17,7 @@ import numpy as np
 
 from .. import losses
 from ..config import Config
-from ..data.types import Contour, Dataset
+from ..data.types import Contour, Dataset, denormalize, normalize
 from ..model import Params, make_model
 from ..rollout import rollout
 from .condor import Method, sample_windows
@@ -83,10 +83,15 @@ def _fit_circle(points: np.ndarray) -> tuple[np.ndarray, float]:
     return centre, float(np.sqrt(max(c + centre @ centre, 0.0)))
 
 
+def _renormalize(z, old_lo, old_hi, lo, hi):
+    """Normalised states of the box ``[old_lo, old_hi]`` expressed in the box ``[lo, hi]`` (data units)."""
+    return normalize(denormalize(np.asarray(z), old_lo, old_hi), lo, hi)
+
+
 def _rebox(data: Dataset, lo, hi) -> Dataset:
     """``data`` re-normalised to the box ``[lo, hi]`` (data units) instead of its own."""
     old_lo, old_hi = np.asarray(data.x_min), np.asarray(data.x_max)
-    to_new = lambda z: 2.0 * ((np.asarray(z) + 1.0) * 0.5 * (old_hi - old_lo) + old_lo - lo) / (hi - lo) - 1.0
+    to_new = lambda z: _renormalize(z, old_lo, old_hi, lo, hi)
     scale = (old_hi - old_lo) / (hi - lo)  # displacements
     return data._replace(demos=to_new(data.demos), windows=to_new(data.windows), goals=to_new(data.goals),
                          x_min=np.asarray(lo, np.float32), x_max=np.asarray(hi, np.float32),
@@ -97,7 +102,6 @@ def circle_through_goals(data: Dataset, config: Config, source: str = "demos") -
     """The goal curve of demonstrations: the circle through their goals (thesis Fig. 31), as a
     :class:`~mamp_jax.data.Contour`, and the demonstrations re-normalised to the common workspace."""
     from ..data.shapes import contour_from_points
-    from ..data.types import denormalize, normalize
 
     goals = np.asarray(denormalize(data.goals, data.x_min, data.x_max), np.float64)
     if data.dim != 2:
@@ -118,7 +122,7 @@ def circle_through_goals(data: Dataset, config: Config, source: str = "demos") -
     lo = np.minimum(np.asarray(contour.x_min), np.asarray(data.x_min))
     hi = np.maximum(np.asarray(contour.x_max), np.asarray(data.x_max))
     c_lo, c_hi = np.asarray(contour.x_min), np.asarray(contour.x_max)
-    moved = lambda z: normalize(denormalize(np.asarray(z), c_lo, c_hi), lo, hi)
+    moved = lambda z: _renormalize(z, c_lo, c_hi, lo, hi)
     contour = contour._replace(points=moved(contour.points).astype(np.float32),
                                negatives=moved(contour.negatives).astype(np.float32),
                                x_min=lo.astype(np.float32), x_max=hi.astype(np.float32))

@@ -6,8 +6,9 @@ import jax
 import jax.numpy as jnp
 
 
-def nearest_distances(a, b, batch: int = 1024):
-    """``(n_a,)`` distance from each point of ``a`` ``(n_a, dim)`` to its nearest point of ``b`` ``(n_b, dim)``.
+def nearest_points(a, b, batch: int = 1024):
+    """``(distance (n_a,), index (n_a,))``: for each point of ``a`` ``(n_a, dim)`` its nearest point of ``b``
+    ``(n_b, dim)``.
 
     Computed in ``lax.map`` batches of ``batch`` points of ``a``, so memory is ``batch x n_b``, never
     ``n_a x n_b`` (a 10^4-start grid against a 10^3-point contour is fine either way; 10^6 starts are not).
@@ -15,9 +16,16 @@ def nearest_distances(a, b, batch: int = 1024):
     a, b = jnp.asarray(a), jnp.asarray(b)
 
     def one(p):
-        return jnp.sqrt(jnp.min(jnp.sum((b - p) ** 2, axis=-1)))
+        d2 = jnp.sum((b - p) ** 2, axis=-1)
+        i = jnp.argmin(d2)
+        return jnp.sqrt(d2[i]), i
 
     return jax.lax.map(one, a, batch_size=min(batch, a.shape[0]))
+
+
+def nearest_distances(a, b, batch: int = 1024):
+    """``(n_a,)`` distance from each point of ``a`` to its nearest point of ``b`` (see :func:`nearest_points`)."""
+    return nearest_points(a, b, batch)[0]
 
 
 def chamfer_squared(a, b, batch: int = 1024):
@@ -31,4 +39,4 @@ def chamfer_mean(a, b, batch: int = 1024):
     return 0.5 * (jnp.mean(nearest_distances(a, b, batch)) + jnp.mean(nearest_distances(b, a, batch)))
 
 
-__all__ = ["chamfer_mean", "chamfer_squared", "nearest_distances"]
+__all__ = ["chamfer_mean", "chamfer_squared", "nearest_distances", "nearest_points"]
