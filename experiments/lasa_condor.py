@@ -116,6 +116,8 @@ def merge(paths, out: Path):
     base = dict(parts[0]["summary"])
     base["train_seconds"] = sum(p["summary"]["train_seconds"] for p in parts)
     base["eval_seconds"] = sum(p["summary"]["eval_seconds"] for p in parts)
+    base["calls"] = len(parts)
+    base["date"] = ", ".join(sorted({p["summary"]["date"] for p in parts}))
     summary = summarize_rows(rows, base)
     atomic_write(out.with_suffix(".json"), json.dumps({"summary": summary, "shapes": rows, "merged_from": paths},
                                                       indent=2))
@@ -124,11 +126,13 @@ def merge(paths, out: Path):
 
 
 def markdown(rows, summary) -> str:
+    calls = summary.get("calls", 1)
+    together = "all shapes together" if calls == 1 else f"in {calls} runs, the shapes of each run together"
     lines = [
         "# CONDOR on LASA (all shapes, one vmapped training)",
         "",
         f"Preset `{summary['preset']}`, {summary['iterations']} iterations, one model per shape, trained in "
-        f"{summary['train_seconds']:.0f} s on {summary['device']} (all shapes together); evaluation "
+        f"{summary['train_seconds']:.0f} s on {summary['device']} ({together}); evaluation "
         f"{summary['eval_seconds']:.1f} s. Reproductions from the 7 demo starts; grid of "
         f"{summary['grid']}x{summary['grid']} starts, {summary['grid_steps']} Euler steps, spurious if "
         f"farther than {summary['threshold_mm']} mm from the goal. Distances in mm. Checkpoint selection every "
