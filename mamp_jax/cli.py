@@ -17,7 +17,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--method", default="multi_condor", choices=sorted(METHODS),
                    help="learning method (default: multi_condor)")
     t.add_argument("--data", default="synthetic:two_goals",
-                   help="lasa:NAME | synthetic:NAME | files:GLOB | mix:A+B; for --method continuous: "
+                   help="lasa:NAME | synthetic:NAME | files:GLOB | mix:A+B | poses:NAME; for --method continuous: "
                         "image:PATH | image:builtin/NAME | shape:NAME (default: synthetic:two_goals)")
     t.add_argument("--preset", default="condor", choices=sorted(PRESETS), help="hyperparameter preset")
     t.add_argument("--goals", type=int, default=None,
@@ -93,6 +93,12 @@ def _train(args) -> int:
         from .data import synthetic_n_goals
 
         overrides["n_goals"] = synthetic_n_goals(args.data.partition(":")[2].partition("?")[0])
+    if args.data.startswith("poses:"):  # the built-in pose sets: 2 goal poses, their own state space
+        from .data.poses import pose_set_space
+
+        if args.goals is None and args.method != "puma":
+            overrides["n_goals"] = 2
+        overrides.setdefault("space", pose_set_space(args.data.partition(":")[2].partition("?")[0]))
     if args.iterations is not None:
         overrides["iterations"] = args.iterations
     if args.method == "continuous" and not args.data.startswith(("image:", "shape:")):
@@ -111,7 +117,7 @@ def _train(args) -> int:
 
 def _print_summary(out, metrics: dict) -> None:
     keys = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance", "chamfer_mean", "chamfer_fraction",
-            "orientation_error")
+            "orientation_error", "converged_pct", "orientation_rmse_deg")
     summary = {k: metrics[k]["mean"] for k in keys if k in metrics}
     if "goals_stable" in metrics:
         summary["goals_stable"] = metrics["goals_stable"]

@@ -11,7 +11,8 @@ from collections.abc import Mapping
 from typing import Any
 
 _MULTI_CONDOR = ("multi_condor", "multi_condor_no_tf", "multi_condor_stability_tf", "multi_condor_bc")
-_VALID_METHODS = ("condor", *_MULTI_CONDOR, "stacked_condor", "stable_node", "continuous")
+_PUMA = ("puma", "multi_puma")
+_VALID_METHODS = ("condor", *_MULTI_CONDOR, "stacked_condor", "stable_node", "continuous", *_PUMA)
 _VALID_STABILITY = ("contrastive", "triplet")
 _VALID_DYNAMICS = ("single", "gaussian", "gaussian_normalized", "partitioned", "additive_gaussian",
                    "additive_gravitational", "circle", "circle_mean")
@@ -20,6 +21,9 @@ _VALID_RADIAL = ("logistic", "squared")
 _VALID_ORIENTATION = ("none", "mse_theta", "mse_z", "contrastive_theta", "contrastive_z")
 _VALID_REFS = ("onehot", "random")
 _VALID_ENCODER_OUTPUT = ("gelu", "linear")
+_VALID_SELECTION = ("task", "latent", "demo")
+_VALID_METRIC = ("euclidean", "spherical")
+_VALID_SPHERE_STEP = ("exp", "projected")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -91,6 +95,22 @@ class Config:
     orientation_margin: float = 0.01  # tolerance of the contrastive orientation losses
     contour_points: int = 1000  # the contour is resampled to this many points at uniform arc length
     contour_speed: float = 0.05  # largest per-step displacement (normalised units) the decoder can output
+    # PUMA (methods "puma"/"multi_puma", mamp_jax.methods.puma): no designed latent field; the triplet loss
+    # makes psi of every task-space rollout approach psi of its selected goal. ``space`` names the state
+    # space: "euclidean" (every coordinate in R) or parts joined by "x", e.g. "R3xS3" for a position and a
+    # unit quaternion (mamp_jax.manifolds); sphere parts move by the exponential map ("exp") or a projected
+    # Euler step ("projected"). goal_selection: (a) "task" nearest goal, (b) "latent" nearest latent goal,
+    # (c) "demo" the goal of the nearest demonstration point in latent space (thesis eq. 18-19).
+    # distance_metric "spherical": great-circle distances in latent space (eq. 16-17) and on the sphere parts
+    # of task states; "euclidean": plain norms everywhere.
+    space: str = "euclidean"
+    sphere_step: str = "exp"
+    goal_selection: str = "demo"
+    distance_metric: str = "euclidean"
+    boundary_weight: float = 0.0  # lambda of the boundary loss (thesis 3.3.3); 0 = off
+    boundary_eps: float = 0.05  # states within this of a face of [-1, 1]^d count as on the boundary
+    angle_threshold: float = 5.0  # degrees: a converged pose is within threshold and this angle of a goal
+    eval_starts: int = 10_000  # random start poses of the pose evaluation (state spaces with sphere parts)
     # Optimisation.
     batch_size: int = 250
     window: int = 15
@@ -151,7 +171,8 @@ class Config:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 2)")
         for name, valid in (("latent_dynamics", _VALID_DYNAMICS), ("mapping_refs", _VALID_REFS),
                             ("circle_radial", _VALID_RADIAL), ("orientation_loss", _VALID_ORIENTATION),
-                            ("norm_sides", ("symmetric", "signed")),
+                            ("norm_sides", ("symmetric", "signed")), ("goal_selection", _VALID_SELECTION),
+                            ("distance_metric", _VALID_METRIC), ("sphere_step", _VALID_SPHERE_STEP),
                             ("encoder_output", _VALID_ENCODER_OUTPUT)):
             if getattr(self, name) not in valid:
                 problems.append(f"{name}={getattr(self, name)!r} (valid: {', '.join(valid)})")
@@ -197,6 +218,19 @@ class Config:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 0)")
         if self.contour_points < 8 or not self.contour_speed > 0:
             problems.append(f"contour_points={self.contour_points} (>= 8), contour_speed={self.contour_speed} (> 0)")
+        space_problem = _space_problem(self.space)
+        if space_problem:
+            problems.append(f"space={self.space!r} ({space_problem})")
+        elif self.space != "euclidean" and self.method not in _PUMA:
+            problems.append(f"space={self.space!r} with method {self.method!r} (state spaces with sphere parts are "
+                            f"learned by the PUMA methods {', '.join(_PUMA)}; other methods need 'euclidean')")
+        if self.method == "puma" and self.n_goals != 1:
+            problems.append(f"n_goals={self.n_goals} (method 'puma' has a single goal; use 'multi_puma')")
+        if self.boundary_weight < 0 or not self.boundary_eps > 0 or not self.angle_threshold > 0:
+            problems.append(f"boundary_weight={self.boundary_weight} (>= 0), boundary_eps={self.boundary_eps} (> 0), "
+                            f"angle_threshold={self.angle_threshold} (> 0)")
+        if self.eval_starts < 1:
+            problems.append(f"eval_starts={self.eval_starts} (must be >= 1)")
         if self.grad_clip < 0 or self.checkpoint_every < 0:
             problems.append(f"grad_clip={self.grad_clip}, checkpoint_every={self.checkpoint_every} (must be >= 0)")
         if problems:
@@ -219,6 +253,20 @@ class Config:
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> Config:
         return cls().replace(**dict(values))
+
+
+def _space_problem(space: str) -> str:
+    """Why ``space`` is not a valid state-space name, or ``""``."""
+    if space == "euclidean":
+        return ""
+    parts = space.split("x")
+    for part in parts:
+        kind, n = part[:1], part[1:]
+        if kind not in ("R", "S") or not n.isdigit() or int(n) < 1:
+            return f"unknown part {part!r}: expected 'euclidean' or parts like R3, S2, S3 joined by 'x'"
+    if all(p.startswith("R") for p in parts):
+        return "an all-Euclidean space is 'euclidean'"
+    return ""
 
 
 def field_names() -> list[str]:
@@ -265,6 +313,12 @@ METHODS: dict[str, dict[str, Any]] = {
     # negative latent values, so its output is linear
     "continuous": dict(method="continuous", latent_dynamics="circle", mapping_weight=0.0, imitation_weight=0.0,
                        encoder_output="linear", n_goals=1),
+    # PUMA: triplet stability on psi along the task rollouts, no designed latent field (one goal) ...
+    "puma": dict(method="puma", latent_dynamics="single", mapping_weight=0.0, stability_loss="triplet",
+                 stability_window=4, n_goals=1),
+    # ... and with several goals, each sample pulled to the goal chosen by goal_selection
+    "multi_puma": dict(method="multi_puma", latent_dynamics="single", mapping_weight=0.0, stability_loss="triplet",
+                       stability_window=4),
 }
 
 
@@ -278,13 +332,13 @@ def preset(name: str, method: str | None = None) -> Config:
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r} (valid: {', '.join(METHODS)})")
     changes = dict(METHODS[method])
-    if method != "condor":  # multi-goal methods keep the preset's n_goals only if it is not CONDOR's 1
+    if is_multi_goal(method):  # multi-goal methods keep the preset's n_goals only if it is not CONDOR's 1
         changes.setdefault("n_goals", max(config.n_goals, 2))
     return config.replace(**changes)
 
 
 def is_multi_goal(method: str) -> bool:
-    return method != "condor"
+    return method not in ("condor", "puma", "continuous")
 
 
 def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 _TINY = 1e-24  # squared-norm floor: keeps sqrt and division differentiable at zero
 _TAYLOR = 1e-8  # below this |v_t|^2 the exponential map uses its Taylor expansion (error ~ |v_t|^4 / 24)
@@ -223,6 +224,56 @@ def from_names(names, antipodal: bool = False) -> Space:
             raise ValueError(f"unknown space component {name!r}; expected like 'R3', 'S2', 'S3'")
         parts.append(euclidean(int(n)) if kind == "R" else sphere(int(n), antipodal=antipodal and n == "3"))
     return product(*parts)
+
+
+def space_for(name: str, dim: int) -> Space:
+    """The state space of a config's ``space`` for ``dim``-coordinate states: ``"euclidean"`` is R^dim,
+    otherwise parts joined by ``"x"`` (``"R3xS3"``), whose size must add up to ``dim``."""
+    space = euclidean(dim) if name == "euclidean" else from_names(name.split("x"))
+    if space.dim != dim:
+        raise ValueError(f"space {name!r} has {space.dim} coordinates ({' x '.join(space.names)}), the data has "
+                         f"{dim}; set space to match the demonstrations (e.g. 'R3xS3' for position + quaternion)")
+    return space
+
+
+def euclidean_mask(space: Space):
+    """``(dim,)`` numpy bool (a constant under ``jit``): True on the coordinates of Euclidean parts (those
+    normalised to the workspace box)."""
+    return np.concatenate([np.full((p.size,), p.kind == "R") for p in space.parts])
+
+
+def quaternion_parts(space: Space) -> tuple[slice, ...]:
+    """Slices of the S^3 parts (unit quaternions, where q and -q are one rotation)."""
+    return tuple(s for p, s in zip(space.parts, space.slices) if p.kind == "S" and p.size == 4)
+
+
+def canonical_quaternions(x, goals, space: Space):
+    """``x (..., dim)`` with each S^3 part's sign chosen nearest the goals' (``goals (n_goals, dim)``).
+
+    q and -q are one rotation; a state learned from demonstrations must start in the hemisphere the
+    demonstrations live in. Each quaternion keeps or flips its sign to have a positive dot product with the
+    goal quaternion it is most aligned with (in ``|dot|``). Same rotations, different representatives.
+    """
+    x = jnp.asarray(x)
+    for s in quaternion_parts(space):
+        q, g = x[..., s], jnp.asarray(goals)[:, s]
+        dots = jnp.einsum("...k,gk->...g", q, g)
+        best = jnp.take_along_axis(dots, jnp.argmax(jnp.abs(dots), axis=-1)[..., None], axis=-1)
+        x = x.at[..., s].set(jnp.where(best < 0, -q, q))
+    return x
+
+
+def uniform_states(key, n: int, space: Space, low=-1.0, high=1.0):
+    """``(n, dim)`` random states: uniform in ``[low, high]`` on Euclidean parts, uniform on sphere parts
+    (uniform rotations on S^3 parts; pass them through :func:`canonical_quaternions` to pick their sign)."""
+    keys = jax.random.split(key, len(space.parts))
+    pieces = []
+    for k, p in zip(keys, space.parts):
+        if p.kind == "R":
+            pieces.append(jax.random.uniform(k, (n, p.size), minval=low, maxval=high))
+        else:
+            pieces.append(normalize(jax.random.normal(k, (n, p.size))))
+    return space._join(pieces)
 
 
 R3 = euclidean(3)

@@ -13,7 +13,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import dynamics, nn
+from . import dynamics, manifolds, nn
 from .config import Config
 from .data.types import denormalize, normalize
 
@@ -70,6 +70,11 @@ def make_model(config: Config, dim: int) -> Model:
         linear_output=config.encoder_output == "linear", beta_net=curve,
     )
     field = (dynamics.CURVE_FIELDS if curve else dynamics.FIELDS)[config.latent_dynamics]
+    # States with sphere parts (PUMA's R^3 x S^3 poses): the box holds the Euclidean coordinates only, and the
+    # sphere parts move along the sphere (exponential map or projected step, mamp_jax.manifolds).
+    space = manifolds.space_for(config.space, dim)
+    curved = config.space != "euclidean"
+    in_box = manifolds.euclidean_mask(space)
 
     def init(key, stats: Stats) -> Params:
         return Params(net=net_init(key), stats=stats)
@@ -88,6 +93,10 @@ def make_model(config: Config, dim: int) -> Model:
     def step_with_latent(params, z):
         y = encode_net(params.net, z)
         dz = decode_velocity(params, y)
+        if curved:
+            if config.saturate:
+                dz = jnp.where(in_box, jnp.clip(dz, -1.0 - z, 1.0 - z), dz)
+            return y, space.step(z, dz, config.sphere_step)
         if config.saturate:
             # Clip the displacement so the state never leaves the box (a positively invariant set).
             dz = jnp.clip(dz, -1.0 - z, 1.0 - z)

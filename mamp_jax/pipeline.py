@@ -47,7 +47,7 @@ def prepare_spec(spec: str, config: Config) -> Prepared:
         return _prepare_contour(spec, config)
     raw, name = load_spec(spec)
     dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
-                      resample=config.resample or None, smoothing=config.smoothing, source=spec)
+                      resample=config.resample or None, smoothing=config.smoothing, source=spec, space=config.space)
     demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
     return Prepared(dataset, demos, np.asarray(dataset.lengths), name)
 
@@ -82,6 +82,10 @@ def device_description() -> str:
 
 def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Config, *, grid=None,
                  grid_steps=None) -> Evaluation:
+    if config.space != "euclidean":  # sphere parts: random start poses instead of a grid
+        from .evaluate_pose import evaluate_pose
+
+        return evaluate_pose(model, params, prepared.demos, prepared.lengths, config, steps=grid_steps)
     if prepared.contour is not None:
         from .evaluate_contour import evaluate_contour
 
@@ -209,7 +213,10 @@ def field_on_grid(model: Model, params: Params, bounds, n: int = 60):
 def summarize_any(evaluation) -> dict:
     """:func:`~mamp_jax.evaluate.summarize`, or its continuous-case counterpart for a contour evaluation."""
     from .evaluate_contour import ContourEvaluation, summarize_contour
+    from .evaluate_pose import PoseEvaluation, summarize_pose
 
+    if isinstance(evaluation, PoseEvaluation):
+        return summarize_pose(evaluation)
     return summarize_contour(evaluation) if isinstance(evaluation, ContourEvaluation) else summarize(evaluation)
 
 
@@ -218,6 +225,8 @@ def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evalu
     """Writes the standard figures of run ``run`` (seed index) under ``out_dir/plots``."""
     if prepared.contour is not None:
         return _write_contour_plots(out_dir, model, params, prepared, evaluation, logs, run)
+    if model.config.space != "euclidean":
+        return _write_pose_plots(out_dir, model, params, prepared, evaluation, logs, run)
     plots_dir = Path(out_dir) / "plots"
     p = first_run(params, run)
     ev = jax.device_get(first_run(evaluation, run))
@@ -259,6 +268,37 @@ def _write_contour_plots(out_dir, model, params, prepared, evaluation, logs, run
                                    np.asarray(ev.grid.spurious), latent, bounds,
                                    title=f"{prepared.name}: learned field, grid ends",
                                    demos=prepared.demos, lengths=prepared.lengths)]
+    if logs:
+        written.append(plot.losses(plots_dir / "losses.png", logs))
+    return written
+
+
+def _write_pose_plots(out_dir, model, params, prepared, evaluation, logs, run, n_paths: int = 60) -> list[Path]:
+    from .data.types import denormalize as to_data
+    from .data.types import normalize as to_norm
+    from .evaluate_pose import angle_over_time
+    from .manifolds import space_for
+    from .rollout import rollout
+
+    plots_dir = Path(out_dir) / "plots"
+    p = first_run(params, run)
+    ev = jax.device_get(first_run(evaluation, run))
+    s, config = p.stats, model.config
+    space = space_for(config.space, model.dim)
+    goals = np.asarray(goals_data_units(s))
+    z0 = to_norm(jnp.asarray(ev.starts[:n_paths]), s.x_min, s.x_max)
+    paths = to_data(jax.jit(lambda q, z: rollout(lambda x: model.step_normalized(q, x), z, config.grid_steps))(p, z0),
+                    s.x_min, s.x_max)
+    paths = np.asarray(jnp.swapaxes(paths, 0, 1))
+    reached = np.asarray(ev.errors.nearest[:n_paths])
+    angles = np.asarray(angle_over_time(jnp.asarray(paths), jnp.asarray(goals[reached])[:, None], space))
+    written = [
+        plot.pose_paths(plots_dir / "pose_paths.png", prepared.demos, prepared.lengths, np.asarray(ev.reproductions),
+                        paths, reached, np.asarray(ev.errors.converged[:n_paths]), goals, angles, title=prepared.name),
+        plot.pose_errors(plots_dir / "pose_errors.png", np.asarray(ev.errors.position_error),
+                         np.asarray(ev.errors.angle_error), config.threshold, config.angle_threshold,
+                         title=f"{prepared.name}: {len(ev.starts)} random start poses"),
+    ]
     if logs:
         written.append(plot.losses(plots_dir / "losses.png", logs))
     return written

@@ -196,3 +196,67 @@ def contour_figure(path, xs, ys, velocity, contour, theta, negatives, ends, spur
     b.set_title("contour in the latent plane psi(x)[:2] (colour: assigned angle)", fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+# --- Poses (R^3 x S^3) -----------------------------------------------------------------------------
+
+
+def pose_paths(path, demos, lengths, reproductions, start_paths, start_goal, start_converged, goals, angles,
+               title="poses"):
+    """Three panels: 3-D positions of the demonstrations (solid) and their reproductions (dashed); 3-D
+    position paths from random start poses, coloured by the goal they reached (red: not converged); and the
+    angle to the reached goal over time for those paths (degrees, log scale).
+
+    ``demos``/``reproductions`` ``(n_demos, T, dim)``; ``start_paths`` ``(n_paths, steps + 1, dim)`` with
+    ``start_goal``/``start_converged`` ``(n_paths,)``; ``angles`` ``(n_paths, steps + 1)``; data units.
+    """
+    plt = _plt()
+    colors = _goal_colors(len(goals))
+    fig = plt.figure(figsize=(15, 4.8))
+    ax1 = fig.add_subplot(1, 3, 1, projection="3d")
+    ax2 = fig.add_subplot(1, 3, 2, projection="3d")
+    ax3 = fig.add_subplot(1, 3, 3)
+    for i, (demo, rep, n) in enumerate(zip(demos, reproductions, lengths)):
+        ax1.plot(*demo[:n, :3].T, color="0.4", lw=1.2, label="demonstrations" if i == 0 else None)
+        ax1.plot(*rep[:n, :3].T, color="C0", lw=1.0, ls="--", label="reproductions" if i == 0 else None)
+    for p, g, ok in zip(start_paths, start_goal, start_converged):
+        ax2.plot(*p[:, :3].T, color=colors[g] if ok else "red", lw=0.7, alpha=0.7)
+        ax2.scatter(*p[:1, :3].T, color="k", s=4)
+    for a, g, ok in zip(angles, start_goal, start_converged):
+        ax3.plot(np.maximum(a, 1e-3), color=colors[g] if ok else "red", lw=0.7, alpha=0.6)
+    for ax in (ax1, ax2):
+        for color, goal in zip(colors, goals):
+            ax.scatter(*goal[:3], marker="*", s=200, color=color, edgecolors="k", depthshade=False)
+        ax.set_xlabel("x")
+        ax.set_ylabel("y")
+        ax.set_zlabel("z")
+    ax1.legend(fontsize=8)
+    ax1.set_title(f"{title}: demonstrations")
+    ax2.set_title(f"random starts ({np.mean(start_converged) * 100:.1f}% converged)")
+    ax3.set_yscale("log")
+    ax3.set_xlabel("step")
+    ax3.set_ylabel("angle to the reached goal (deg)")
+    ax3.set_title("orientation convergence")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def pose_errors(path, position_error, angle_error, position_tolerance, angle_tolerance, title="final errors"):
+    """Histograms of the final position error (data units) and angle error (degrees) of random starts, with
+    the convergence tolerances as vertical lines."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for ax, values, tol, name in ((axes[0], position_error, position_tolerance, "position error"),
+                                  (axes[1], angle_error, angle_tolerance, "angle error (deg)")):
+        values = np.maximum(np.asarray(values, float), 1e-6)
+        bins = np.logspace(np.log10(values.min()), np.log10(max(values.max(), tol * 1.01)), 50)
+        ax.hist(values, bins=bins, color="C0")
+        ax.axvline(tol, color="red", ls="--", label=f"tolerance {tol:g}")
+        ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(plt.NullFormatter())  # crowded labels on short log ranges
+        ax.set_xlabel(name)
+        ax.legend(fontsize=8)
+    within = (np.asarray(position_error) <= position_tolerance) & (np.asarray(angle_error) <= angle_tolerance)
+    fig.suptitle(f"{title}: {100 * np.mean(within):.2f}% within both tolerances")
+    fig.tight_layout()
+    return save_figure(fig, path)

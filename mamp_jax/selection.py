@@ -31,12 +31,16 @@ def score(model: Model, params: Params, data, config: Config) -> Score:
     """The selection score of ``params`` on the training ``data`` (lower is better)."""
     s = params.stats
     step = lambda z: model.step_normalized(params, z)
-    starts = grid_points(config.select_grid, model.dim)
-    ends = end_states(step, starts, config.select_steps)
-    grid = classify_ends(starts, denormalize(ends, s.x_min, s.x_max), goals_data_units(s), config.threshold)
+    if config.space != "euclidean":  # sphere parts: random starts (select_grid^3), judged in position and angle
+        spurious = _curved_spurious(model, params, config)
+    else:
+        starts = grid_points(config.select_grid, model.dim)
+        ends = end_states(step, starts, config.select_steps)
+        grid = classify_ends(starts, denormalize(ends, s.x_min, s.x_max), goals_data_units(s), config.threshold)
+        spurious = jnp.sum(grid.spurious).astype(jnp.float32)
 
     if hasattr(data, "theta"):  # the continuous case: every contour point is a goal, no demos to compare
-        return Score(jnp.sum(grid.spurious).astype(jnp.float32), jnp.mean(grid.goal_distance))
+        return Score(spurious, jnp.mean(grid.goal_distance))
     T = data.demos.shape[1]
     stride = max(1, T // config.select_points)
     reproduced = jnp.swapaxes(rollout(step, data.demos[:, 0], T - 1), 0, 1)[:, ::stride]
@@ -48,7 +52,22 @@ def score(model: Model, params: Params, data, config: Config) -> Score:
     real = data.lengths > 0
     per_demo = jnp.where(real, curves["rmse"] + curves["dtw"] + curves["frechet"], 0.0)
     error = jnp.sum(per_demo) / jnp.maximum(jnp.sum(real), 1)
-    return Score(jnp.sum(grid.spurious).astype(jnp.float32), error)
+    return Score(spurious, error)
+
+
+def _curved_spurious(model: Model, params: Params, config: Config):
+    """Number of ``select_grid**3`` random starts (fixed key) that do not end at a goal pose."""
+    from .manifolds import space_for
+    from .methods.puma import sample_starts
+    from .metrics.pose import space_errors
+
+    s = params.stats
+    space = space_for(config.space, model.dim)
+    starts = sample_starts(jax.random.key(0), config.select_grid ** 3, space, s.goals)
+    ends = end_states(lambda z: model.step_normalized(params, z), starts, config.select_steps)
+    errors = space_errors(denormalize(ends, s.x_min, s.x_max), goals_data_units(s), space, config.threshold,
+                          config.angle_threshold)
+    return jnp.sum(~errors.converged).astype(jnp.float32)
 
 
 def better(new: Score, best: Score) -> jax.Array:

@@ -242,3 +242,24 @@ def test_continuous_quaternions_removes_injected_sign_flips(seed):
         np.testing.assert_allclose(fixed, ref * first[..., None], atol=1e-6)  # first sign kept, rest follow
     with pytest.raises(ValueError, match="quaternions"):
         M.continuous_quaternions(np.zeros((5, 3)))
+
+
+def test_space_for_canonical_quaternions_and_uniform_states():
+    assert M.space_for("euclidean", 5).names == ("R5",)
+    assert M.space_for("R3xS3", 7) == M.POSE
+    with pytest.raises(ValueError, match="has 7 coordinates"):
+        M.space_for("R3xS3", 6)
+    np.testing.assert_array_equal(M.euclidean_mask(M.POSE), [True] * 3 + [False] * 4)
+    x = M.uniform_states(jax.random.key(0), 4000, M.POSE, low=-1.0, high=1.0)
+    np.testing.assert_allclose(np.linalg.norm(x[:, 3:], axis=1), 1.0, atol=1e-5)
+    assert float(jnp.abs(x[:, :3]).max()) <= 1.0 and abs(float(jnp.mean(x[:, 3]))) < 0.05  # both hemispheres
+    goals = jnp.array([[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]])
+    c = M.canonical_quaternions(x, goals, M.POSE)
+    dots = np.asarray(c[:, 3:] @ goals[:, 3:].T)
+    best = np.take_along_axis(dots, np.argmax(np.abs(dots), axis=1)[:, None], axis=1)
+    assert np.all(best >= 0)  # in the hemisphere of the goal each is most aligned with
+    np.testing.assert_allclose(np.asarray(M.quat_angle(c[:, 3:], x[:, 3:])), 0.0, atol=2e-3)  # same rotations
+    np.testing.assert_array_equal(c[:, :3], x[:, :3])
+    s2 = M.from_names(["S2"])  # a plain sphere keeps its sign: only S^3 parts are quaternions
+    v = M.uniform_states(jax.random.key(1), 10, s2)
+    np.testing.assert_array_equal(M.canonical_quaternions(v, -v[:1], s2), v)

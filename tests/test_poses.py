@@ -29,8 +29,8 @@ def test_goal_orientations_are_far_apart_and_paths_pass_close_when_asked():
     near = pose_demos(n_demos=4, n_goals=2, close_paths=True, orientation=False)
     goal_pos, _ = pose_goals(2)
     # Demos of goal 0 start next to goal 1 (above it), and the reverse.
-    assert np.linalg.norm(near[0][0, :2] - goal_pos[1, :2]) < 25
-    assert np.linalg.norm(near[1][0, :2] - goal_pos[0, :2]) < 25
+    assert np.linalg.norm(near[0][0, :2] - goal_pos[1, :2]) < 150  # 25 % of the 600 mm box
+    assert np.linalg.norm(near[1][0, :2] - goal_pos[0, :2]) < 150  # 25 % of the 600 mm box
 
 
 def test_slerp_is_the_short_way_and_bad_requests_are_named():

@@ -1,7 +1,8 @@
 """Synthetic end-effector pose demonstrations for PUMA-style learning: positions in R^3 and, optionally,
 unit quaternions (R^3 x S^3), converging onto a few goal poses.
 
-States are ``(T, 3)`` positions (mm, in the ``[0, 100]^3`` box of the 2-D synthetic sets) or ``(T, 7)``
+States are ``(T, 3)`` positions (mm, in a ``[0, 600]^3`` box: the reach of a manipulator's tabletop task, so a
+1 cm tolerance is a real one) or ``(T, 7)``
 poses ``(px, py, pz, qw, qx, qy, qz)`` with scalar-first unit quaternions (the convention of
 :mod:`mamp_jax.manifolds`). Every demonstration eases into its goal (velocity 0 at the end); the
 orientation follows the shortest slerp from a random start orientation to the goal's, so consecutive
@@ -12,7 +13,10 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["pose_demos", "pose_goals", "random_quaternions", "slerp"]
+__all__ = ["POSE_SETS", "WORKSPACE_MM", "make_pose_set", "pose_demos", "pose_goals", "pose_set_space",
+           "random_quaternions", "slerp"]
+
+WORKSPACE_MM = 600.0  # edge of the cube the demonstrations start in
 
 
 def random_quaternions(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -41,8 +45,9 @@ def pose_goals(n_goals: int = 2, seed: int = 0) -> tuple[np.ndarray, np.ndarray]
     if n_goals < 1:
         raise ValueError(f"pose goals: n_goals must be >= 1, got {n_goals}")
     rng = np.random.default_rng(1000 + seed)
+    unit = WORKSPACE_MM / 100.0
     x = np.linspace(25.0, 75.0, n_goals) if n_goals > 1 else np.array([50.0])
-    positions = np.stack([x, np.full(n_goals, 50.0), np.full(n_goals, 30.0)], axis=1)
+    positions = unit * np.stack([x, np.full(n_goals, 50.0), np.full(n_goals, 30.0)], axis=1)
     quats = [random_quaternions(rng, 1)[0]]
     while len(quats) < n_goals:  # rejection: every pair of goal orientations >= 90 degrees apart
         q = random_quaternions(rng, 1)[0]
@@ -64,6 +69,7 @@ def pose_demos(n_demos: int = 10, n_points: int = 200, n_goals: int = 2, orienta
     if n_points < 2:
         raise ValueError(f"pose demos: n_points must be >= 2, got {n_points}")
     rng = np.random.default_rng(seed)
+    unit = WORKSPACE_MM / 100.0
     goal_pos, goal_quat = pose_goals(n_goals, seed)
     t = np.linspace(0.0, 1.0, n_points)
     s = 1.0 - (1.0 - t) ** 3  # eases into the goal: zero velocity at the end
@@ -71,9 +77,9 @@ def pose_demos(n_demos: int = 10, n_points: int = 200, n_goals: int = 2, orienta
     for i in range(n_demos):
         g = i % n_goals
         if close_paths and n_goals > 1:
-            start = goal_pos[(g + 1) % n_goals] + rng.normal(0.0, 6.0, 3) + [0.0, 0.0, 35.0]
+            start = goal_pos[(g + 1) % n_goals] + unit * (rng.normal(0.0, 6.0, 3) + [0.0, 0.0, 35.0])
         else:
-            start = rng.uniform(5.0, 95.0, 3)
+            start = unit * rng.uniform(5.0, 95.0, 3)
         direction = goal_pos[g] - start
         normal = np.cross(direction, rng.normal(size=3))
         normal /= max(np.linalg.norm(normal), 1e-9)
@@ -86,3 +92,28 @@ def pose_demos(n_demos: int = 10, n_points: int = 200, n_goals: int = 2, orienta
         else:
             demos.append(position)
     return demos
+
+
+# Built-in pose sets for ``poses:NAME`` specs: (orientation, close_paths); every set has 2 goal poses.
+POSE_SETS = {
+    "two_poses": (True, False),  # R^3 x S^3
+    "two_poses_close": (True, True),  # R^3 x S^3, paths to the two goals pass close to each other
+    "two_points": (False, False),  # R^3
+    "two_points_close": (False, True),
+}
+
+
+def pose_set_space(name: str) -> str:
+    """The ``config.space`` of the built-in set ``name``: ``"R3xS3"`` with orientation, else ``"euclidean"``."""
+    if name not in POSE_SETS:
+        raise ValueError(f"unknown pose set {name!r} (valid: {', '.join(POSE_SETS)})")
+    return "R3xS3" if POSE_SETS[name][0] else "euclidean"
+
+
+def make_pose_set(name: str, seed: int = 0, n_demos: int = 10, n_points: int = 200) -> list[np.ndarray]:
+    """The built-in set ``name`` of :data:`POSE_SETS`: ``n_demos`` demonstrations to 2 goal poses."""
+    if name not in POSE_SETS:
+        raise ValueError(f"unknown pose set {name!r} (valid: {', '.join(POSE_SETS)})")
+    orientation, close = POSE_SETS[name]
+    return pose_demos(n_demos=n_demos, n_points=n_points, n_goals=2, orientation=orientation, seed=seed,
+                      close_paths=close)

@@ -444,6 +444,7 @@ def prepare(
     smoothing: float = 0.0,
     seed: int = 0,
     source: str = "demos",
+    space: str = "euclidean",
 ) -> Dataset:
     """Builds a training :class:`Dataset` from raw demonstrations.
 
@@ -465,6 +466,12 @@ def prepare(
         Seed of the k-means initialisation.
     source : str
         Name of the data used in error messages.
+    space : str
+        State space (:func:`mamp_jax.manifolds.space_for`): ``"euclidean"``, or parts such as ``"R3xS3"``.
+        Sphere parts are normalised to unit length (a part of zero norm is an error), S^3 parts (quaternions)
+        made sign-continuous along each demonstration, and left out of the workspace normalisation (their
+        bounds are ``[-1, 1]``, so normalising leaves them unchanged); their per-step velocity bounds are
+        symmetric, ``+-`` the largest step of any sphere coordinate, so the field can turn either way.
 
     Returns
     -------
@@ -488,13 +495,17 @@ def prepare(
             raise ValueError(f"{source}: smoothing works on at most {_MAX_SPLINE_DIM} coordinates (a FITPACK "
                              f"limit), the demonstrations have {checked[0].shape[1]}; use smoothing=0")
         checked = [smooth_spline(demo, smoothing) for demo in checked]
+    sphere_parts = _sphere_parts(space, checked[0].shape[1], source)
+    checked = [_on_spheres(demo, sphere_parts, f"{source}: demo {i}") for i, demo in enumerate(checked)]
     if resample is not None:
-        checked = [resample_arclength(demo, resample) for demo in checked]
+        checked = [_on_spheres(resample_arclength(demo, resample), sphere_parts, source) for demo in checked]
     for i, demo in enumerate(checked):
         if len(demo) < window:
             raise ValueError(f"{source}: demo {i} has {len(demo)} points, fewer than the training window "
                              f"(window={window}); use a smaller window or longer demonstrations")
     x_min, x_max = workspace_bounds(checked, margin)
+    for part, _ in sphere_parts:
+        x_min[part], x_max[part] = -1.0, 1.0
     check_workspace(source, x_min, x_max)
     normalised = [normalize(demo, x_min, x_max) for demo in checked]
     for i, demo in enumerate(normalised):
@@ -508,6 +519,12 @@ def prepare(
     windows = imitation_windows(padded, lengths, window)
     goals, goal_ids = kmeans_goals(end_points, n_goals, seed)
     vel_min, vel_max = _step_bounds(normalised)
+    if sphere_parts:
+        on_sphere = np.zeros(len(vel_min), bool)
+        for part, _ in sphere_parts:
+            on_sphere[part] = True
+        largest = max(np.abs(vel_min[on_sphere]).max(), np.abs(vel_max[on_sphere]).max())
+        vel_min, vel_max = np.where(on_sphere, -largest, vel_min), np.where(on_sphere, largest, vel_max)
     return Dataset(
         demos=_as_f32(padded),
         lengths=lengths.astype(np.int32),
@@ -519,6 +536,36 @@ def prepare(
         vel_min=_as_f32(vel_min),
         vel_max=_as_f32(vel_max),
     )
+
+
+def _sphere_parts(space: str, dim: int, source: str) -> list[tuple[slice, bool]]:
+    """``(slice, is_quaternion)`` of each sphere part of ``space`` for ``dim``-coordinate demonstrations."""
+    from ..manifolds import space_for
+
+    try:
+        parsed = space_for(space, dim)
+    except ValueError as error:
+        raise ValueError(f"{source}: {error}") from None
+    return [(s, p.size == 4) for p, s in zip(parsed.parts, parsed.slices) if p.kind == "S"]
+
+
+def _on_spheres(demo: np.ndarray, parts: list[tuple[slice, bool]], label: str) -> np.ndarray:
+    """``demo (T, dim)`` with unit sphere parts and sign-continuous quaternions."""
+    if not parts:
+        return demo
+    demo = demo.copy()
+    for part, is_quaternion in parts:
+        norms = np.linalg.norm(demo[:, part], axis=1, keepdims=True)
+        if (norms < 1e-6).any():
+            t = int(np.argmin(norms))
+            raise ValueError(f"{label}: point {t} has a sphere part (coordinates {part.start}-{part.stop - 1}) of "
+                             f"norm {float(norms[t, 0]):.3g}; unit vectors / quaternions are expected there")
+        demo[:, part] /= norms
+        if is_quaternion:
+            dots = np.sum(demo[1:, part] * demo[:-1, part], axis=1)
+            signs = np.concatenate([[1.0], np.cumprod(np.where(dots < 0, -1.0, 1.0))])
+            demo[:, part] *= signs[:, None]
+    return demo
 
 
 def stack_datasets(datasets: Sequence[Dataset]) -> Dataset:

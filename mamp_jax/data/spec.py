@@ -21,18 +21,22 @@ SPEC_FORMS: tuple[str, ...] = (
     "synthetic:NAME?seed=3&demos_per_goal=4&n_points=200",
     "files:PATTERN (folder, glob or file)",
     "mix:SPEC+SPEC[+...][#spacing=0.6] (one goal per SPEC, placed side by side)",
+    "poses:NAME?seed=0&n_demos=10&n_points=200 (two_poses, two_poses_close: R3xS3; two_points, two_points_close: R3)",
 )
 
 _SYNTHETIC_OPTIONS = ("seed", "demos_per_goal", "n_points")
 
 
-def _parse_options(query: str, spec: str) -> dict[str, int]:
+_POSE_OPTIONS = ("seed", "n_demos", "n_points")
+
+
+def _parse_options(query: str, spec: str, valid=_SYNTHETIC_OPTIONS) -> dict[str, int]:
     """``"seed=3&n_points=100"`` -> ``{"seed": 3, "n_points": 100}`` (integer options only)."""
     options: dict[str, int] = {}
     for item in filter(None, query.split("&")):
         key, sep, value = item.partition("=")
-        if not sep or key not in _SYNTHETIC_OPTIONS:
-            keys = ", ".join(_SYNTHETIC_OPTIONS)
+        if not sep or key not in valid:
+            keys = ", ".join(valid)
             raise ValueError(f"{spec!r}: bad option {item!r}; expected KEY=INT with KEY in {keys}")
         try:
             options[key] = int(value)
@@ -87,6 +91,16 @@ def load_spec(spec: str) -> tuple[list[np.ndarray], str]:
         except ValueError as error:
             raise ValueError(f"{spec!r}: {error}") from None
         return demos, name + suffix
+    if kind == "poses":
+        from .poses import make_pose_set
+
+        name, _, query = rest.partition("?")
+        options = _parse_options(query, spec, _POSE_OPTIONS)
+        try:
+            demos = make_pose_set(name, **options)
+        except ValueError as error:
+            raise ValueError(f"{spec!r}: {error}") from None
+        return demos, name + "".join(f"_{key.replace('_', '')}{value}" for key, value in options.items())
     if kind == "files":
         return load_files(rest), _files_name(rest)
     if kind == "mix":

@@ -20,6 +20,10 @@ def make_method(config: Config, dim: int) -> Method:
         from .continuous import make_continuous
 
         return make_continuous(config, dim)
+    if config.method in ("puma", "multi_puma"):
+        from .puma import make_puma
+
+        return make_puma(config, dim)
     if config.method not in _FACTORIES:
         raise ValueError(f"method {config.method!r} has no single-model loss (it is trained by fit_method)")
     return _FACTORIES[config.method](config, dim)
