@@ -66,8 +66,14 @@ METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "spurious_pct_relative", "
 RELATIVE_THRESHOLD = 0.01  # of the workspace diagonal, for the scale-free spurious column
 
 # The table's size preset: CONDOR's networks and losses, fewer iterations (every method, dataset and seed
-# of the table has to fit the GPU budget).
-PRESETS.setdefault("table", PRESETS["condor"].replace(iterations=10_000, select_every=1000))
+# of the table has to fit the GPU budget), and demonstrations of at most about 250 points: the grid's 500
+# Euler steps must cover a demonstration's duration. LASA shapes have 1000 points, so at their recorded
+# speed a start at the far side of a two-shape workspace is still on its way after 500 steps: on the H100
+# (2026-12-15, 5000 iterations) multi_condor left 44-76 % of the grid "spurious" on the LASA/LAIR mixes and
+# even one CONDOR per goal (stacked) 10-61 %; on the CPU (quick, Sshape+Angle) the same model had 40 %
+# at 500 steps, 1 % at 1000 and 0 % at 3000. Subsampled in time (one stride per dataset: LASA every 4th
+# point, LAIR every 2nd), 500 steps are twice a demonstration's length.
+PRESETS.setdefault("table", PRESETS["condor"].replace(iterations=10_000, select_every=1000, max_points=250))
 
 
 def group_runs(specs: list[str], config: Config, n_seeds: int, lair: Path):
@@ -148,6 +154,7 @@ def main():
     table: dict = {"summary": {"device": device_description(), "preset": args.preset, "seeds": args.seeds,
                                "iterations": args.iterations, "grid": args.grid, "grid_steps": args.grid_steps,
                                "threshold": args.threshold, "relative_threshold": RELATIVE_THRESHOLD,
+                               "max_points": preset(args.preset).replace(**overrides).max_points,
                                "overrides": args.set, "date": time.strftime("%Y-%m-%d")}, "rows": {}}
     fields = {}
     try:
@@ -173,7 +180,7 @@ def merge_tables(tables: list[dict]) -> dict:
     """One table from several partial ones: rows group by group, later tables adding methods or groups.
 
     The summaries must agree on everything but device, date and early stops (same protocol)."""
-    keys = ("preset", "seeds", "grid", "grid_steps", "threshold", "overrides", "iterations")
+    keys = ("preset", "seeds", "grid", "grid_steps", "threshold", "overrides", "iterations", "max_points")
     first = tables[0]["summary"]
     for t in tables[1:]:
         diff = {k: (first.get(k), t["summary"].get(k)) for k in keys if first.get(k) != t["summary"].get(k)}
@@ -239,7 +246,10 @@ def markdown(table: dict) -> str:
     s = table["summary"]
     lines = ["# Table 1: multi-goal methods (means ± std over seeds and datasets)", "",
              f"Preset `{s['preset']}`" + (f" with {s['iterations']} iterations" if s.get("iterations") else "")
-             + f", {s['seeds']} seeds per dataset, trained on {s['device']}. Grid "
+             + f", {s['seeds']} seeds per dataset, trained on {s['device']}. "
+             + (f"Demonstrations subsampled in time to about {s['max_points']} points at most (one stride per "
+                f"dataset). " if s.get("max_points") else "")
+             + "Grid "
              f"{s['grid']}x{s['grid']} over each dataset's workspace, {s['grid_steps']} Euler steps; a start is "
              f"spurious if it ends farther than {s['threshold']} data units from every goal (data units: mm for "
              f"synthetic and LASA sets, pixels for LAIR)"

@@ -137,6 +137,9 @@ class Config:
     n_goals: int = 1
     workspace_margin: float = 0.3
     resample: int = 0  # 0: keep the recorded points; N: N points at uniform arc length
+    # 0: keep every recorded point; N: subsample long demonstrations in time, one stride for all of them, so
+    # the longest has about N points (a fixed rollout budget, e.g. Table 1's 500 steps, then covers them)
+    max_points: int = 0
     smoothing: float = 0.0
     # Evaluation.
     grid: int = 100
@@ -199,8 +202,11 @@ class Config:
             problems.append(f"gain_min={self.gain_min}, gain_max={self.gain_max} (need 0 <= min <= max)")
         if self.select_every < 0 or self.select_grid < 1 or self.select_steps < 0 or self.select_points < 2:
             problems.append("select_every >= 0, select_grid >= 1, select_steps >= 0, select_points >= 2 required")
-        if self.grid_steps < 0 or self.resample < 0 or self.smoothing < 0:
-            problems.append("grid_steps, resample and smoothing must be >= 0")
+        if self.grid_steps < 0 or self.resample < 0 or self.smoothing < 0 or self.max_points < 0:
+            problems.append("grid_steps, resample, max_points and smoothing must be >= 0")
+        if 0 < self.max_points < self.window:
+            problems.append(f"max_points={self.max_points} (the subsampled demos could be shorter than window="
+                            f"{self.window})")
         if self.resample == 1:
             problems.append("resample=1 (0 keeps the recorded points, else at least 2 points)")
         elif 0 < self.resample < self.window:

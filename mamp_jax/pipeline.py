@@ -47,7 +47,8 @@ def prepare_spec(spec: str, config: Config) -> Prepared:
         return _prepare_contour(spec, config)
     raw, name = load_spec(spec)
     dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
-                      resample=config.resample or None, smoothing=config.smoothing, source=spec, space=config.space)
+                      resample=config.resample or None, smoothing=config.smoothing, source=spec, space=config.space,
+                      max_points=config.max_points or None)
     demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
     return Prepared(dataset, demos, np.asarray(dataset.lengths), name)
 
@@ -67,7 +68,8 @@ def _prepare_contour(spec: str, config: Config) -> Prepared:
         return Prepared(continuous_data(contour, config), empty, np.zeros(0, np.int32), name, contour)
     raw, name = load_spec(spec)
     dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
-                      resample=config.resample or None, smoothing=config.smoothing, source=spec)
+                      resample=config.resample or None, smoothing=config.smoothing, source=spec,
+                      max_points=config.max_points or None)
     contour, dataset = circle_through_goals(dataset, config, source=spec)
     demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
     return Prepared(continuous_data(contour, config, dataset), demos, np.asarray(dataset.lengths),

@@ -97,6 +97,14 @@ def lair(case):
     return pytest.param(*case, marks=needs_lair, id=case[0])
 
 
+def _zero_quaternion():
+    demo = np.zeros((20, 7))
+    demo[:, 0] = T
+    demo[:, 3] = 1.0
+    demo[4, 3] = 0.0
+    return demo
+
+
 CASES = [
     # ------------------------------------------------------------ demonstrations as arrays (prepare)
     ("nan-in-demo", lambda d: prepare([LINE, _with(LINE, 3, 1, np.nan)]),
@@ -232,6 +240,16 @@ CASES = [
     ("config-window-below-2", lambda d: Config(window=1), r"window=1 \(must be >= 2\)"),
     ("resample-shorter-than-window", lambda d: Config(resample=5),
      r"resample=5 \(the resampled demos would be shorter than window=15\)"),
+    ("max-points-shorter-than-window", lambda d: Config(max_points=5),
+     r"max_points=5 \(the subsampled demos could be shorter than window=15\)"),
+    ("max-points-below-2", lambda d: prepare([LINE], max_points=1), r"demos: max_points must be an integer >= 2"),
+    ("unknown-space", lambda d: Config(method="multi_puma", n_goals=2, space="R3xQ4"), r"space='R3xQ4' \(unknown part"),
+    ("space-without-puma", lambda d: Config(space="R3xS3"), r"space='R3xS3' with method 'condor'"),
+    ("space-dimension-mismatch", lambda d: prepare([LINE], space="R3xS3"), r"space 'R3xS3' has 7 coordinates"),
+    ("zero-quaternion", lambda d: prepare([_zero_quaternion()], space="R3xS3"),
+     r"demos: demo 0: point 4 has a sphere part \(coordinates 3-6\) of norm 0"),
+    ("unknown-pose-set", lambda d: load_spec("poses:three_poses"), r"unknown pose set 'three_poses'"),
+    ("bad-pose-option", lambda d: load_spec("poses:two_poses?goals=3"), r"bad option 'goals=3'"),
     ("unknown-method", lambda d: Config(method="condr"), r"method='condr' \(valid: condor"),
     ("unknown-preset", lambda d: preset("huge"), r"unknown preset 'huge' \(valid: condor"),
     ("grid-too-large-for-dimension", lambda d: _evaluate_grid(100, dim=6), r"grid=100 in 6-D is 1000000000000 starts"),

@@ -432,3 +432,18 @@ def test_load_spec_errors():
         load_spec("synthetic:two_goals?speed=3")
     with pytest.raises(ValueError, match="unknown LASA shape"):
         load_spec("lasa:Nope")
+
+
+def test_subsample_time_keeps_one_stride_and_every_last_point():
+    from mamp_jax.data.preprocess import subsample_time
+
+    long, short = np.arange(1000.0)[:, None] * [1.0, 2.0], np.arange(401.0)[:, None] * [1.0, 1.0]
+    out = subsample_time([long, short], 250)
+    assert [len(d) for d in out] == [251, 101]  # stride 4 for both (ceil(1000 / 250)), plus the last point
+    np.testing.assert_array_equal(out[0][:3, 0], [0.0, 4.0, 8.0])
+    np.testing.assert_array_equal(out[0][-1], long[-1])
+    np.testing.assert_array_equal(out[1][-2:, 0], [396.0, 400.0])
+    same = subsample_time([short], 500)
+    assert same[0] is short
+    data = prepare([long, long * 0.5 + 3.0], window=5, max_points=250)
+    assert data.demos.shape == (2, 251, 2)

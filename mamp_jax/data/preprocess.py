@@ -24,6 +24,7 @@ __all__ = [
     "imitation_windows",
     "kmeans_goals",
     "prepare",
+    "subsample_time",
 ]
 
 
@@ -445,6 +446,7 @@ def prepare(
     seed: int = 0,
     source: str = "demos",
     space: str = "euclidean",
+    max_points: int | None = None,
 ) -> Dataset:
     """Builds a training :class:`Dataset` from raw demonstrations.
 
@@ -466,6 +468,10 @@ def prepare(
         Seed of the k-means initialisation.
     source : str
         Name of the data used in error messages.
+    max_points : int or None
+        If given, demonstrations longer than this are subsampled in time, all with one stride
+        ``ceil(longest / max_points)`` (the last point kept), so their relative speeds stay as recorded:
+        :func:`subsample_time`. Applied after smoothing, before resampling.
     space : str
         State space (:func:`mamp_jax.manifolds.space_for`): ``"euclidean"``, or parts such as ``"R3xS3"``.
         Sphere parts are normalised to unit length (a part of zero norm is an error), S^3 parts (quaternions)
@@ -495,6 +501,10 @@ def prepare(
             raise ValueError(f"{source}: smoothing works on at most {_MAX_SPLINE_DIM} coordinates (a FITPACK "
                              f"limit), the demonstrations have {checked[0].shape[1]}; use smoothing=0")
         checked = [smooth_spline(demo, smoothing) for demo in checked]
+    if max_points is not None:
+        if not _is_int(max_points) or max_points < 2:
+            raise ValueError(f"{source}: max_points must be an integer >= 2, got {max_points!r}")
+        checked = subsample_time(checked, max_points)
     sphere_parts = _sphere_parts(space, checked[0].shape[1], source)
     checked = [_on_spheres(demo, sphere_parts, f"{source}: demo {i}") for i, demo in enumerate(checked)]
     if resample is not None:
@@ -536,6 +546,21 @@ def prepare(
         vel_min=_as_f32(vel_min),
         vel_max=_as_f32(vel_max),
     )
+
+
+def subsample_time(demos: Sequence[np.ndarray], max_points: int) -> list[np.ndarray]:
+    """Every ``stride``-th point of each demonstration ``(T_i, dim)``, its last point always kept, with one
+    ``stride = ceil(max_i T_i / max_points)`` for all; unchanged when the longest has ``<= max_points``."""
+    stride = -(-max(len(d) for d in demos) // max_points)
+    if stride <= 1:
+        return list(demos)
+    out = []
+    for demo in demos:
+        keep = np.arange(0, len(demo), stride)
+        if keep[-1] != len(demo) - 1:
+            keep = np.append(keep, len(demo) - 1)
+        out.append(demo[keep])
+    return out
 
 
 def _sphere_parts(space: str, dim: int, source: str) -> list[tuple[slice, bool]]:
