@@ -26,8 +26,6 @@ import json
 import time
 from pathlib import Path
 
-import numpy as np
-
 from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import PRESETS, parse_overrides, preset
 from mamp_jax.evaluate_pose import evaluate_pose, summarize_pose

@@ -319,10 +319,14 @@ METHODS: dict[str, dict[str, Any]] = {
     # negative latent values, so its output is linear
     "continuous": dict(method="continuous", latent_dynamics="circle", mapping_weight=0.0, imitation_weight=0.0,
                        encoder_output="linear", n_goals=1),
-    # PUMA: triplet stability on psi along the task rollouts, no designed latent field (one goal) ...
+    # PUMA: triplet stability on psi along the task rollouts, no designed latent field; one goal, with the
+    # PUMA paper's first-order settings (lr 1e-4 without weight decay, equal loss weights, a 2-step stability
+    # window, triplet margin 1.25e-4; networks and batch from the size preset) ...
     "puma": dict(method="puma", latent_dynamics="single", mapping_weight=0.0, stability_loss="triplet",
-                 stability_window=4, n_goals=1),
-    # ... and with several goals, each sample pulled to the goal chosen by goal_selection
+                 stability_window=2, n_goals=1, learning_rate=1e-4, weight_decay=0.0, stability_weight=1.0,
+                 triplet_margin=1.25e-4),
+    # ... and with several goals, each sample pulled to the goal chosen by goal_selection (this project's
+    # defaults otherwise: CONDOR's optimiser and weights, a 4-step stability window)
     "multi_puma": dict(method="multi_puma", latent_dynamics="single", mapping_weight=0.0, stability_loss="triplet",
                        stability_window=4),
 }

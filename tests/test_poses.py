@@ -42,3 +42,17 @@ def test_slerp_is_the_short_way_and_bad_requests_are_named():
         pose_demos(n_demos=3, n_goals=4)
     with pytest.raises(ValueError, match="n_goals must be >= 1"):
         pose_goals(0)
+
+
+def test_poses_from_matrices_round_trip_with_continuous_signs():
+    from mamp_jax.data.poses import poses_from_matrices
+    from mamp_jax.manifolds import matrix_from_quat
+
+    demo = pose_demos(n_demos=1, n_points=50, n_goals=1)[0]
+    rotations = np.asarray(matrix_from_quat(demo[:, 3:]), np.float64)
+    poses = poses_from_matrices(demo[:, :3], rotations)
+    assert poses.shape == (50, 7)
+    assert np.all(np.sum(poses[1:, 3:] * poses[:-1, 3:], axis=1) > 0)
+    np.testing.assert_allclose(np.abs(np.sum(poses[:, 3:] * demo[:, 3:], axis=1)), 1.0, atol=1e-5)  # same rotations
+    with pytest.raises(ValueError, match=r"expected positions \(T, 3\) and rotations \(T, 3, 3\)"):
+        poses_from_matrices(demo[:, :3], rotations[:-1])

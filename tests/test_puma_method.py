@@ -152,3 +152,46 @@ def test_cli_trains_multi_puma_on_poses_and_writes_pose_figures(tmp_path):
     assert json.loads((out / "config.json").read_text())["config"]["space"] == "R3xS3"
     for name in ("pose_paths.png", "pose_errors.png", "losses.png"):
         assert (out / "plots" / name).stat().st_size > 10_000
+
+
+def test_single_goal_puma_on_2d_lasa_uses_the_grid_evaluation(tmp_path):
+    from mamp_jax.cli import main
+
+    out = tmp_path / "puma"
+    assert main(["train", "--method", "puma", "--data", "lasa:Sshape", "--preset", "tiny", "--iterations", "100",
+                 "--out", str(out), "--no-progress"]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    config = json.loads((out / "config.json").read_text())["config"]
+    assert config["n_goals"] == 1 and config["learning_rate"] == 1e-4 and config["stability_loss"] == "triplet"
+    assert "goal_stability" in metrics and "converged_pct" not in metrics  # a 2-D grid, not random poses
+    assert 0.0 <= metrics["spurious_pct"]["mean"] <= 100.0 and np.isfinite(metrics["rmse"]["mean"])
+    assert (out / "plots" / "vector_field.png").is_file()
+
+
+def _great_circle_demos(goals, n_demos=6, n_points=80, seed=0, jitter=0.0):
+    rng = np.random.default_rng(seed)
+    s = 1.0 - (1.0 - np.linspace(0.0, 1.0, n_points)) ** 3
+    demos = []
+    for i in range(n_demos):
+        v = rng.normal(size=3)
+        v /= np.linalg.norm(v)
+        g = goals[i % len(goals)] + jitter * rng.normal(size=3)
+        g /= np.linalg.norm(g)
+        angle = np.arccos(np.clip(v @ g, -1.0, 1.0))
+        demos.append((np.sin((1 - s)[:, None] * angle) * v + np.sin(s[:, None] * angle) * g) / np.sin(angle))
+    return demos
+
+
+def test_goals_on_a_sphere_are_unit_vectors_and_multi_puma_learns_two_directions_on_s2():
+    goals = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    jittered = prepare(_great_circle_demos(goals, jitter=0.05), n_goals=2, window=10, space="S2")
+    np.testing.assert_allclose(np.linalg.norm(jittered.goals, axis=1), 1.0, atol=1e-6)  # not the centroid's norm
+    config = preset("tiny", "multi_puma").replace(space="S2", iterations=400, batch_size=64, hidden=64, latent_dim=64,
+                                                  window=10, grid_steps=600, eval_starts=2000)
+    data = prepare(_great_circle_demos(goals), n_goals=2, window=10, space="S2")
+    result = fit_method(config, data, seed_keys(0, 1), progress=False)
+    ev = evaluate_pose(build_model(config, 3), result.params, np.asarray(data.demos), data.lengths, config)
+    metrics = summarize_pose(ev)
+    assert metrics["converged_pct"]["mean"] >= 95.0, metrics  # within 5 degrees of a goal direction
+    np.testing.assert_allclose(np.linalg.norm(np.asarray(ev.ends), axis=-1), 1.0, atol=1e-5)
+    assert min(np.bincount(np.asarray(ev.errors.nearest[0]), minlength=2)) > 200

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["POSE_SETS", "WORKSPACE_MM", "make_pose_set", "pose_demos", "pose_goals", "pose_set_space",
-           "random_quaternions", "slerp"]
+           "poses_from_matrices", "random_quaternions", "slerp"]
 
 WORKSPACE_MM = 600.0  # edge of the cube the demonstrations start in
 
@@ -101,6 +101,21 @@ POSE_SETS = {
     "two_points": (False, False),  # R^3
     "two_points_close": (False, True),
 }
+
+
+def poses_from_matrices(positions, rotations) -> np.ndarray:
+    """``(T, 7)`` poses ``(px, py, pz, qw, qx, qy, qz)`` from positions ``(T, 3)`` and rotation matrices
+    ``(T, 3, 3)`` (e.g. a robot's recorded end-effector frames), quaternions made sign-continuous in time."""
+    from ..manifolds import continuous_quaternions, quat_from_matrix
+
+    positions, rotations = np.asarray(positions, np.float64), np.asarray(rotations, np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3 or rotations.shape != (len(positions), 3, 3):
+        raise ValueError(f"poses_from_matrices: expected positions (T, 3) and rotations (T, 3, 3), got "
+                         f"{positions.shape} and {rotations.shape}")
+    if not (np.isfinite(positions).all() and np.isfinite(rotations).all()):
+        raise ValueError("poses_from_matrices: non-finite value (NaN/inf) in the positions or rotations")
+    quats = np.asarray(continuous_quaternions(quat_from_matrix(rotations)), np.float64)
+    return np.concatenate([positions, quats], axis=1)
 
 
 def pose_set_space(name: str) -> str:

@@ -528,6 +528,8 @@ def prepare(
     padded, lengths = pad_edge(normalised)
     windows = imitation_windows(padded, lengths, window)
     goals, goal_ids = kmeans_goals(end_points, n_goals, seed)
+    for part, _ in sphere_parts:  # a centroid of unit vectors lies inside the sphere: put it back on
+        goals[:, part] /= np.linalg.norm(goals[:, part], axis=1, keepdims=True)
     vel_min, vel_max = _step_bounds(normalised)
     if sphere_parts:
         on_sphere = np.zeros(len(vel_min), bool)
