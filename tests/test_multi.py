@@ -43,7 +43,8 @@ def test_method_settings_match_the_ablations():
     assert c["multi_condor_no_tf"].mapping_weight == 0 and c["multi_condor_no_tf"].imitation_weight > 0
     assert c["multi_condor_stability_tf"].imitation_weight == 0 and c["multi_condor_stability_tf"].mapping_weight > 0
     assert c["multi_condor_bc"].stability_weight == 0 and c["multi_condor_bc"].mapping_weight == 0
-    assert all(c[m].n_goals >= 2 for m in METHODS if m not in ("condor", "continuous")) and c["condor"].n_goals == 1
+    assert all(c[m].n_goals >= 2 for m in METHODS if m not in ("condor", "continuous", "puma"))
+    assert c["condor"].n_goals == 1 and c["puma"].n_goals == 1
     assert c["continuous"].n_goals == 1 and c["continuous"].latent_dynamics == "circle"  # one curve of goals
     with pytest.raises(ValueError, match="unknown method"):
         preset("condor", "multi_kondor")
