@@ -36,10 +36,10 @@ from mamp_jax.train import fit_method, seed_keys
 
 RESULTS = Path(__file__).with_name("results")
 SELECTION_NAMES = {"task": "(a) nearest goal", "latent": "(b) nearest latent goal", "demo": "(c) nearest demo point"}
-COLUMNS = ("converged_pct", "position_error_median", "angle_error_median_deg", "rmse", "dtwd", "frechet",
-           "orientation_rmse_deg", "orientation_dtwd_deg", "orientation_frechet_deg")
-HEADERS = ("% converged", "pos. err. (mm, median)", "angle err. (deg, median)", "RMSE (mm)", "DTWD (mm)",
-           "FD (mm)", "orient. RMSE (deg)", "orient. DTWD (deg)", "orient. FD (deg)")
+COLUMNS = ("converged_pct", "reached_own_end_pct", "position_error_median", "angle_error_median_deg", "rmse",
+           "dtwd", "frechet", "orientation_rmse_deg", "orientation_dtwd_deg", "orientation_frechet_deg")
+HEADERS = ("% converged", "% demo ends reached", "pos. err. (mm, median)", "angle err. (deg, median)", "RMSE (mm)",
+           "DTWD (mm)", "FD (mm)", "orient. RMSE (deg)", "orient. DTWD (deg)", "orient. FD (deg)")
 
 # The experiment's size: the `quick` networks, a 10-point window, 1000 iterations; evaluation from 10 000
 # random start poses, 1 cm and 5 degrees.
@@ -81,7 +81,7 @@ def markdown(table: dict) -> str:
         lines += [f"## `{dataset}`", "", "| selection | distance | boundary | " + " | ".join(HEADERS) + " | train s |",
                   "|---|---|---|" + "---:|" * (len(HEADERS) + 1)]
         for row in rows:
-            cells = [f"{row[c]['mean']:.2f} ± {row[c]['std']:.2f}" for c in COLUMNS]
+            cells = [f"{row[c]['mean']:.2f} ± {row[c]['std']:.2f}" if c in row else "-" for c in COLUMNS]
             lines.append(f"| {SELECTION_NAMES[row['selection']]} | {row['metric']} | "
                          f"{'yes' if row['boundary'] else 'no'} | " + " | ".join(cells) +
                          f" | {row['train_seconds']:.0f} |")

@@ -33,6 +33,7 @@ class PoseEvaluation(NamedTuple):
     """Per-run results; each field has the run axes of the params in front."""
 
     reproductions: jnp.ndarray  # (n_demos, T, dim) rollouts from the demo starts, data units
+    reached_own_end: jnp.ndarray  # (n_demos,) bool: the reproduction ends within tolerance of its demo's end
     position: dict  # "rmse", "dtw", "frechet": (n_demos,) on the Euclidean coordinates, data units
     orientation: dict  # "rmse": (n_demos,) angle over time; "dtw", "frechet" on rotation vectors; degrees
     starts: jnp.ndarray  # (n_starts, dim) data units
@@ -85,13 +86,19 @@ def evaluate_pose_one(model: Model, params: Params, demos, lengths, *, n_starts:
     angles = angle_over_time(reproductions, demos, space)  # (n_demos, T)
     orientation = curve_metrics(orientation_curves(reproductions, space), orientation_curves(demos, space), lengths)
     orientation["rmse"] = rmse_batch(angles[..., None], jnp.zeros_like(angles)[..., None], lengths)
+    # Where paths to different goals pass close to each other, a reproduction can end at the wrong goal.
+    last = jnp.clip(jnp.asarray(lengths) - 1, 0, T - 1)
+    own_end = jnp.take_along_axis(demos, last[:, None, None], axis=1)[:, 0]
+    end_position = jnp.linalg.norm(jnp.where(box, reproductions[:, -1] - own_end, 0.0), axis=-1)
+    reached_own_end = (end_position <= threshold) & (angle_over_time(reproductions[:, -1], own_end, space)
+                                                     <= angle_threshold)
 
     key = jax.random.key(1) if key is None else key  # not the selection's key 0: fresh starts
     starts = sample_starts(key, n_starts, space, s.goals)
     ends = end_states(step, starts, steps, batch)
     starts, ends = denormalize(starts, s.x_min, s.x_max), denormalize(ends, s.x_min, s.x_max)
     errors = space_errors(ends, goals_data_units(s), space, threshold, angle_threshold)
-    return PoseEvaluation(reproductions, position, orientation, starts, ends, errors)
+    return PoseEvaluation(reproductions, reached_own_end, position, orientation, starts, ends, errors)
 
 
 def evaluate_pose(model: Model, params: Params, demos, lengths, config: Config, *, n_starts: int | None = None,
@@ -119,7 +126,8 @@ def summarize_pose(evaluation: PoseEvaluation) -> dict:
     """JSON-ready metrics (mean/std over runs, per-run values): ``converged_pct`` of the random starts,
     ``spurious_pct`` (the rest), the median and 99th-percentile position / angle error of the ends to their
     nearest goal, and the reproductions' ``rmse``/``dtwd``/``frechet`` (positions) and
-    ``orientation_rmse_deg``/``orientation_dtwd_deg``/``orientation_frechet_deg``."""
+    ``orientation_rmse_deg``/``orientation_dtwd_deg``/``orientation_frechet_deg``, and ``reached_own_end_pct``
+    (reproductions from the demo starts that end within tolerance of their own demonstration's end)."""
     e = jax.device_get(evaluation.errors)
     converged = np.asarray(e.converged, float)
     per_run = {
@@ -135,6 +143,7 @@ def summarize_pose(evaluation: PoseEvaluation) -> dict:
         "orientation_rmse_deg": np.asarray(evaluation.orientation["rmse"]).mean(axis=-1),
         "orientation_dtwd_deg": np.asarray(evaluation.orientation["dtw"]).mean(axis=-1),
         "orientation_frechet_deg": np.asarray(evaluation.orientation["frechet"]).mean(axis=-1),
+        "reached_own_end_pct": 100.0 * np.asarray(evaluation.reached_own_end, float).mean(axis=-1),
     }
     out = {name: _mean_std(values) for name, values in per_run.items()}
     out["n_starts"] = int(converged.shape[-1])

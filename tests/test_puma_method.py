@@ -123,6 +123,7 @@ def test_multi_puma_learns_two_goal_poses_from_random_starts():
     reached = np.bincount(np.asarray(ev.errors.nearest[0]), minlength=2)
     assert reached.min() > 0.1 * reached.sum()  # both goals have a basin
     assert metrics["orientation_rmse_deg"]["mean"] < 10.0 and metrics["rmse"]["mean"] < 30.0
+    assert metrics["reached_own_end_pct"]["mean"] == 100.0  # every reproduction ends at its own demo's goal
 
 
 def test_space_errors_and_orientation_curves_on_other_spheres():
