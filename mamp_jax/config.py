@@ -326,9 +326,11 @@ METHODS: dict[str, dict[str, Any]] = {
                  stability_window=2, n_goals=1, learning_rate=1e-4, weight_decay=0.0, stability_weight=1.0,
                  triplet_margin=1.25e-4),
     # ... and with several goals, each sample pulled to the goal chosen by goal_selection (this project's
-    # defaults otherwise: CONDOR's optimiser and weights, a 4-step stability window)
+    # defaults otherwise: CONDOR's optimiser and weights, a 4-step stability window), with the boundary loss:
+    # on R^3 x S^3 close paths it lifted random-start convergence from 88.8-99.2 % to 99.6-99.97 %
+    # (experiments/results/orientation.md)
     "multi_puma": dict(method="multi_puma", latent_dynamics="single", mapping_weight=0.0, stability_loss="triplet",
-                       stability_window=4),
+                       stability_window=4, boundary_weight=1.0),
 }
 
 
