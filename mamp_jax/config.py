@@ -107,6 +107,10 @@ class Config:
     sphere_step: str = "exp"
     goal_selection: str = "demo"
     distance_metric: str = "euclidean"
+    # The goal selections' nearest-neighbour distance: "metric" (distance_metric's) or "euclidean" (plain norms,
+    # whatever the triplet uses). Close paths, spherical triplet, (c), 600 iterations, 5 seeds: 63.9 %
+    # converged with "metric", 91.0 % with "euclidean" (a great-circle lookup ignores the latent norm).
+    selection_distance: str = "metric"
     boundary_weight: float = 0.0  # lambda of the boundary loss (thesis 3.3.3); 0 = off
     boundary_eps: float = 0.05  # states within this of a face of [-1, 1]^d count as on the boundary
     angle_threshold: float = 5.0  # degrees: a converged pose is within threshold and this angle of a goal
@@ -176,6 +180,7 @@ class Config:
                             ("circle_radial", _VALID_RADIAL), ("orientation_loss", _VALID_ORIENTATION),
                             ("norm_sides", ("symmetric", "signed")), ("goal_selection", _VALID_SELECTION),
                             ("distance_metric", _VALID_METRIC), ("sphere_step", _VALID_SPHERE_STEP),
+                            ("selection_distance", ("metric", "euclidean")),
                             ("encoder_output", _VALID_ENCODER_OUTPUT)):
             if getattr(self, name) not in valid:
                 problems.append(f"{name}={getattr(self, name)!r} (valid: {', '.join(valid)})")

@@ -56,6 +56,8 @@ def test_bad_spaces_and_degenerate_quaternions_are_named():
         preset("tiny", "multi_puma").replace(space="Q4")
     with pytest.raises(ValueError, match="learned by the PUMA methods"):
         preset("tiny", "multi_condor").replace(space="R3xS3")
+    with pytest.raises(ValueError, match=r"selection_distance='cosine' \(valid: metric, euclidean\)"):
+        preset("tiny", "multi_puma").replace(selection_distance="cosine")
     with pytest.raises(ValueError, match="method 'puma' has a single goal"):
         preset("tiny", "puma").replace(n_goals=2)
     assert preset("tiny", "puma").n_goals == 1 and preset("tiny", "multi_puma").n_goals == 2
@@ -82,9 +84,10 @@ def test_the_step_moves_quaternions_on_the_sphere_and_positions_in_the_box():
 
 @pytest.mark.parametrize("selection", ["task", "latent", "demo"])
 @pytest.mark.parametrize("metric", ["euclidean", "spherical"])
-def test_loss_and_gradient_are_finite_for_every_selection_and_metric(selection, metric):
+@pytest.mark.parametrize("selection_distance", ["metric", "euclidean"])
+def test_loss_and_gradient_are_finite_for_every_selection_and_metric(selection, metric, selection_distance):
     config = preset("tiny", "multi_puma").replace(space="R3xS3", goal_selection=selection, distance_metric=metric,
-                                                  boundary_weight=1.0)
+                                                  boundary_weight=1.0, selection_distance=selection_distance)
     data = jax.tree.map(jnp.asarray, _pose_data())
     method = make_method(config, 7)
     params = method.model.init(jax.random.key(0), stats_from_dataset(data))

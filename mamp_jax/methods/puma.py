@@ -45,6 +45,10 @@ def make_puma(config: Config, dim: int) -> Method:
     space = manifolds.space_for(config.space, dim)
     in_box = np.asarray(manifolds.euclidean_mask(space))
     task_distance, latent_distance = distances(config, dim)
+    if config.selection_distance == "euclidean":
+        select_task, select_latent = manifolds.euclidean_distance, manifolds.euclidean_distance
+    else:
+        select_task, select_latent = task_distance, latent_distance
     horizon = config.stability_window - 1
     use_imitation = config.imitation_weight > 0
     use_boundary = config.boundary_weight > 0 and in_box.any()
@@ -54,12 +58,12 @@ def make_puma(config: Config, dim: int) -> Method:
         if latent_goals.shape[0] == 1:
             return jnp.zeros(x0.shape[0], jnp.int32)
         if config.goal_selection == "task":
-            return puma.select_goal_task(x0, params.stats.goals, task_distance)
+            return puma.select_goal_task(x0, params.stats.goals, select_task)
         y0 = jax.lax.stop_gradient(y0)
         if config.goal_selection == "latent":
-            return puma.select_goal_latent(y0, jax.lax.stop_gradient(latent_goals), latent_distance)
+            return puma.select_goal_latent(y0, jax.lax.stop_gradient(latent_goals), select_latent)
         demo_latents = jax.lax.stop_gradient(model.encode_normalized(params, data.demos))
-        return puma.select_goal_demo(y0, demo_latents, data.goal_ids, latent_distance)
+        return puma.select_goal_demo(y0, demo_latents, data.goal_ids, select_latent)
 
     def loss(net, stats, key, data, step=0):
         params = Params(net, stats)
