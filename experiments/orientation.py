@@ -30,7 +30,7 @@ from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import PRESETS, parse_overrides, preset
 from mamp_jax.evaluate_pose import evaluate_pose, summarize_pose
 from mamp_jax.methods import build_model
-from mamp_jax.pipeline import _write_pose_plots, device_description, prepare_spec
+from mamp_jax.pipeline import device_description, pose_paths_figure, prepare_spec
 from mamp_jax.plot import _plt, save_figure
 from mamp_jax.train import fit_method, seed_keys
 
@@ -148,14 +148,8 @@ def main():
             atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
             atomic_write(out.with_suffix(".md"), markdown(table))
             if selection == "demo" and not drawn:  # the default selection's paths, first seed
-                plots = _write_pose_plots(out.parent / f"{out.name}_{dataset}", model, result.params, prepared,
-                                          evaluation, result.logs, 0)
-                target = out.parent / f"{out.name}_paths_{dataset}.png"
-                plots[0].replace(target)
-                for extra in plots[1:]:
-                    extra.unlink()
-                for folder in (plots[0].parent, plots[0].parent.parent):
-                    folder.rmdir()
+                pose_paths_figure(out.parent / f"{out.name}_paths_{dataset}.png", model, result.params, prepared,
+                                  evaluation)
                 drawn = True
     converged_figure(out.parent / f"{out.name}_converged.png", table)
     print(markdown(table))

@@ -21,10 +21,10 @@ import numpy as np
 from .config import Config
 from .data.types import denormalize, normalize
 from .evaluate import _mean_std
-from .manifolds import Space, euclidean_mask, great_circle, quat_angle, space_for
+from .manifolds import Space, euclidean_mask, space_for
 from .metrics.curves import curve_metrics, rmse_batch
 from .metrics.grid import end_states
-from .metrics.pose import PoseErrors, space_errors
+from .metrics.pose import PoseErrors, space_errors, sphere_angle
 from .model import Model, Params, goals_data_units
 from .rollout import rollout
 
@@ -59,22 +59,24 @@ def orientation_curves(x, space: Space):
     return jnp.concatenate(pieces, axis=-1)
 
 
-def angle_over_time(a, b, space: Space):
-    """``(...)`` the largest angle (degrees) between the sphere parts of ``a`` and ``b``."""
-    out = 0.0
-    for part, s in zip(space.parts, space.slices):
-        if part.kind == "S":
-            radians = quat_angle(a[..., s], b[..., s]) if part.size == 4 else great_circle(a[..., s], b[..., s], 0.0)
-            out = jnp.maximum(out, jnp.degrees(radians))
-    return out
+def random_start_errors(model: Model, params: Params, key, n_starts: int, steps: int, threshold: float,
+                        angle_threshold: float, batch: int | None = None):
+    """``(starts, ends, errors)``: ``n_starts`` random start states (see the module docstring) rolled out for
+    ``steps`` steps, in data units, and the :class:`PoseErrors` of the ends to the nearest goal."""
+    from .methods.puma import sample_starts
+
+    space = space_for(model.config.space, model.dim)
+    s = params.stats
+    starts = sample_starts(key, n_starts, space, s.goals)
+    ends = end_states(lambda z: model.step_normalized(params, z), starts, steps, batch)
+    starts, ends = denormalize(starts, s.x_min, s.x_max), denormalize(ends, s.x_min, s.x_max)
+    return starts, ends, space_errors(ends, goals_data_units(s), space, threshold, angle_threshold)
 
 
 def evaluate_pose_one(model: Model, params: Params, demos, lengths, *, n_starts: int, steps: int,
                       threshold: float, angle_threshold: float, batch: int | None = None,
                       key=None) -> PoseEvaluation:
     """Evaluates one model against ``demos`` ``(n_demos, T, dim)`` (data units, edge-padded)."""
-    from .methods.puma import sample_starts
-
     space = space_for(model.config.space, model.dim)
     s = params.stats
     step = lambda z: model.step_normalized(params, z)
@@ -83,21 +85,18 @@ def evaluate_pose_one(model: Model, params: Params, demos, lengths, *, n_starts:
     reproductions = jnp.swapaxes(denormalize(rollout(step, z0, T - 1), s.x_min, s.x_max), 0, 1)
     box = euclidean_mask(space)
     position = curve_metrics(reproductions[..., box], demos[..., box], lengths)
-    angles = angle_over_time(reproductions, demos, space)  # (n_demos, T)
+    angles = sphere_angle(reproductions, demos, space)  # (n_demos, T)
     orientation = curve_metrics(orientation_curves(reproductions, space), orientation_curves(demos, space), lengths)
     orientation["rmse"] = rmse_batch(angles[..., None], jnp.zeros_like(angles)[..., None], lengths)
     # Where paths to different goals pass close to each other, a reproduction can end at the wrong goal.
     last = jnp.clip(jnp.asarray(lengths) - 1, 0, T - 1)
     own_end = jnp.take_along_axis(demos, last[:, None, None], axis=1)[:, 0]
     end_position = jnp.linalg.norm(jnp.where(box, reproductions[:, -1] - own_end, 0.0), axis=-1)
-    reached_own_end = (end_position <= threshold) & (angle_over_time(reproductions[:, -1], own_end, space)
+    reached_own_end = (end_position <= threshold) & (sphere_angle(reproductions[:, -1], own_end, space)
                                                      <= angle_threshold)
 
     key = jax.random.key(1) if key is None else key  # not the selection's key 0: fresh starts
-    starts = sample_starts(key, n_starts, space, s.goals)
-    ends = end_states(step, starts, steps, batch)
-    starts, ends = denormalize(starts, s.x_min, s.x_max), denormalize(ends, s.x_min, s.x_max)
-    errors = space_errors(ends, goals_data_units(s), space, threshold, angle_threshold)
+    starts, ends, errors = random_start_errors(model, params, key, n_starts, steps, threshold, angle_threshold, batch)
     return PoseEvaluation(reproductions, reached_own_end, position, orientation, starts, ends, errors)
 
 
@@ -150,5 +149,5 @@ def summarize_pose(evaluation: PoseEvaluation) -> dict:
     return out
 
 
-__all__ = ["PoseEvaluation", "angle_over_time", "evaluate_pose", "evaluate_pose_one", "orientation_curves",
+__all__ = ["PoseEvaluation", "evaluate_pose", "evaluate_pose_one", "orientation_curves", "random_start_errors",
            "summarize_pose"]

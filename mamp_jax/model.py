@@ -73,7 +73,6 @@ def make_model(config: Config, dim: int) -> Model:
     # States with sphere parts (PUMA's R^3 x S^3 poses): the box holds the Euclidean coordinates only, and the
     # sphere parts move along the sphere (exponential map or projected step, mamp_jax.manifolds).
     space = manifolds.space_for(config.space, dim)
-    curved = config.space != "euclidean"
     in_box = manifolds.euclidean_mask(space)
 
     def init(key, stats: Stats) -> Params:
@@ -93,14 +92,11 @@ def make_model(config: Config, dim: int) -> Model:
     def step_with_latent(params, z):
         y = encode_net(params.net, z)
         dz = decode_velocity(params, y)
-        if curved:
-            if config.saturate:
-                dz = jnp.where(in_box, jnp.clip(dz, -1.0 - z, 1.0 - z), dz)
-            return y, space.step(z, dz, config.sphere_step)
         if config.saturate:
             # Clip the displacement so the state never leaves the box (a positively invariant set).
-            dz = jnp.clip(dz, -1.0 - z, 1.0 - z)
-        return y, z + dz
+            clipped = jnp.clip(dz, -1.0 - z, 1.0 - z)
+            dz = clipped if in_box.all() else jnp.where(in_box, clipped, dz)
+        return y, space.step(z, dz, config.sphere_step)  # z + dz on R^dim
 
     def step_normalized(params, z):
         return step_with_latent(params, z)[1]

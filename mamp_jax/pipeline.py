@@ -275,28 +275,36 @@ def _write_contour_plots(out_dir, model, params, prepared, evaluation, logs, run
     return written
 
 
-def _write_pose_plots(out_dir, model, params, prepared, evaluation, logs, run, n_paths: int = 60) -> list[Path]:
+def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n_paths: int = 60) -> Path:
+    """``plot.pose_paths`` of run ``run``: its demonstrations and reproductions, the paths from the first
+    ``n_paths`` of the evaluation's random starts, and their angle to the goal they reached over time."""
     from .data.types import denormalize as to_data
     from .data.types import normalize as to_norm
-    from .evaluate_pose import angle_over_time
     from .manifolds import space_for
+    from .metrics.pose import sphere_angle
     from .rollout import rollout
 
-    plots_dir = Path(out_dir) / "plots"
     p = first_run(params, run)
     ev = jax.device_get(first_run(evaluation, run))
     s, config = p.stats, model.config
-    space = space_for(config.space, model.dim)
     goals = np.asarray(goals_data_units(s))
     z0 = to_norm(jnp.asarray(ev.starts[:n_paths]), s.x_min, s.x_max)
     paths = to_data(jax.jit(lambda q, z: rollout(lambda x: model.step_normalized(q, x), z, config.grid_steps))(p, z0),
                     s.x_min, s.x_max)
     paths = np.asarray(jnp.swapaxes(paths, 0, 1))
     reached = np.asarray(ev.errors.nearest[:n_paths])
-    angles = np.asarray(angle_over_time(jnp.asarray(paths), jnp.asarray(goals[reached])[:, None], space))
+    angles = np.asarray(sphere_angle(jnp.asarray(paths), jnp.asarray(goals[reached])[:, None],
+                                     space_for(config.space, model.dim)))
+    return plot.pose_paths(path, prepared.demos, prepared.lengths, np.asarray(ev.reproductions), paths, reached,
+                           np.asarray(ev.errors.converged[:n_paths]), goals, angles, title=prepared.name)
+
+
+def _write_pose_plots(out_dir, model, params, prepared, evaluation, logs, run) -> list[Path]:
+    plots_dir = Path(out_dir) / "plots"
+    ev = jax.device_get(first_run(evaluation, run))
+    config = model.config
     written = [
-        plot.pose_paths(plots_dir / "pose_paths.png", prepared.demos, prepared.lengths, np.asarray(ev.reproductions),
-                        paths, reached, np.asarray(ev.errors.converged[:n_paths]), goals, angles, title=prepared.name),
+        pose_paths_figure(plots_dir / "pose_paths.png", model, params, prepared, evaluation, run),
         plot.pose_errors(plots_dir / "pose_errors.png", np.asarray(ev.errors.position_error),
                          np.asarray(ev.errors.angle_error), config.threshold, config.angle_threshold,
                          title=f"{prepared.name}: {len(ev.starts)} random start poses"),

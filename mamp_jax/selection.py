@@ -57,16 +57,10 @@ def score(model: Model, params: Params, data, config: Config) -> Score:
 
 def _curved_spurious(model: Model, params: Params, config: Config):
     """Number of ``select_grid**3`` random starts (fixed key) that do not end at a goal pose."""
-    from .manifolds import space_for
-    from .methods.puma import sample_starts
-    from .metrics.pose import space_errors
+    from .evaluate_pose import random_start_errors
 
-    s = params.stats
-    space = space_for(config.space, model.dim)
-    starts = sample_starts(jax.random.key(0), config.select_grid ** 3, space, s.goals)
-    ends = end_states(lambda z: model.step_normalized(params, z), starts, config.select_steps)
-    errors = space_errors(denormalize(ends, s.x_min, s.x_max), goals_data_units(s), space, config.threshold,
-                          config.angle_threshold)
+    _, _, errors = random_start_errors(model, params, jax.random.key(0), config.select_grid ** 3, config.select_steps,
+                                       config.threshold, config.angle_threshold)
     return jnp.sum(~errors.converged).astype(jnp.float32)
 
 

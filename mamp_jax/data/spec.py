@@ -45,6 +45,11 @@ def _parse_options(query: str, spec: str, valid=_SYNTHETIC_OPTIONS) -> dict[str,
     return options
 
 
+def _options_suffix(options: dict[str, int]) -> str:
+    """``{"seed": 3, "n_points": 100}`` -> ``"_seed3_npoints100"`` (for dataset names)."""
+    return "".join(f"_{key.replace('_', '')}{value}" for key, value in options.items())
+
+
 def _files_name(pattern: str) -> str:
     """Short name of a file pattern: its last path component free of glob characters, minus a file suffix."""
     parts = [part for part in os.path.normpath(pattern).split(os.sep) if part and not glob.has_magic(part)]
@@ -85,7 +90,7 @@ def load_spec(spec: str) -> tuple[list[np.ndarray], str]:
     if kind == "synthetic":
         name, _, query = rest.partition("?")
         options = _parse_options(query, spec)
-        suffix = "".join(f"_{key.replace('_', '')}{value}" for key, value in options.items())
+        suffix = _options_suffix(options)
         try:
             demos = make_synthetic(name, **options)
         except ValueError as error:
@@ -100,7 +105,7 @@ def load_spec(spec: str) -> tuple[list[np.ndarray], str]:
             demos = make_pose_set(name, **options)
         except ValueError as error:
             raise ValueError(f"{spec!r}: {error}") from None
-        return demos, name + "".join(f"_{key.replace('_', '')}{value}" for key, value in options.items())
+        return demos, name + _options_suffix(options)
     if kind == "files":
         return load_files(rest), _files_name(rest)
     if kind == "mix":

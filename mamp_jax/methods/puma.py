@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .. import losses, manifolds, puma
 from ..config import Config
@@ -43,7 +42,7 @@ def make_puma(config: Config, dim: int) -> Method:
     """PUMA (``config.method == "puma"``, one goal) or multi-goal PUMA (``"multi_puma"``)."""
     model = make_model(config, dim)
     space = manifolds.space_for(config.space, dim)
-    in_box = np.asarray(manifolds.euclidean_mask(space))
+    in_box = manifolds.euclidean_mask(space)
     task_distance, latent_distance = distances(config, dim)
     if config.selection_distance == "euclidean":
         select_task, select_latent = manifolds.euclidean_distance, manifolds.euclidean_distance

@@ -34,6 +34,18 @@ class PoseErrors(NamedTuple):
         return 100.0 * jnp.mean(self.converged, axis=-1)
 
 
+def sphere_angle(a, b, space: Space):
+    """``(...)`` the largest angle in degrees between the sphere parts of ``a`` and ``b`` (``(..., dim)``,
+    broadcasting): the rotation angle for S^3 parts (q and -q alike), the great-circle angle for other spheres;
+    ``0`` without sphere parts."""
+    out = 0.0
+    for part, s in zip(space.parts, space.slices):
+        if part.kind == "S":
+            radians = quat_angle(a[..., s], b[..., s]) if part.size == 4 else great_circle(a[..., s], b[..., s], 0.0)
+            out = jnp.maximum(out, jnp.degrees(radians))
+    return out
+
+
 def space_errors(states, goals, space: Space, position_tolerance: float = 10.0,
                  angle_tolerance: float = 5.0) -> PoseErrors:
     """Errors of ``states`` ``(n, dim)`` to the nearest of ``goals`` ``(n_goals, dim)`` in ``space``."""
@@ -41,13 +53,7 @@ def space_errors(states, goals, space: Space, position_tolerance: float = 10.0,
     mask = euclidean_mask(space)
     diff = jnp.where(mask, states[:, None, :] - goals[None, :, :], 0.0)
     position = jnp.sqrt(jnp.sum(diff * diff, axis=-1))  # (n, n_goals)
-    angle = jnp.zeros_like(position)
-    for part, s in zip(space.parts, space.slices):
-        if part.kind != "S":
-            continue
-        a, b = states[:, None, s], goals[None, :, s]
-        radians = quat_angle(a, b) if part.size == 4 else great_circle(a, b, eps=0.0)
-        angle = jnp.maximum(angle, jnp.degrees(radians))
+    angle = sphere_angle(states[:, None, :], goals[None, :, :], space) + jnp.zeros_like(position)
     score = jnp.maximum(position / position_tolerance, angle / angle_tolerance)
     nearest = jnp.argmin(score, axis=-1)
     pick = lambda a: jnp.take_along_axis(a, nearest[:, None], axis=-1)[:, 0]
@@ -63,4 +69,4 @@ def pose_errors(states, goal_poses, position_tolerance: float = 10.0, angle_tole
     return space_errors(states, goal_poses, POSE, position_tolerance, angle_tolerance)
 
 
-__all__ = ["PoseErrors", "pose_errors", "space_errors"]
+__all__ = ["PoseErrors", "pose_errors", "space_errors", "sphere_angle"]
