@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 from _common import benchmark_dataset, report, timed
 
-from mamp_jax.config import preset
-from mamp_jax.train import make_trainer, seed_keys
+from mamp_jax.config import parse_overrides, preset
+from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads
 
 
 def main():
@@ -27,10 +27,11 @@ def main():
     ap.add_argument("--data", default="lasa:Sshape")
     ap.add_argument("--unroll", type=int, choices=(0, 1), default=None, help="override config.unroll")
     ap.add_argument("--shared", type=int, choices=(0, 1), default=None, help="override config.shared_rollout")
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
     args = ap.parse_args()
 
     # Time the training iterations alone: checkpoint selection (every 1000 iterations) is off here.
-    config = preset(args.preset).replace(select_every=0)
+    config = preset(args.preset).replace(select_every=0, **parse_overrides(args.set))
     if args.unroll is not None:
         config = config.replace(unroll=bool(args.unroll))
     if args.shared is not None:
@@ -53,6 +54,8 @@ def main():
         "preset": args.preset, "batch_size": config.batch_size, "window": config.window,
         "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk,
         "unroll": config.unroll, "shared_rollout": config.shared_rollout,
+        "deferred_weight_grads": uses_deferred_grads(config), "flat_optimizer": config.flat_optimizer,
+        "overrides": args.set,
         "iterations_per_second": round(its, 2),
         "model_iterations_per_second": round(its * args.seeds, 2),
         "projected_seconds_for_preset": round(config.iterations / its, 1),

@@ -131,6 +131,12 @@ class Config:
     # Run the stability starts through the first steps of the imitation rollout as one batch: the same
     # arithmetic with fewer sequential network passes (the GPU is launch-bound at these sizes).
     shared_rollout: bool = True
+    # CONDOR-family losses: take the weight gradients after the backward pass, one matmul per weight over all
+    # its uses (mamp_jax.tape); the same gradient with far fewer kernels per iteration. "auto": on GPUs and
+    # TPUs (launch-bound at these sizes), off on CPUs (one tall matmul is slower there than the small ones).
+    defer_weight_grads: str = "auto"
+    # AdamW on one flat vector of all parameters (optax.flatten): one fused update instead of one per leaf.
+    flat_optimizer: bool = False
     # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
     # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.
     select_every: int = 1000
@@ -181,6 +187,7 @@ class Config:
                             ("norm_sides", ("symmetric", "signed")), ("goal_selection", _VALID_SELECTION),
                             ("distance_metric", _VALID_METRIC), ("sphere_step", _VALID_SPHERE_STEP),
                             ("selection_distance", ("metric", "euclidean")),
+                            ("defer_weight_grads", ("auto", "on", "off")),
                             ("encoder_output", _VALID_ENCODER_OUTPUT)):
             if getattr(self, name) not in valid:
                 problems.append(f"{name}={getattr(self, name)!r} (valid: {', '.join(valid)})")

@@ -13,6 +13,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from . import tape
+
 # CONDOR was tuned with PyTorch's default Linear initialisation: weights and biases uniform in
 # +-1/sqrt(fan_in). Using it keeps the published hyperparameters meaningful.
 _kernel_init = nn.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform")
@@ -101,16 +103,59 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
             net["beta"] = beta_module.init(k_beta, jnp.zeros((latent_dim,)))["params"]
         return net
 
+    # While a tape records (mamp_jax.tape: deferred weight gradients in training) the networks run as the
+    # plain functions below, the same arithmetic as the Flax modules with every layer tapped.
     def encode(net, x):
+        if tape.active():
+            return _encoder_tapped(net["encoder"], x, n_layers, encoder.linear_output)
         return encoder.apply({"params": net["encoder"]}, x)
 
     def decode(net, y):
+        if tape.active():
+            return _decoder_tapped(net["decoder"], y, n_layers)
         return decoder.apply({"params": net["decoder"]}, y)
 
     def gains(net, y):
+        if tape.active():
+            return _gains_tapped(net["gains"], y)
         return gain_net.apply({"params": net["gains"]}, y)
 
     def beta(net, y):
         return beta_module.apply({"params": net["beta"]}, y)
 
     return init, encode, decode, gains, beta
+
+
+def _normalize(x, epsilon: float = 1e-6):
+    """Flax ``LayerNorm``'s statistics (fast variance, clipped at zero) without its scale and bias."""
+    mean = jnp.mean(x, axis=-1, keepdims=True)
+    var = jnp.maximum(0.0, jnp.mean(x * x, axis=-1, keepdims=True) - mean * mean)
+    return (x - mean) * jax.lax.rsqrt(var + epsilon)
+
+
+def _norm(p, x, path):
+    return tape.affine(p, _normalize(x), path)
+
+
+def _encoder_tapped(p, x, n_layers: int, linear_output: bool):
+    for i in range(n_layers - 1):
+        x = nn.gelu(_norm(p[f"LayerNorm_{i}"], tape.dense(p[f"Dense_{i}"], x, ("encoder", f"Dense_{i}")),
+                          ("encoder", f"LayerNorm_{i}")))
+    last = n_layers - 1
+    y = tape.dense(p[f"Dense_{last}"], x, ("encoder", f"Dense_{last}"))
+    return y if linear_output else nn.gelu(y)
+
+
+def _decoder_tapped(p, y, n_layers: int):
+    y = _norm(p["LayerNorm_0"], y, ("decoder", "LayerNorm_0"))
+    for i in range(n_layers - 1):
+        y = nn.gelu(_norm(p[f"LayerNorm_{i + 1}"], tape.dense(p[f"Dense_{i}"], y, ("decoder", f"Dense_{i}")),
+                          ("decoder", f"LayerNorm_{i + 1}")))
+    last = n_layers - 1
+    return tape.dense(p[f"Dense_{last}"], y, ("decoder", f"Dense_{last}"))
+
+
+def _gains_tapped(p, y):
+    y = _norm(p["LayerNorm_0"], y, ("gains", "LayerNorm_0"))
+    h = nn.gelu(_norm(p["LayerNorm_1"], tape.dense(p["Dense_0"], y, ("gains", "Dense_0")), ("gains", "LayerNorm_1")))
+    return nn.sigmoid(tape.dense(p["Dense_1"], h, ("gains", "Dense_1")))

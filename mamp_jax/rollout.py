@@ -7,9 +7,20 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
+from . import tape
+
 
 def rollout(step: Callable, x0, n_steps: int, unroll: int | bool = 1):
-    """Trajectory ``(n_steps + 1, *x0.shape)`` starting with ``x0`` (any leading batch axes)."""
+    """Trajectory ``(n_steps + 1, *x0.shape)`` starting with ``x0`` (any leading batch axes).
+
+    While a :mod:`~mamp_jax.tape` records, the loop is unrolled in Python (a tapped layer must not run in a
+    ``lax`` loop body); the compiled program is the same as with ``unroll=True``.
+    """
+    if tape.active():
+        xs = [x0]
+        for _ in range(n_steps):
+            xs.append(step(xs[-1]))
+        return jnp.stack(xs)
 
     def body(x, _):
         x_next = step(x)

@@ -17,10 +17,14 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from . import tape
 from .config import Config
 from .methods import Method, make_method
 from .model import Params, stats_from_dataset
 from .selection import Score, better, score, worst
+
+# Losses whose networks run through mamp_jax.nn with only Python-unrolled rollouts inside (mamp_jax.tape).
+DEFERRED_METHODS = ("condor", "multi_condor", "multi_condor_no_tf", "multi_condor_stability_tf", "multi_condor_bc")
 
 
 class TrainState(NamedTuple):
@@ -47,15 +51,25 @@ class Trainer(NamedTuple):
 
 def make_optimizer(config: Config) -> optax.GradientTransformation:
     adamw = optax.adamw(config.learning_rate, weight_decay=config.weight_decay)
+    if config.flat_optimizer:
+        adamw = optax.flatten(adamw)
     if config.grad_clip > 0:  # before AdamW, so a single huge gradient cannot dominate its moments
         return optax.chain(optax.clip_by_global_norm(config.grad_clip), adamw)
     return adamw
 
 
+def uses_deferred_grads(config: Config) -> bool:
+    """Whether training takes the weight gradients after the backward pass (:mod:`mamp_jax.tape`)."""
+    if config.method not in DEFERRED_METHODS or config.defer_weight_grads == "off":
+        return False
+    return config.defer_weight_grads == "on" or jax.default_backend() != "cpu"
+
+
 def make_trainer(config: Config, dim: int) -> Trainer:
     method = make_method(config, dim)
     optimizer = make_optimizer(config)
-    grad_fn = jax.grad(method.loss, has_aux=True)
+    deferred = uses_deferred_grads(config)
+    grad_fn = (tape.deferred_grad if deferred else functools.partial(jax.grad, has_aux=True))(method.loss)
 
     def init(key, data) -> TrainState:
         k_init, k_train = jax.random.split(key)

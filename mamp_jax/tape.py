@@ -1,0 +1,139 @@
+"""Deferred weight gradients: one large matmul per weight instead of one small one per network pass.
+
+Backpropagation through an unrolled rollout computes, for every dense layer and every step, both the
+input cotangent ``delta @ W.T`` (on the critical path from the last step back to the first) and the weight
+cotangent ``x.T @ delta`` (off it, but on a GPU still one more small kernel in the same stream). At
+CONDOR's sizes (batch 250, width 300, 15-step windows) the step is bound by the number of kernels, not
+by arithmetic, so :func:`deferred_grad` moves every weight cotangent out of the backward pass:
+
+* each tapped dense layer computes ``x @ stop_gradient(W) + stop_gradient(b) + tap`` and each tapped
+  LayerNorm ``n * stop_gradient(scale) + stop_gradient(bias) + tap``, where ``tap`` is a zero array that is
+  an input of the differentiated function, and the layer input ``x`` (or the normalised ``n``) is kept;
+* ``jax.grad`` with respect to the taps returns the cotangent ``delta`` of every layer's output, per use;
+* after the backward pass the weight gradients are ``concat(x).T @ concat(delta)`` (one matmul per weight,
+  over all its uses), ``sum(delta)`` for biases, ``sum(n * delta)`` for LayerNorm scales.
+
+The result equals ``jax.grad`` of the same loss (the same sum, reordered). The tape is a trace-time
+context: :func:`active` tells the network functions (:mod:`mamp_jax.nn`) and rollouts
+(:mod:`mamp_jax.rollout`) to record; nothing of it exists in the compiled program. A tapped layer must not
+run inside a ``lax`` loop body (its tap would be shared by all iterations; the saved input would leak the
+loop's tracer, which JAX reports as an error): rollouts unroll in Python while a tape is active.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+_local = threading.local()
+
+
+class _Tape:
+    """Trace-time recorder. ``taps is None``: record shapes only (the :func:`jax.eval_shape` pass)."""
+
+    def __init__(self, taps=None):
+        self.taps = taps
+        self.shapes: list[jax.ShapeDtypeStruct] = []
+        self.saved: list[jax.Array] = []
+        self.records: list[tuple[tuple[str, ...], str]] = []
+
+    def add(self, out, saved, path: tuple[str, ...], kind: str):
+        i = len(self.records)
+        self.records.append((path, kind))
+        if self.taps is None:
+            self.shapes.append(jax.ShapeDtypeStruct(out.shape, out.dtype))
+            return out
+        if i >= len(self.taps) or self.taps[i].shape != out.shape:
+            raise RuntimeError(f"tape: the tapped pass differs from the recording pass (use {i}, shape {out.shape})")
+        self.saved.append(saved)
+        return out + self.taps[i]
+
+
+@contextlib.contextmanager
+def _recording(taps=None):
+    previous = getattr(_local, "tape", None)
+    _local.tape = tape = _Tape(taps)
+    try:
+        yield tape
+    finally:
+        _local.tape = previous
+
+
+def active() -> _Tape | None:
+    """The tape being recorded at this point of tracing, or ``None``."""
+    return getattr(_local, "tape", None)
+
+
+def dense(params, x, path: tuple[str, ...]):
+    """``x @ kernel + bias`` (a Flax ``Dense`` parameter dict), tapped when a tape is active."""
+    tape = active()
+    if tape is None:
+        return x @ params["kernel"] + params["bias"]
+    kernel, bias = jax.lax.stop_gradient((params["kernel"], params["bias"]))
+    return tape.add(x @ kernel + bias, x, path, "dense")
+
+
+def affine(params, normalized, path: tuple[str, ...]):
+    """``normalized * scale + bias`` (a Flax ``LayerNorm`` parameter dict), tapped when a tape is active."""
+    tape = active()
+    if tape is None:
+        return normalized * params["scale"] + params["bias"]
+    scale, bias = jax.lax.stop_gradient((params["scale"], params["bias"]))
+    return tape.add(normalized * scale + bias, normalized, path, "affine")
+
+
+def deferred_grad(loss: Callable, has_aux: bool = True) -> Callable:
+    """``jax.grad(loss, has_aux=True)`` with the weight gradients of tapped layers taken after the backward
+    pass (see the module docstring). ``loss(params, *args) -> (scalar, aux)``; ``params`` is a dict tree
+    whose tapped layers are addressed by the ``path`` their network functions pass."""
+    if not has_aux:
+        raise ValueError("deferred_grad: only has_aux=True losses are supported")
+
+    def grad(params, *args):
+        with _recording() as recorder:
+            jax.eval_shape(lambda p: loss(p, *args), params)
+        taps = [jnp.zeros(s.shape, s.dtype) for s in recorder.shapes]
+        records: list = []
+
+        def tapped(params, taps):
+            with _recording(taps) as tape:
+                value, aux = loss(params, *args)
+            if len(tape.records) != len(taps):
+                raise RuntimeError(f"tape: {len(tape.records)} tapped uses, {len(taps)} recorded")
+            records[:] = tape.records
+            return value, (aux, tape.saved)
+
+        (g_params, g_taps), (aux, saved) = jax.grad(tapped, argnums=(0, 1), has_aux=True)(params, taps)
+        return _add_deferred(g_params, records, saved, g_taps), aux
+
+    return grad
+
+
+def _add_deferred(grads, records, saved, deltas):
+    """``grads`` plus, for every tapped parameter, its gradient over all its uses (one matmul each)."""
+    groups: dict[tuple[tuple[str, ...], str], list[int]] = {}
+    for i, key in enumerate(records):
+        groups.setdefault(key, []).append(i)
+    grads = jax.tree.map(lambda g: g, grads)  # a fresh tree of dicts to write into
+    for (path, kind), uses in groups.items():
+        flat = lambda arrays: jnp.concatenate([a.reshape(-1, a.shape[-1]) for a in arrays], axis=0)
+        inputs, delta = flat([saved[i] for i in uses]), flat([deltas[i] for i in uses])
+        node = _node(grads, path)
+        if kind == "dense":
+            node["kernel"] = node["kernel"] + inputs.T @ delta
+            node["bias"] = node["bias"] + jnp.sum(delta, axis=0)
+        else:
+            node["scale"] = node["scale"] + jnp.sum(inputs * delta, axis=0)
+            node["bias"] = node["bias"] + jnp.sum(delta, axis=0)
+    return grads
+
+
+def _node(tree: Any, path: tuple[str, ...]):
+    for name in path:
+        tree = tree[name]
+    return tree

@@ -1,0 +1,114 @@
+"""Deferred weight gradients (mamp_jax.tape): the same gradient as jax.grad, on every CONDOR-family loss."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mamp_jax import nn, tape
+from mamp_jax.config import preset
+from mamp_jax.methods import make_method
+from mamp_jax.model import stats_from_dataset
+from mamp_jax.pipeline import prepare_spec
+from mamp_jax.rollout import rollout
+from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads
+
+
+def _setup(method, spec, n_goals=1, **overrides):
+    config = preset("tiny", method).replace(n_goals=n_goals, **overrides)
+    data = jax.tree.map(jnp.asarray, prepare_spec(spec, config).dataset)
+    m = make_method(config, data.demos.shape[-1])
+    net = m.model.init(jax.random.key(0), stats_from_dataset(data)).net
+    return m, net, (stats_from_dataset(data), jax.random.key(1), data, 7)
+
+
+def _max_rel_error(a, b):
+    errors = jax.tree.map(lambda x, y: float(jnp.max(jnp.abs(x - y)) / (jnp.max(jnp.abs(x)) + 1e-20)), a, b)
+    return max(jax.tree.leaves(errors))
+
+
+@pytest.mark.parametrize("method,spec,n_goals,overrides", [
+    ("condor", "synthetic:two_goals", 1, {}),
+    ("multi_condor", "synthetic:two_goals", 2, {}),
+    ("multi_condor", "synthetic:three_goals", 3, {"shared_rollout": False, "stability_window": 4}),
+    ("multi_condor_stability_tf", "synthetic:two_goals", 2, {}),
+    ("multi_condor_bc", "synthetic:two_goals", 2, {}),
+    ("multi_condor_no_tf", "synthetic:two_goals", 2, {"adaptive_gains": False, "unroll": False}),
+])
+def test_deferred_gradient_equals_autodiff(method, spec, n_goals, overrides):
+    m, net, args = _setup(method, spec, n_goals, **overrides)
+    g_ref, aux_ref = jax.jit(jax.grad(m.loss, has_aux=True))(net, *args)
+    g_def, aux_def = jax.jit(tape.deferred_grad(m.loss))(net, *args)
+    assert jax.tree.structure(g_ref) == jax.tree.structure(g_def)
+    assert _max_rel_error(g_ref, g_def) < 1e-4
+    assert float(aux_ref["loss"]) == pytest.approx(float(aux_def["loss"]), rel=1e-6)
+    # Not vacuous: every weight has a non-zero gradient that the deferred pass had to supply.
+    assert all(float(jnp.max(jnp.abs(g))) > 0 for g in jax.tree.leaves(g_def["encoder"]))
+
+
+def test_deferred_gradient_under_vmap_over_seeds():
+    m, net, (stats, _, data, step) = _setup("multi_condor", "synthetic:two_goals", 2)
+    keys = seed_keys(0, 2)
+    nets = jax.vmap(lambda k: m.model.init(k, stats).net)(keys)
+    ref = jax.jit(jax.vmap(lambda n, k: jax.grad(m.loss, has_aux=True)(n, stats, k, data, step)[0]))(nets, keys)
+    got = jax.jit(jax.vmap(lambda n, k: tape.deferred_grad(m.loss)(n, stats, k, data, step)[0]))(nets, keys)
+    assert _max_rel_error(ref, got) < 1e-4
+
+
+def test_tapped_networks_match_flax_modules():
+    init, encode, decode, gains, _ = nn.build(32, 3, 16, 2, adaptive_gains=True)
+    net = init(jax.random.key(3))
+    x = jax.random.uniform(jax.random.key(4), (5, 2), minval=-1, maxval=1)
+    y = encode(net, x)
+
+    def tapped(fn, arg):
+        with tape._recording():
+            return fn(net, arg)
+
+    for fn, arg in ((encode, x), (decode, y), (gains, y)):
+        np.testing.assert_allclose(tapped(fn, arg), fn(net, arg), rtol=1e-5, atol=1e-6)
+
+
+def test_tapped_layer_inside_lax_loop_is_an_error():
+    init, encode, _, _, _ = nn.build(8, 2, 4, 4, adaptive_gains=False)
+    net = init(jax.random.key(0))
+
+    def loss(net, x):  # a scan over the encoder: its tap would be shared by all iterations
+        def body(c, _):
+            return encode(net, c), None
+        return jnp.sum(jax.lax.scan(body, x, None, length=3)[0]), {}
+
+    with pytest.raises(Exception, match="(?i)tracer|tape"):
+        tape.deferred_grad(loss)(net, jnp.ones((2, 4)))
+
+
+def test_rollout_unrolls_while_recording():
+    step = lambda x: 0.5 * x + 1.0
+    x0 = jnp.array([[2.0, -2.0]])
+    with tape._recording():
+        recorded = rollout(step, x0, 4)
+    np.testing.assert_allclose(recorded, rollout(step, x0, 4))
+
+
+def test_when_deferred_grads_are_used():
+    base = preset("tiny", "multi_condor").replace(n_goals=2)
+    assert uses_deferred_grads(base.replace(defer_weight_grads="on"))
+    assert not uses_deferred_grads(base.replace(defer_weight_grads="off"))
+    assert uses_deferred_grads(base) == (jax.default_backend() != "cpu")
+    assert not uses_deferred_grads(preset("tiny", "stable_node").replace(n_goals=2, defer_weight_grads="on"))
+    with pytest.raises(ValueError, match="defer_weight_grads"):
+        base.replace(defer_weight_grads="always")
+
+
+def test_training_with_deferred_grads_follows_the_same_path():
+    config = preset("tiny", "multi_condor").replace(n_goals=2, iterations=30, select_every=0, chunk=30)
+    data = jax.tree.map(jnp.asarray, prepare_spec("synthetic:two_goals", config).dataset)
+    nets = {}
+    for mode in ("off", "on"):
+        trainer = make_trainer(config.replace(defer_weight_grads=mode), 2)
+        state = trainer.init(jax.random.key(0), data)
+        state, logs = jax.jit(lambda s, t=trainer: t.run(s, data, 30))(state)
+        nets[mode] = (state.net, np.asarray(logs["loss"]))
+    assert _max_rel_error(nets["off"][0], nets["on"][0]) < 1e-3
+    np.testing.assert_allclose(nets["off"][1], nets["on"][1], rtol=1e-3)
+    assert nets["on"][1][-1] < nets["on"][1][0]  # it trains
