@@ -107,10 +107,11 @@ class Config:
     sphere_step: str = "exp"
     goal_selection: str = "demo"
     distance_metric: str = "euclidean"
-    # The goal selections' nearest-neighbour distance: "metric" (distance_metric's) or "euclidean" (plain norms,
-    # whatever the triplet uses). Close paths, spherical triplet, (c), 600 iterations, 5 seeds: 63.9 %
-    # converged with "metric", 91.0 % with "euclidean" (a great-circle lookup ignores the latent norm).
-    selection_distance: str = "metric"
+    # The goal selections' nearest-neighbour distance: "euclidean" (plain norms, whatever the triplet uses) or
+    # "metric" (distance_metric's). Close paths, spherical triplet, (c), 1000 iterations, 5 seeds: 94.5 %
+    # converged with "metric", 96.1 % with "euclidean" (100.0 against 99.9 % with the boundary loss; 600
+    # iterations: 63.9 against 91.0 %): a great-circle lookup ignores the latent norm.
+    selection_distance: str = "euclidean"
     boundary_weight: float = 0.0  # lambda of the boundary loss (thesis 3.3.3); 0 = off
     boundary_eps: float = 0.05  # states within this of a face of [-1, 1]^d count as on the boundary
     angle_threshold: float = 5.0  # degrees: a converged pose is within threshold and this angle of a goal
