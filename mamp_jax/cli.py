@@ -1,4 +1,4 @@
-"""The ``mamp`` command: ``train``, ``evaluate`` and ``plot``."""
+"""The ``mamp`` command: ``train``, ``evaluate``, ``plot``, ``simulate`` and ``robot-demos``."""
 
 from __future__ import annotations
 
@@ -41,6 +41,21 @@ def _parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser("plot", help="redraw the figures of a saved run")
     pl.add_argument("--run", required=True, help="run folder written by 'mamp train'")
+
+    s = sub.add_parser("simulate", help="drive many simulated iiwa arms (MuJoCo MJX) with a trained position model")
+    s.add_argument("--run", required=True, help="run folder of a 3-D position model (e.g. trained on robot-demos)")
+    s.add_argument("--arms", type=int, default=64, help="arms simulated at once (vmapped)")
+    s.add_argument("--scenario", default="static", choices=("static", "perturbed", "moving_target"))
+    s.add_argument("--steps", type=int, default=None, help="control steps (50 Hz; default 300)")
+    s.add_argument("--contacts", action="store_true", help="simulate contacts (grasp and lift the box; slower)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", default=None, help="output folder (default: RUN/sim_SCENARIO)")
+
+    rd = sub.add_parser("robot-demos", help="record kinesthetic-like iiwa demonstrations of the two-handle grasp")
+    rd.add_argument("--out", default="runs/robot_demos", help="output folder (positions/, poses/, joints/)")
+    rd.add_argument("--per-handle", type=int, default=5, help="demonstrations per handle")
+    rd.add_argument("--points", type=int, default=200, help="samples per demonstration (50 Hz)")
+    rd.add_argument("--seed", type=int, default=0)
     return p
 
 
@@ -53,6 +68,19 @@ def main(argv: list[str] | None = None) -> int:
             from .pipeline import evaluate_job
 
             metrics = evaluate_job(args.run, spec=args.data, grid=args.grid, steps=args.steps, out_file=args.out)
+            print(json.dumps(metrics, indent=2))
+            return 0
+        if args.command in ("simulate", "robot-demos"):
+            from .robot.job import simulation_flags
+
+            simulation_flags()
+            from .robot import job
+
+            if args.command == "simulate":
+                metrics = job.simulate_job(args.run, args.arms, args.scenario, args.steps, args.out,
+                                           contacts=args.contacts, seed=args.seed)
+            else:
+                metrics = job.demos_job(args.out, args.per_handle, args.points, args.seed)
             print(json.dumps(metrics, indent=2))
             return 0
         if args.command == "plot":

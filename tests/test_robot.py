@@ -1,0 +1,107 @@
+"""The robot: the iiwa scene from mujoco_menagerie, MJX kinematics, recorded demonstrations, the control loop.
+
+MJX needs ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`` before JAX starts, so the MJX checks run in
+their own process (tests/robot_check.py) and these tests assert on what it reports.
+"""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+from mamp_jax.robot import scene as scene_mod  # noqa: E402
+from mamp_jax.robot.job import SIM_FLAG  # noqa: E402
+
+CHECK = Path(__file__).with_name("robot_check.py")
+
+
+def _run_check(*args, timeout=1500):
+    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {SIM_FLAG}".strip()}
+    proc = subprocess.run([sys.executable, str(CHECK), *map(str, args)], capture_output=True, text=True, env=env,
+                          timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("ROBOT_CHECK ")]
+    assert line, proc.stdout[-2000:]
+    return json.loads(line[-1][len("ROBOT_CHECK "):])
+
+
+@pytest.fixture(scope="module")
+def check():
+    return _run_check(4, "static", 170)
+
+
+def test_scene_keeps_the_menagerie_robot_and_adds_the_task():
+    model = scene_mod.build_scene()
+    assert model.nu == 8 and model.actuator("gripper").trntype == mujoco.mjtTrn.mjTRN_JOINT
+    np.testing.assert_allclose(model.actuator_gainprm[:7, 0], 2000.0)  # the iiwa's own PD servos
+    np.testing.assert_allclose(model.actuator_biasprm[:7, 1:3], [[-2000.0, -200.0]] * 7)
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    robot_bodies = {model.body(f"link{i}").id for i in range(1, 8)} | {model.body("base").id}
+    spheres = [g for g in range(model.ngeom) if model.geom_bodyid[g] in robot_bodies
+               and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE]
+    assert len(spheres) > 40 and all(model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0 for g in spheres)
+    assert model.geom_contype[model.geom("finger_l").id] & model.geom_conaffinity[model.geom("handle_0").id]
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key("ready").id)
+    mujoco.mj_forward(model, data)
+    expected = scene_mod.SceneConfig().handle_positions()
+    np.testing.assert_allclose([data.site(s).xpos for s in scene_mod.HANDLE_SITES], expected, atol=1e-9)
+    assert data.site("tcp").xpos[2] > expected[0, 2] + 0.1  # the ready pose is clear above the handles
+    assert scene_mod.build_scene(contacts=False).opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+
+
+def test_missing_menagerie_names_the_variable(tmp_path, monkeypatch):
+    monkeypatch.setenv("MENAGERIE_ROOT", str(tmp_path))
+    with pytest.raises(RuntimeError, match="MENAGERIE_ROOT"):
+        scene_mod.menagerie_spec()
+
+
+def test_kinematics_jacobian_ik_and_manipulability(check):
+    assert check["jacobian_error"] < 1e-5
+    assert check["ik_position_error_mm"] < 1.0 and check["ik_angle_error_deg"] < 1.0
+    assert check["manipulability_ready"] > 0.05 and check["manipulability_stretched"] < 1e-3
+
+
+def test_recorded_demonstrations(check):
+    assert check["demo_end_error_mm"] < 1.0  # they end at their handle
+    assert check["demo_quat_norm_error"] < 1e-5 and check["demo_joints_in_limits"]
+    assert check["demo_roundtrip_error"] < 1e-4  # the same FK pipeline reads recorded joints back
+    assert all(p > 1.1 * s for p, s in zip(check["demo_path_length_mm"], check["demo_straight_mm"]))  # curved
+    assert check["loaded_shapes"] == [[60, 3], [60, 3]]  # the project's demo format
+    assert "expected (n_demos, T, 7)" in check["bad_joints_shape"] and "NaN" in check["bad_joints_nan"]
+
+
+def test_static_closed_loop_reaches_both_handles(check):
+    m = check["static"]
+    assert m["success_pct"] == 100.0 and m["nan_arms"] == 0
+    assert min(m["handle_counts"]) >= 1 and m["grasp_position_error_mm_max"] <= 10.0
+    assert m["grasp_orientation_error_deg_median"] < 5.0
+    assert m["phases_seen"] == [0, 1, 2, 3]  # reach, close, lift, hold
+    assert m["near_singular_arms"] == 0
+
+
+@pytest.mark.slow
+def test_perturbed_and_moving_target_closed_loop():
+    out = _run_check(8, "perturbed,moving_target", 300)
+    assert out["perturbed"]["success_pct"] >= 75.0 and out["perturbed"]["nan_arms"] == 0
+    assert out["moving_target"]["success_pct"] >= 75.0 and out["moving_target"]["box_travel_mm"] > 20.0
+
+
+def test_sim_config_rejects_unknown_scenario():
+    from mamp_jax.robot.simulate import SimConfig
+
+    with pytest.raises(ValueError, match="scenario='flying'"):
+        SimConfig(scenario="flying")
+
+
+def test_simulate_cli_names_a_bad_run_folder(tmp_path, capsys):
+    from mamp_jax.cli import main
+
+    assert main(["simulate", "--run", str(tmp_path / "missing"), "--arms", "2"]) == 2
+    assert "no config.json" in capsys.readouterr().err
