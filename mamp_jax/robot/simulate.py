@@ -10,7 +10,7 @@ would let gravity sag win against the servos' finite stiffness). The servos then
 steps. A grasp state machine per arm is array state: reach -> close the gripper once within ``reach_tol_mm``
 of a handle -> lift -> hold. Scenarios: ``static``; ``perturbed`` (random start configurations and a push on
 the wrist through ``xfrc_applied`` mid-motion); ``moving_target`` (the box slides on the table during the
-motion).
+motion, ``target_shift`` in a random direction per arm, as an operator moving it would).
 """
 
 from __future__ import annotations
@@ -49,8 +49,8 @@ class SimConfig:
     start_box_high: tuple[float, float, float] = (0.65, 0.35, 0.62)
     push_force: float = 30.0  # N on the wrist, perturbed
     push_window: tuple[int, int] = (40, 55)  # control steps of the push
-    target_amplitude: float = 0.05  # m, moving_target: the box slides this far along x and y
-    target_period: float = 6.0  # s
+    target_shift: float = 0.08  # m, moving_target: the box slides this far, in a random horizontal direction
+    target_window: tuple[int, int] = (25, 125)  # control steps of the slide (minimum-jerk profile)
     singular_threshold: float = 0.01  # manipulability below this counts as near-singular
     seed: int = 0
 
@@ -72,6 +72,7 @@ class ArmState(NamedTuple):
     min_manip: jax.Array
     limit_hits: jax.Array  # control steps with a joint within 1 mrad of a limit
     sag: jax.Array  # (3,) m, low-passed servo offset (commanded - measured TCP), added to the IK target
+    shift: jax.Array  # (3,) m, moving_target: this arm's box displacement
 
 
 class Trace(NamedTuple):
@@ -116,7 +117,9 @@ def make_simulation(model, policy: Callable, config: SimConfig, scene: SceneConf
     hold_box = (not contacts) or config.scenario == "moving_target"
 
     def init(key) -> ArmState:
-        k_pos, k_q = jax.random.split(key)
+        k_pos, k_q, k_shift = jax.random.split(key, 3)
+        heading = jax.random.uniform(k_shift, (), minval=0.0, maxval=2 * jnp.pi)
+        shift = config.target_shift * jnp.array([jnp.cos(heading), jnp.sin(heading), 0.0])
         data = base.replace(qpos=key_qpos)
         if config.scenario == "perturbed":
             noise = jax.random.uniform(k_q, (N_JOINTS,), minval=-1, maxval=1) * config.start_noise
@@ -129,13 +132,15 @@ def make_simulation(model, policy: Callable, config: SimConfig, scene: SceneConf
         data = mjx.forward(mx, kin.with_arm(data, q0).replace(ctrl=jnp.concatenate([q0, jnp.array([travel])])))
         zero_i = jnp.zeros((), jnp.int32)
         return ArmState(data, q0, zero_i, zero_i, zero_i - 1, zero_i - 1, jnp.zeros(3), jnp.asarray(jnp.inf),
-                        zero_i, jnp.zeros(3))
+                        zero_i, jnp.zeros(3), shift)
 
-    def box_offset(step):
+    def box_offset(shift, step):
+        """Where the scenario has moved the box at ``step`` (m): the arm's ``shift``, eased in over the window."""
         if config.scenario != "moving_target":
             return jnp.zeros(3)
-        phase = 2 * jnp.pi * step * config.control_dt / config.target_period
-        return config.target_amplitude * jnp.array([jnp.sin(phase), jnp.sin(2 * phase), 0.0])
+        start, end = config.target_window
+        u = jnp.clip((step - start) / (end - start), 0.0, 1.0)
+        return shift * (10 * u**3 - 15 * u**4 + 6 * u**5)
 
     def control(state: ArmState, step):
         data = state.data
@@ -173,7 +178,7 @@ def make_simulation(model, policy: Callable, config: SimConfig, scene: SceneConf
             on = (step >= config.push_window[0]) & (step < config.push_window[1])
             push = push.at[wrist, 1].set(jnp.where(on, config.push_force, 0.0))
         data = data.replace(ctrl=jnp.concatenate([q_cmd, grip[None]]), xfrc_applied=push)
-        box_now = box0 + box_offset(step + 1)
+        box_now = box0 + box_offset(state.shift, step + 1)
 
         def physics_step(_, dd):
             if hold_box:  # placed by the scenario, not by physics: free joint set, velocity zeroed
@@ -189,7 +194,7 @@ def make_simulation(model, policy: Callable, config: SimConfig, scene: SceneConf
             data, q_cmd, phase, jnp.where(advance, 0, steps_in),
             jnp.where(reached, nearest, state.handle), jnp.where(reached, step, state.reach_step),
             jnp.where(reached, pos, state.grasp_pos), jnp.minimum(state.min_manip, kin.manipulability(jac)),
-            state.limit_hits + at_limit.astype(jnp.int32), sag)
+            state.limit_hits + at_limit.astype(jnp.int32), sag, state.shift)
         cos = jnp.clip((jnp.trace(rot.T @ rot_d) - 1.0) / 2.0, -1.0, 1.0)
         return new, Trace(pos, jnp.degrees(jnp.arccos(cos)), state.phase, d.xpos[box_body])
 
