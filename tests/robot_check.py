@@ -63,18 +63,23 @@ for bad, label in ((np.zeros((2, 5)), "shape"), (np.full((1, 5, 7), np.nan), "na
     except ValueError as e:
         out[f"bad_joints_{label}"] = str(e)
 
-# Closed loop with a known field: 8 mm per step toward the nearest handle, in millimetres.
+# Closed loop with a known field, in millimetres.
 h = jnp.asarray(handles_mm, jnp.float32)
 
 
-def oracle(x):
-    delta = h[jnp.argmin(jnp.linalg.norm(h - x, axis=-1))] - x
+def oracle(x):  # 4 mm per step to the nearest handle; with contacts arriving from above (80 mm over it
+    delta = h[jnp.argmin(jnp.linalg.norm(h - x, axis=-1))] - x  # until within 15 mm in x, y)
+    if with_contacts:
+        delta = jnp.where(jnp.linalg.norm(delta[:2]) > 15.0, delta + jnp.array([0.0, 0.0, 80.0]), delta)
     return x + delta * jnp.minimum(1.0, 4.0 / (jnp.linalg.norm(delta) + 1e-6))
 
 
 arms = int(sys.argv[1]) if len(sys.argv) > 1 else 4
 scenarios = sys.argv[2].split(",") if len(sys.argv) > 2 else sim.SCENARIOS
 steps = int(sys.argv[3]) if len(sys.argv) > 3 else 170
+with_contacts = len(sys.argv) > 4 and sys.argv[4] == "contacts"
+if with_contacts:  # grasp and lift with real contacts
+    model = build_scene(contacts=True)
 for scenario in scenarios:
     cfg = sim.SimConfig(scenario=scenario, arms=arms, steps=steps)
     result = sim.simulate(model, oracle, cfg)

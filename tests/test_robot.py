@@ -33,7 +33,7 @@ def _run_check(*args, timeout=1500):
 
 @pytest.fixture(scope="module")
 def check():
-    return _run_check(4, "static", 170)
+    return _run_check(4, "static", 220)
 
 
 def test_scene_keeps_the_menagerie_robot_and_adds_the_task():
@@ -84,6 +84,12 @@ def test_static_closed_loop_reaches_both_handles(check):
     assert m["grasp_orientation_error_deg_median"] < 5.0
     assert m["phases_seen"] == [0, 1, 2, 3]  # reach, close, lift, hold
     assert m["near_singular_arms"] == 0
+
+
+@pytest.mark.slow
+def test_grasp_and_lift_with_contacts():
+    m = _run_check(4, "static", 250, "contacts")["static"]
+    assert m["success_pct"] == 100.0 and m["lifted_pct"] == 100.0 and m["nan_arms"] == 0
 
 
 @pytest.mark.slow

@@ -6,7 +6,7 @@ the Menagerie). Its PD position servos (``general`` actuators, kp 2000, kd 200),
 integrator and its collision spheres are kept as they are; the project adds, with :class:`mujoco.MjSpec`:
 
 * a table in front of the robot and, on it, a box (free joint) with two horizontal handle bars on opposite
-  sides (``y = +-``), the two grasp targets (sites ``handle_0``, ``handle_1``);
+  sides (``y = +-``), held by posts at their ends, the two grasp targets (sites ``handle_0``, ``handle_1``);
 * a gripper at ``attachment_site``: a palm and two fingers on slide joints, coupled by an equality so that one
   position actuator (``gripper``) opens and closes both; the site ``tcp`` between the finger tips is the
   tool centre point that the controller and the demonstrations use.
@@ -46,12 +46,12 @@ class SceneConfig:
     table_half: tuple[float, float, float] = (0.3, 0.4, 0.1)
     box_half: tuple[float, float, float] = (0.06, 0.1, 0.06)
     box_mass: float = 0.4
-    handle_offset: float = 0.135
+    handle_offset: float = 0.17
     handle_height: float = 0.03
     handle_radius: float = 0.01
-    handle_half_length: float = 0.045
-    finger_travel: float = 0.04  # each finger's opening (m)
-    gripper_kp: float = 200.0
+    handle_half_length: float = 0.05
+    finger_travel: float = 0.03  # each finger's opening (m)
+    gripper_kp: float = 2000.0
 
     @property
     def box_center(self) -> np.ndarray:
@@ -102,11 +102,13 @@ def build_spec(scene: SceneConfig | None = None):
                              scene.handle_half_length, y, scene.handle_height],
                      size=[scene.handle_radius, 0, 0], mass=0.02, rgba=[0.9, 0.8, 0.2, 1], friction=[1.5, 0.01, 0.001],
                      **env)
-        # A post joins each bar to the box's side.
-        box.add_geom(name=f"post_{i}", type=mujoco.mjtGeom.mjGEOM_BOX,
-                     pos=[0.0, side * (scene.box_half[1] + scene.handle_offset) / 2, scene.handle_height / 2],
-                     size=[0.008, (scene.handle_offset - scene.box_half[1]) / 2, 0.008], mass=0.01,
-                     rgba=[0.9, 0.8, 0.2, 1], **env)
+        # Two posts join each bar's ends to the box's side, leaving its middle free for the fingers.
+        post_y = side * (scene.box_half[1] + scene.handle_offset) / 2
+        for j, end in enumerate((-1.0, 1.0)):
+            box.add_geom(name=f"post_{i}_{j}", type=mujoco.mjtGeom.mjGEOM_BOX,
+                         pos=[end * (scene.handle_half_length - 0.006), post_y, scene.handle_height],
+                         size=[0.006, (scene.handle_offset - scene.box_half[1]) / 2, 0.006], mass=0.01,
+                         rgba=[0.9, 0.8, 0.2, 1], **env)
         box.add_site(name=HANDLE_SITES[i], pos=bar, size=[0.006, 0, 0], rgba=[1, 0, 0, 1])
     _add_gripper(spec, scene, env)
     spec.add_key(name="ready", qpos=list(READY_QPOS) + [0.0, 0.0] + list(scene.box_center) + [1, 0, 0, 0],
@@ -122,13 +124,13 @@ def _add_gripper(spec, scene: SceneConfig, env: dict):
     palm.add_geom(name="palm", type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, 0, 0.01], size=[0.02, 0.055, 0.01],
                   mass=0.3, rgba=[0.2, 0.2, 0.2, 1], **env)
     for name, side in (("finger_l", 1.0), ("finger_r", -1.0)):
-        finger = palm.add_body(name=name, pos=[0, side * 0.012, 0.02])
+        finger = palm.add_body(name=name, pos=[0, side * 0.004, 0.02])
         finger.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, side, 0],
                          range=[0, scene.finger_travel], damping=5.0, armature=0.01)
         finger.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=[0, side * 0.005, 0.035],
                         size=[0.012, 0.005, 0.035], mass=0.05, rgba=[0.15, 0.15, 0.15, 1], friction=[1.5, 0.01, 0.001],
                         **env)
-    palm.add_site(name="tcp", pos=[0, 0, 0.055], size=[0.005, 0, 0], rgba=[0, 1, 0, 1])
+    palm.add_site(name="tcp", pos=[0, 0, 0.07], size=[0.005, 0, 0], rgba=[0, 1, 0, 1])
     spec.add_equality(name="finger_coupling", type=mujoco.mjtEq.mjEQ_JOINT, name1="finger_r", name2="finger_l",
                       data=[0, 1, 0, 0, 0] + [0] * 7)
     spec.add_actuator(name="gripper", target="finger_l", trntype=mujoco.mjtTrn.mjTRN_JOINT,

@@ -245,7 +245,10 @@ def metrics(result: SimResult, config: SimConfig, model, scene: SceneConfig | No
     grasp_err = np.min(np.where(approaching, distance, np.inf), axis=0)
     at = np.argmin(np.where(approaching, distance, np.inf), axis=0)
     grasp_angle = np.asarray(result.traces.angle)[at, np.arange(tcp.shape[1])]
-    lifted = (box[-1, :, 2] - scene.box_center[2]) > 0.5 * config.lift_height
+    # Lifted: the box's centre ends at least 2 cm above its resting height, held between the fingers (grasped
+    # by one handle the box tilts about its far edge, so its centre rises less than the hand).
+    holding = np.asarray(s.data.qpos[:, N_JOINTS]) > 1e-3
+    lifted = ((box[-1, :, 2] - scene.box_center[2]) > 0.02) & holding
     reach_time = np.where(reached, np.asarray(s.reach_step) * config.control_dt, np.nan)
     manip = np.asarray(s.min_manip)
     arm_steps = config.arms * config.steps * substeps_of(model, config)
