@@ -88,7 +88,7 @@ def test_static_closed_loop_reaches_both_handles(check):
 
 @pytest.mark.slow
 def test_grasp_and_lift_with_contacts():
-    m = _run_check(4, "static", 250, "contacts")["static"]
+    m = _run_check(4, "static", 350, "contacts")["static"]  # reach (<= 5 s), close, lift: 7 s
     assert m["success_pct"] == 100.0 and m["lifted_pct"] == 100.0 and m["nan_arms"] == 0
 
 
