@@ -87,12 +87,10 @@ def affine(params, normalized, path: tuple[str, ...]):
     return tape.add(normalized * scale + bias, normalized, path, "affine")
 
 
-def deferred_grad(loss: Callable, has_aux: bool = True) -> Callable:
+def deferred_grad(loss: Callable) -> Callable:
     """``jax.grad(loss, has_aux=True)`` with the weight gradients of tapped layers taken after the backward
     pass (see the module docstring). ``loss(params, *args) -> (scalar, aux)``; ``params`` is a dict tree
     whose tapped layers are addressed by the ``path`` their network functions pass."""
-    if not has_aux:
-        raise ValueError("deferred_grad: only has_aux=True losses are supported")
 
     def grad(params, *args):
         with _recording() as recorder:
@@ -121,8 +119,7 @@ def _add_deferred(grads, records, saved, deltas):
         groups.setdefault(key, []).append(i)
     grads = jax.tree.map(lambda g: g, grads)  # a fresh tree of dicts to write into
     for (path, kind), uses in groups.items():
-        flat = lambda arrays: jnp.concatenate([a.reshape(-1, a.shape[-1]) for a in arrays], axis=0)
-        inputs, delta = flat([saved[i] for i in uses]), flat([deltas[i] for i in uses])
+        inputs, delta = _rows([saved[i] for i in uses]), _rows([deltas[i] for i in uses])
         node = _node(grads, path)
         if kind == "dense":
             node["kernel"] = node["kernel"] + inputs.T @ delta
@@ -131,6 +128,11 @@ def _add_deferred(grads, records, saved, deltas):
             node["scale"] = node["scale"] + jnp.sum(inputs * delta, axis=0)
             node["bias"] = node["bias"] + jnp.sum(delta, axis=0)
     return grads
+
+
+def _rows(arrays):
+    """The arrays' leading axes flattened and concatenated: ``(sum of rows, features)``."""
+    return jnp.concatenate([a.reshape(-1, a.shape[-1]) for a in arrays], axis=0)
 
 
 def _node(tree: Any, path: tuple[str, ...]):

@@ -19,12 +19,12 @@ import optax
 
 from . import tape
 from .config import Config
-from .methods import Method, make_method
+from .methods import CONDOR_FAMILY, Method, make_method
 from .model import Params, stats_from_dataset
 from .selection import Score, better, score, worst
 
 # Losses whose networks run through mamp_jax.nn with only Python-unrolled rollouts inside (mamp_jax.tape).
-DEFERRED_METHODS = ("condor", "multi_condor", "multi_condor_no_tf", "multi_condor_stability_tf", "multi_condor_bc")
+DEFERRED_METHODS = CONDOR_FAMILY
 
 
 class TrainState(NamedTuple):

@@ -6,8 +6,8 @@ from .condor import Method as Method
 from .condor import make_condor as make_condor
 
 # Multi-Condor and its ablations are CONDOR's loss around a multi-goal field with some weights at zero.
-_FACTORIES = {name: make_condor for name in
-              ("condor", "multi_condor", "multi_condor_no_tf", "multi_condor_stability_tf", "multi_condor_bc")}
+CONDOR_FAMILY = ("condor", "multi_condor", "multi_condor_no_tf", "multi_condor_stability_tf", "multi_condor_bc")
+_FACTORIES = {name: make_condor for name in CONDOR_FAMILY}
 
 
 def make_method(config: Config, dim: int) -> Method:
@@ -40,4 +40,4 @@ def build_model(config: Config, dim: int) -> Model:
     return make_model(config, dim)
 
 
-__all__ = ["Method", "build_model", "make_condor", "make_method"]
+__all__ = ["CONDOR_FAMILY", "Method", "build_model", "make_condor", "make_method"]

@@ -72,6 +72,16 @@ def manipulability(jacobian):
     return jnp.sqrt(jnp.maximum(jnp.linalg.det(jacobian @ jacobian.T), 0.0))
 
 
+def ik_step(mx, arm: Arm, data, q, position, rotation, damping: float, orientation_weight: float):
+    """``q`` moved by one damped-least-squares step towards the TCP ``position`` (m) and ``rotation``, the
+    orientation error and Jacobian rows weighted by ``orientation_weight``; clipped to the joint limits.
+    ``data`` must hold the kinematics of ``q`` (:func:`positions`)."""
+    pos, rot = tcp_pose(arm, data)
+    error = jnp.concatenate([position - pos, orientation_weight * rotation_error(rot, rotation)])
+    jac = tcp_jacobian(mx, arm, data).at[3:].multiply(orientation_weight)
+    return jnp.clip(q + dls_step(jac, error, damping), arm.q_lower, arm.q_upper)
+
+
 def solve_ik(mx, arm: Arm, data, q0, position, rotation, iterations: int = 50, damping: float = 0.05,
              orientation_weight: float = 0.3):
     """Joint angles ``(7,)`` whose TCP reaches ``position`` (m) and ``rotation`` (purely kinematic: no
@@ -79,10 +89,6 @@ def solve_ik(mx, arm: Arm, data, q0, position, rotation, iterations: int = 50, d
 
     def body(q, _):
         d = positions(mx, with_arm(data, q))
-        pos, rot = tcp_pose(arm, d)
-        error = jnp.concatenate([position - pos, orientation_weight * rotation_error(rot, rotation)])
-        jac = tcp_jacobian(mx, arm, d)
-        jac = jac.at[3:].multiply(orientation_weight)
-        return jnp.clip(q + dls_step(jac, error, damping), arm.q_lower, arm.q_upper), None
+        return ik_step(mx, arm, d, q, position, rotation, damping, orientation_weight), None
 
     return jax.lax.scan(body, jnp.asarray(q0), None, length=iterations)[0]

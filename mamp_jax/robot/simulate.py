@@ -157,11 +157,10 @@ def make_simulation(model, policy: Callable, config: SimConfig, scene: SceneConf
         # of the servos' offset (commanded minus measured TCP), which cancels their gravity sag without the
         # wind-up of an integral on the measured error.
         d_cmd = kin.positions(mx, kin.with_arm(data, state.q_cmd))
-        pos_cmd, rot_cmd = kin.tcp_pose(arm, d_cmd)
+        pos_cmd = kin.tcp_pose(arm, d_cmd)[0]
         sag = jnp.clip(state.sag + config.sag_gain * (pos_cmd - pos - state.sag), -config.sag_limit, config.sag_limit)
-        error = jnp.concatenate([x_d + sag - pos_cmd, config.orientation_weight * kin.rotation_error(rot_cmd, rot_d)])
-        weighted = kin.tcp_jacobian(mx, arm, d_cmd).at[3:].multiply(config.orientation_weight)
-        q_cmd = jnp.clip(state.q_cmd + kin.dls_step(weighted, error, config.ik_damping), arm.q_lower, arm.q_upper)
+        q_cmd = kin.ik_step(mx, arm, d_cmd, state.q_cmd, x_d + sag, rot_d, config.ik_damping,
+                            config.orientation_weight)
         grip = jnp.where(state.phase == REACH, travel, 0.0)
 
         handles = handles0 + offset
@@ -240,10 +239,10 @@ def metrics(result: SimResult, config: SimConfig, model, scene: SceneConfig | No
     box = np.asarray(result.traces.box)  # (steps, arms, 3)
     to_handles = tcp[:, :, None, :] - (handles[None, None] + (box - scene.box_center)[:, :, None, :])
     distance = np.min(np.linalg.norm(to_handles, axis=-1), axis=-1) * MM_PER_M  # (steps, arms)
-    approaching = np.asarray(result.traces.phase) <= CLOSE
+    approaching = np.where(np.asarray(result.traces.phase) <= CLOSE, distance, np.inf)
     # The grasp error: the closest approach to a handle before the lift, and the orientation error there.
-    grasp_err = np.min(np.where(approaching, distance, np.inf), axis=0)
-    at = np.argmin(np.where(approaching, distance, np.inf), axis=0)
+    at = np.argmin(approaching, axis=0)
+    grasp_err = approaching[at, np.arange(tcp.shape[1])]
     grasp_angle = np.asarray(result.traces.angle)[at, np.arange(tcp.shape[1])]
     # Lifted: the box's centre ends at least 2 cm above its resting height, held between the fingers (grasped
     # by one handle the box tilts about its far edge, so its centre rises less than the hand).
