@@ -42,13 +42,16 @@ def _parser() -> argparse.ArgumentParser:
     pl = sub.add_parser("plot", help="redraw the figures of a saved run")
     pl.add_argument("--run", required=True, help="run folder written by 'mamp train'")
 
-    s = sub.add_parser("simulate", help="drive many simulated iiwa arms (MuJoCo MJX) with a trained position model")
-    s.add_argument("--run", required=True, help="run folder of a 3-D position model (e.g. trained on robot-demos)")
+    s = sub.add_parser("simulate", help="drive many simulated iiwa arms (MuJoCo MJX) with a trained position or pose "
+                                        "model")
+    s.add_argument("--run", required=True, help="run folder of a 3-D position model or a 7-D R3xS3 pose model (e.g. "
+                                                "trained on robot-demos' positions/ or poses/)")
     s.add_argument("--arms", type=int, default=64, help="arms simulated at once (vmapped)")
     s.add_argument("--scenario", default="static", choices=("static", "perturbed", "moving_target"))
-    s.add_argument("--steps", type=int, default=None, help="control steps (50 Hz; default 300)")
+    s.add_argument("--steps", type=int, default=None, help="control steps (50 Hz; default 500)")
     s.add_argument("--contacts", action="store_true", help="simulate contacts (grasp and lift the box; slower)")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--frames", type=int, default=4, help="arms shown in the rendered frames (0: none)")
     s.add_argument("--out", default=None, help="output folder (default: RUN/sim_SCENARIO)")
 
     rd = sub.add_parser("robot-demos", help="record kinesthetic-like iiwa demonstrations of the two-handle grasp")
@@ -56,6 +59,9 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--per-handle", type=int, default=5, help="demonstrations per handle")
     rd.add_argument("--points", type=int, default=200, help="samples per demonstration (50 Hz)")
     rd.add_argument("--seed", type=int, default=0)
+    rd.add_argument("--joints", default=None, metavar="GLOB",
+                    help="convert these recorded joint trajectories ((T, 7) radians per file: .npy/.npz/.csv, a "
+                         "folder or a glob) instead of recording new ones")
     return p
 
 
@@ -78,9 +84,9 @@ def main(argv: list[str] | None = None) -> int:
 
             if args.command == "simulate":
                 metrics = job.simulate_job(args.run, args.arms, args.scenario, args.steps, args.out,
-                                           contacts=args.contacts, seed=args.seed)
+                                           contacts=args.contacts, seed=args.seed, frames=args.frames)
             else:
-                metrics = job.demos_job(args.out, args.per_handle, args.points, args.seed)
+                metrics = job.demos_job(args.out, args.per_handle, args.points, args.seed, joints_from=args.joints)
             print(json.dumps(metrics, indent=2))
             return 0
         if args.command == "plot":

@@ -120,6 +120,8 @@ class Config:
     batch_size: int = 250
     window: int = 15
     learning_rate: float = 4.9e-4
+    # 1: a constant learning rate (CONDOR's); < 1: cosine decay over `iterations` to this fraction of it.
+    lr_final_fraction: float = 1.0
     weight_decay: float = 1e-4
     iterations: int = 41_000
     chunk: int = 500
@@ -151,6 +153,9 @@ class Config:
     # 0: keep every recorded point; N: subsample long demonstrations in time, one stride for all of them, so
     # the longest has about N points (a fixed rollout budget, e.g. Table 1's 500 steps, then covers them)
     max_points: int = 0
+    # Bend each demonstration so it ends exactly on its goal (data.preprocess.bend_to_goals): hand-drawn
+    # demonstrations of one goal end a few units apart, and imitation then pulls the equilibrium off the goal.
+    end_at_goal: bool = False
     smoothing: float = 0.0
     # Evaluation.
     grid: int = 100
@@ -213,6 +218,8 @@ class Config:
             problems.append(f"mapping_decay={self.mapping_decay} (must be in (0, 1])")
         if not 0.0 <= self.gain_min <= self.gain_max:
             problems.append(f"gain_min={self.gain_min}, gain_max={self.gain_max} (need 0 <= min <= max)")
+        if not 0.0 <= self.lr_final_fraction <= 1.0:
+            problems.append(f"lr_final_fraction={self.lr_final_fraction} (must be in [0, 1]; 1 keeps it constant)")
         if self.select_every < 0 or self.select_grid < 1 or self.select_steps < 0 or self.select_points < 2:
             problems.append("select_every >= 0, select_grid >= 1, select_steps >= 0, select_points >= 2 required")
         if self.grid_steps < 0 or self.resample < 0 or self.smoothing < 0 or self.max_points < 0:

@@ -48,7 +48,7 @@ def prepare_spec(spec: str, config: Config) -> Prepared:
     raw, name = load_spec(spec)
     dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
                       resample=config.resample or None, smoothing=config.smoothing, source=spec, space=config.space,
-                      max_points=config.max_points or None)
+                      max_points=config.max_points or None, end_at_goal=config.end_at_goal)
     demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
     return Prepared(dataset, demos, np.asarray(dataset.lengths), name)
 
@@ -69,7 +69,7 @@ def _prepare_contour(spec: str, config: Config) -> Prepared:
     raw, name = load_spec(spec)
     dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
                       resample=config.resample or None, smoothing=config.smoothing, source=spec,
-                      max_points=config.max_points or None)
+                      max_points=config.max_points or None, end_at_goal=config.end_at_goal)
     contour, dataset = circle_through_goals(dataset, config, source=spec)
     demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
     return Prepared(continuous_data(contour, config, dataset), demos, np.asarray(dataset.lengths),

@@ -50,7 +50,11 @@ class Trainer(NamedTuple):
 
 
 def make_optimizer(config: Config) -> optax.GradientTransformation:
-    adamw = optax.adamw(config.learning_rate, weight_decay=config.weight_decay)
+    learning_rate = config.learning_rate
+    if config.lr_final_fraction < 1.0:  # cosine decay over the whole run, to lr_final_fraction of the start
+        learning_rate = optax.cosine_decay_schedule(config.learning_rate, max(config.iterations, 1),
+                                                    alpha=config.lr_final_fraction)
+    adamw = optax.adamw(learning_rate, weight_decay=config.weight_decay)
     if config.flat_optimizer:
         adamw = optax.flatten(adamw)
     if config.grad_clip > 0:  # before AdamW, so a single huge gradient cannot dominate its moments

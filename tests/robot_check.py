@@ -56,6 +56,19 @@ with tempfile.TemporaryDirectory() as tmp:
     demos.save(f"{tmp}/demos", joints, poses, handle)
     loaded = load_files(f"{tmp}/demos/positions")
     out["loaded_shapes"] = [list(np.shape(a)) for a in loaded]
+    # Recorded joint files go through the same pipeline (mamp robot-demos --joints).
+    from mamp_jax.robot.job import demos_job
+
+    summary = demos_job(f"{tmp}/converted", joints_from=f"{tmp}/demos/joints")
+    converted = load_files(f"{tmp}/converted/poses")
+    out["converted_error"] = float(max(np.max(np.abs(c - p)) for c, p in zip(converted, poses)))
+    out["converted_handles"] = summary["handles"]
+    np.save(f"{tmp}/three.npy", np.random.default_rng(0).normal(size=(20, 3)))
+    try:
+        demos_job(f"{tmp}/bad", joints_from=f"{tmp}/three.npy")
+        out["converted_bad"] = "accepted"
+    except ValueError as e:
+        out["converted_bad"] = str(e)
 for bad, label in ((np.zeros((2, 5)), "shape"), (np.full((1, 5, 7), np.nan), "nan")):
     try:
         demos.joints_to_poses(model, bad)
@@ -67,25 +80,36 @@ for bad, label in ((np.zeros((2, 5)), "shape"), (np.full((1, 5, 7), np.nan), "na
 h = jnp.asarray(handles_mm, jnp.float32)
 
 
-def oracle(x):  # 4 mm per step to the nearest handle; with contacts arriving from above (80 mm over it
-    delta = h[jnp.argmin(jnp.linalg.norm(h - x, axis=-1))] - x  # until within 15 mm in x, y)
+def oracle(x):  # to the nearest handle, a fifth of the way per step, at most 4 mm; with contacts arriving from
+    delta = h[jnp.argmin(jnp.linalg.norm(h - x, axis=-1))] - x  # above (80 mm over it until within 15 mm in x, y)
     if with_contacts:
         delta = jnp.where(jnp.linalg.norm(delta[:2]) > 15.0, delta + jnp.array([0.0, 0.0, 80.0]), delta)
-    return x + delta * jnp.minimum(1.0, 4.0 / (jnp.linalg.norm(delta) + 1e-6))
+    return x + delta * jnp.minimum(0.2, 4.0 / (jnp.linalg.norm(delta) + 1e-6))
 
 
 arms = int(sys.argv[1]) if len(sys.argv) > 1 else 4
 scenarios = sys.argv[2].split(",") if len(sys.argv) > 2 else sim.SCENARIOS
-steps = int(sys.argv[3]) if len(sys.argv) > 3 else 170
+steps = int(sys.argv[3]) if len(sys.argv) > 3 else 320
 with_contacts = len(sys.argv) > 4 and sys.argv[4] == "contacts"
 if with_contacts:  # grasp and lift with real contacts
     model = build_scene(contacts=True)
 for scenario in scenarios:
     cfg = sim.SimConfig(scenario=scenario, arms=arms, steps=steps)
-    result = sim.simulate(model, oracle, cfg)
+    result = sim.simulate(model, sim.position_policy(oracle), cfg)
     m = sim.metrics(result, cfg, model)
     box = np.asarray(result.traces.box)
     m["box_travel_mm"] = float(np.max(np.linalg.norm(box - box[:, :1], axis=-1)) * MM_PER_M)
     m["phases_seen"] = sorted({int(p) for p in np.unique(np.asarray(result.traces.phase))})
+    m["trace_qpos_shape"] = list(np.shape(result.traces.qpos))
+    m["grasp_error_set"] = bool(np.isfinite(np.asarray(result.states.grasp_error)).all())
     out[scenario] = m
+
+# The pose policy's quaternion round trip: a pose "model" that keeps the orientation it is given and steps
+# the position like the oracle returns the measured rotation as its target.
+rot = jnp.asarray(GRASP_ROTATION) @ jnp.asarray(sim._tilted(jax.random.key(3), jnp.eye(3), 30.0))
+goals = np.concatenate([handles_mm, np.tile([[0.0, 1.0, 0.0, 0.0]], (2, 1))], axis=1)
+pose_step = jax.jit(sim.pose_policy(lambda x: jnp.concatenate([oracle(x[:3]), x[3:]]), goals))
+x_next, rot_next = pose_step(jnp.array([500.0, 0.0, 300.0]), rot)
+out["pose_policy_rotation_error"] = float(jnp.max(jnp.abs(rot_next - rot)))
+out["pose_policy_step_mm"] = float(jnp.linalg.norm(x_next - jnp.array([500.0, 0.0, 300.0])))
 print("ROBOT_CHECK " + json.dumps(out))

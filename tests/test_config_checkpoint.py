@@ -36,6 +36,8 @@ def test_invalid_values_are_rejected():
         preset("huge")
     with pytest.raises(ValueError, match="single attractor"):
         Config(n_goals=2)
+    with pytest.raises(ValueError, match="lr_final_fraction=1.5"):
+        Config(lr_final_fraction=1.5)
 
 
 def test_condor_preset_matches_the_published_settings():

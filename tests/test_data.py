@@ -447,3 +447,52 @@ def test_subsample_time_keeps_one_stride_and_every_last_point():
     assert same[0] is short
     data = prepare([long, long * 0.5 + 3.0], window=5, max_points=250)
     assert data.demos.shape == (2, 251, 2)
+
+
+def test_bend_to_goals_moves_ends_only():
+    from mamp_jax.data.preprocess import bend_to_goals
+
+    t = np.linspace(0.0, 1.0, 50)[:, None]
+    demo = np.hstack([t, np.sin(3 * t)])
+    target = demo[-1] + [0.05, -0.02]
+    (bent,) = bend_to_goals([demo], target[None])
+    np.testing.assert_allclose(bent[-1], target, atol=1e-12)
+    np.testing.assert_array_equal(bent[0], demo[0])
+    # the smoothstep is flat at both ends: first and last steps unchanged to second order
+    np.testing.assert_allclose(bent[1] - bent[0], demo[1] - demo[0], atol=1e-4)
+    np.testing.assert_allclose(bent[-1] - bent[-2], demo[-1] - demo[-2], atol=1e-4)
+    assert np.abs(bent - demo).max() <= np.abs(target - demo[-1]).max() + 1e-12
+    (partial,) = bend_to_goals([demo], target[None], np.array([True, False]))
+    np.testing.assert_array_equal(partial[:, 1], demo[:, 1])
+    assert partial[-1, 0] == pytest.approx(target[0])
+
+
+def test_prepare_end_at_goal_lands_every_demo_on_its_centroid():
+    rng = np.random.default_rng(0)
+    base = np.linspace([0.0, 0.0], [1.0, 1.0], 40)
+    demos = [base + rng.normal(0, 0.01, 2) + [0, 0] for _ in range(4)] + \
+            [base[::-1] * [1, -1] + [3, 0] + rng.normal(0, 0.01, 2) for _ in range(4)]
+    plain = prepare(demos, n_goals=2, window=5)
+    ends = plain.demos[np.arange(8), plain.lengths - 1]
+    assert np.abs(ends - plain.goals[plain.goal_ids]).max() > 1e-3  # the ends scatter around the centroids
+    bent = prepare(demos, n_goals=2, window=5, end_at_goal=True)
+    ends = bent.demos[np.arange(8), bent.lengths - 1]
+    np.testing.assert_allclose(ends, bent.goals[bent.goal_ids], atol=1e-6)
+    np.testing.assert_array_equal(bent.goals, plain.goals)
+    np.testing.assert_allclose(bent.demos[:, 0], plain.demos[:, 0], atol=1e-7)
+    # windows are built from the bent demos: a window at the end holds the goal
+    np.testing.assert_allclose(bent.windows[np.arange(8), bent.lengths - 1, -1], bent.goals[bent.goal_ids], atol=1e-6)
+
+
+def test_prepare_end_at_goal_leaves_quaternions_on_the_sphere():
+    rng = np.random.default_rng(1)
+    demos = []
+    for k in range(4):
+        pos = np.linspace([0.0, 0.0, 0.0], [1.0, 0.5 * (k % 2), 0.2], 30) + rng.normal(0, 0.01, 3)
+        quat = np.tile([1.0, 0.0, 0.0, 0.0], (30, 1)) + np.linspace(0, 0.1 + 0.05 * k, 30)[:, None] * [0, 1, 0, 0]
+        demos.append(np.hstack([pos, quat]))
+    data = prepare(demos, n_goals=2, window=5, space="R3xS3", end_at_goal=True)
+    quats = data.demos[..., 3:]
+    np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0, atol=1e-5)
+    ends = data.demos[np.arange(4), data.lengths - 1]
+    np.testing.assert_allclose(ends[:, :3], data.goals[data.goal_ids][:, :3], atol=1e-6)

@@ -33,7 +33,7 @@ def _run_check(*args, timeout=1500):
 
 @pytest.fixture(scope="module")
 def check():
-    return _run_check(4, "static", 220)
+    return _run_check(4, "static", 320)
 
 
 def test_scene_keeps_the_menagerie_robot_and_adds_the_task():
@@ -75,15 +75,34 @@ def test_recorded_demonstrations(check):
     assert all(p > 1.1 * s for p, s in zip(check["demo_path_length_mm"], check["demo_straight_mm"]))  # curved
     assert check["loaded_shapes"] == [[60, 3], [60, 3]]  # the project's demo format
     assert "expected (n_demos, T, 7)" in check["bad_joints_shape"] and "NaN" in check["bad_joints_nan"]
+    assert check["converted_error"] < 1e-3 and check["converted_handles"] == [1, 1]  # mamp robot-demos --joints
+    assert "three.npy" in check["converted_bad"] and "expected (n_demos, T, 7)" in check["converted_bad"]
+
+
+def test_frame_times_follow_the_grasp():
+    from mamp_jax.robot.job import frame_times
+    from mamp_jax.robot.simulate import SimConfig
+
+    c = SimConfig()
+    assert list(frame_times(100, 500, c)) == [0, 50, 125, 175, 250]
+    assert list(frame_times(400, 500, c)) == [0, 200, 425, 475, 499]  # clipped to the run
+    assert list(frame_times(-1, 101, c)) == [0, 25, 50, 75, 100]
 
 
 def test_static_closed_loop_reaches_both_handles(check):
     m = check["static"]
     assert m["success_pct"] == 100.0 and m["nan_arms"] == 0
-    assert min(m["handle_counts"]) >= 1 and m["grasp_position_error_mm_max"] <= 10.0
-    assert m["grasp_orientation_error_deg_median"] < 5.0
-    assert m["phases_seen"] == [0, 1, 2, 3]  # reach, close, lift, hold
+    assert min(m["handle_counts"]) >= 1 and m["final_position_error_mm_max"] <= 10.0
+    assert m["final_orientation_error_deg_median"] < 5.0
+    assert m["phases_seen"] == [0, 1, 2, 3, 4]  # reach, close, lift, home, done
+    assert m["returned_home_pct"] == 100.0 and m["phase_counts"]["done"] == m["arms"]
+    assert m["grasp_error_set"] and m["trace_qpos_shape"][1:] == [m["arms"], 16]  # steps, arms, nq
     assert m["near_singular_arms"] == 0
+
+
+def test_pose_policy_round_trips_the_measured_rotation(check):
+    assert check["pose_policy_rotation_error"] < 1e-5
+    assert check["pose_policy_step_mm"] == pytest.approx(4.0, abs=1e-3)
 
 
 @pytest.mark.slow

@@ -87,3 +87,25 @@ def test_selection_keeps_the_best_scoring_checkpoint(tiny_config, two_goal_data)
     assert bool(better(Score(jnp.float32(1), jnp.float32(9)), Score(jnp.float32(2), jnp.float32(0))))
     assert not bool(better(Score(jnp.float32(2), jnp.float32(0)), Score(jnp.float32(1), jnp.float32(9))))
     assert bool(better(Score(jnp.float32(1), jnp.float32(1)), Score(jnp.float32(1), jnp.float32(2))))
+
+
+def test_cosine_learning_rate_decays_to_the_final_fraction(tiny_config):
+    from mamp_jax.train import make_optimizer
+
+    params = {"w": jnp.ones(3)}
+    grads = {"w": jnp.ones(3)}
+    sizes = {}
+    for fraction in (1.0, 0.1):
+        opt = make_optimizer(tiny_config.replace(iterations=100, lr_final_fraction=fraction, weight_decay=0.0))
+        state = opt.init(params)
+        steps = []
+        for _ in range(101):
+            update, state = opt.update(grads, state, params)
+            steps.append(float(jnp.abs(update["w"][0])))
+        sizes[fraction] = steps
+    lr = tiny_config.learning_rate
+    np.testing.assert_allclose(sizes[1.0][0], lr, rtol=1e-3)  # Adam's first step is the learning rate
+    np.testing.assert_allclose(sizes[1.0][-1], lr, rtol=1e-3)
+    np.testing.assert_allclose(sizes[0.1][0], lr, rtol=1e-3)
+    np.testing.assert_allclose(sizes[0.1][50], lr * (0.1 + 0.9 * 0.5), rtol=1e-2)  # half-way down the cosine
+    np.testing.assert_allclose(sizes[0.1][100], 0.1 * lr, rtol=1e-2)

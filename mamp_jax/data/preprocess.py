@@ -447,6 +447,7 @@ def prepare(
     source: str = "demos",
     space: str = "euclidean",
     max_points: int | None = None,
+    end_at_goal: bool = False,
 ) -> Dataset:
     """Builds a training :class:`Dataset` from raw demonstrations.
 
@@ -472,6 +473,11 @@ def prepare(
         If given, demonstrations longer than this are subsampled in time, all with one stride
         ``ceil(longest / max_points)`` (the last point kept), so their relative speeds stay as recorded:
         :func:`subsample_time`. Applied after smoothing, before resampling.
+    end_at_goal : bool
+        Bend each demonstration so that it ends exactly on its goal (the centroid of its cluster of end
+        points): :func:`bend_to_goals`. Hand-drawn demonstrations of one goal end a few units apart (LAIR:
+        up to 6.6 px from their centroid); left as they are, imitation asks the field to stop at each end
+        while the stability loss pulls every start to the centroid. Euclidean coordinates only.
     space : str
         State space (:func:`mamp_jax.manifolds.space_for`): ``"euclidean"``, or parts such as ``"R3xS3"``.
         Sphere parts are normalised to unit length (a part of zero norm is an error), S^3 parts (quaternions)
@@ -525,11 +531,16 @@ def prepare(
                              f"float32 precision of the workspace); remove it")
     end_points = np.stack([demo[-1] for demo in normalised])
     _check_goals(source, end_points, n_goals)
-    padded, lengths = pad_edge(normalised)
-    windows = imitation_windows(padded, lengths, window)
     goals, goal_ids = kmeans_goals(end_points, n_goals, seed)
     for part, _ in sphere_parts:  # a centroid of unit vectors lies inside the sphere: put it back on
         goals[:, part] /= np.linalg.norm(goals[:, part], axis=1, keepdims=True)
+    if end_at_goal:
+        euclidean = np.ones(checked[0].shape[1], bool)
+        for part, _ in sphere_parts:
+            euclidean[part] = False
+        normalised = bend_to_goals(normalised, goals[goal_ids], euclidean)
+    padded, lengths = pad_edge(normalised)
+    windows = imitation_windows(padded, lengths, window)
     vel_min, vel_max = _step_bounds(normalised)
     if sphere_parts:
         on_sphere = np.zeros(len(vel_min), bool)
@@ -548,6 +559,22 @@ def prepare(
         vel_min=_as_f32(vel_min),
         vel_max=_as_f32(vel_max),
     )
+
+
+def bend_to_goals(demos: Sequence[np.ndarray], targets: np.ndarray, coordinates: np.ndarray | None = None
+                  ) -> list[np.ndarray]:
+    """Each demonstration ``(T_i, dim)`` plus ``h(s) * (target_i - end_i)`` with the smoothstep
+    ``h(s) = 3 s^2 - 2 s^3`` of its normalised time ``s`` in [0, 1]: the start point and the start and end
+    velocities are kept, the end lands on ``targets[i]`` ``(dim,)``. ``coordinates`` ``(dim,)`` bool limits the
+    bend to those coordinates (default: all)."""
+    out = []
+    for demo, target in zip(demos, targets):
+        s = np.linspace(0.0, 1.0, len(demo))[:, None]
+        offset = np.asarray(target, demo.dtype) - demo[-1]
+        if coordinates is not None:
+            offset = np.where(coordinates, offset, 0.0)
+        out.append(demo + (3 * s**2 - 2 * s**3) * offset)
+    return out
 
 
 def subsample_time(demos: Sequence[np.ndarray], max_points: int) -> list[np.ndarray]:

@@ -21,18 +21,34 @@ def simulation_flags() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} {SIM_FLAG}".strip()
 
 
-def demos_job(out, n_per_handle: int = 5, n_points: int = 200, seed: int = 0) -> dict:
-    """Records ``2 * n_per_handle`` demonstrations in simulation into ``out`` (see :mod:`.demos`) and draws them."""
+def demos_job(out, n_per_handle: int = 5, n_points: int = 200, seed: int = 0, joints_from: str | None = None) -> dict:
+    """Records ``2 * n_per_handle`` demonstrations in simulation into ``out`` (see :mod:`.demos`) and draws them;
+    with ``joints_from`` (a file, folder or glob of recorded joint trajectories ``(T, 7)`` radians), converts
+    those instead, through the same forward kinematics."""
+    from ..data.files import load_files
     from . import demos
     from .scene import build_scene
 
     model = build_scene(contacts=False)
-    config = demos.DemoConfig(demos_per_handle=n_per_handle, n_points=n_points, seed=seed)
-    joints, poses, handle = demos.generate(model, config=config)
+    if joints_from is not None:
+        joints = load_files(joints_from)
+        try:
+            if len({len(j) for j in joints}) > 1:  # demos of different lengths: one by one
+                poses = [demos.joints_to_poses(model, j[None])[0] for j in joints]
+            else:
+                poses = list(demos.joints_to_poses(model, np.stack(joints)))
+        except ValueError as error:
+            raise ValueError(f"{joints_from}: {error}") from None
+        handles_mm = SceneConfig().handle_positions() * MM_PER_M
+        handle = np.array([int(np.argmin(np.linalg.norm(handles_mm - p[-1, :3], axis=-1))) for p in poses])
+        title = f"{len(joints)} recorded joint trajectories ({joints_from})"
+    else:
+        config = demos.DemoConfig(demos_per_handle=n_per_handle, n_points=n_points, seed=seed)
+        joints, poses, handle = demos.generate(model, config=config)
+        title = "recorded demonstrations"
     demos.save(out, joints, poses, handle)
-    paths_figure(Path(out) / "demos.png", [p[:, :3] / MM_PER_M for p in poses], SceneConfig(),
-                 "recorded demonstrations")
-    summary = {"demos": int(len(joints)), "points": int(n_points),
+    paths_figure(Path(out) / "demos.png", [p[:, :3] / MM_PER_M for p in poses], SceneConfig(), title)
+    summary = {"demos": int(len(joints)), "points": [int(len(j)) for j in joints],
                "handles": [int(np.sum(handle == h)) for h in (0, 1)],
                "positions": str(Path(out) / "positions"), "poses": str(Path(out) / "poses"),
                "joints": str(Path(out) / "joints")}
@@ -40,27 +56,45 @@ def demos_job(out, n_per_handle: int = 5, n_points: int = 200, seed: int = 0) ->
     return summary
 
 
-def simulate_job(run_dir, arms: int, scenario: str, steps: int | None = None, out=None, contacts: bool = False,
-                 seed: int = 0) -> dict:
-    """Drives ``arms`` simulated arms with the position model of ``run_dir``; writes ``sim_metrics.json`` and
-    the figures into ``out`` (default ``RUN/sim_SCENARIO``)."""
-    from ..checkpoint import atomic_write, load_run
+def policy_of(run_dir):
+    """The simulation policy (:func:`.simulate.position_policy` / :func:`.simulate.pose_policy`) of a trained
+    3-D position model or 7-D pose model (``R3xS3``) in ``run_dir``, and its kind."""
+    from ..checkpoint import load_run
     from ..methods import build_model
     from ..pipeline import first_run
     from . import simulate as sim
-    from .scene import build_scene
 
     params, config, _ = load_run(run_dir)
     params = first_run(params, 0)  # runs hold every seed on a leading axis: drive with the first
     dim = int(np.asarray(params.stats.x_min).shape[-1])
-    if dim != 3:
-        raise ValueError(f"run {run_dir}: a {dim}-D model; mamp simulate drives the TCP position with a 3-D "
-                         "position model (train one on files:DEMOS/positions)")
     model = build_model(config, dim)
+    step = lambda x: model.policy(params, x)
+    if dim == 3:
+        return sim.position_policy(step), "position"
+    if dim == 7 and config.space.replace(" ", "") in ("R3xS3", "R^3xS^3"):
+        from ..model import goals_data_units
+
+        return sim.pose_policy(step, np.asarray(goals_data_units(params.stats))), "pose"
+    raise ValueError(f"run {run_dir}: a {dim}-D model in space {config.space!r}; mamp simulate drives the TCP with "
+                     "a 3-D position model (train one on files:DEMOS/positions) or a 7-D R3xS3 pose model "
+                     "(files:DEMOS/poses with --set space=R3xS3)")
+
+
+def simulate_job(run_dir, arms: int, scenario: str, steps: int | None = None, out=None, contacts: bool = False,
+                 seed: int = 0, frames: int = 4) -> dict:
+    """Drives ``arms`` simulated arms with the position or pose model of ``run_dir``; writes
+    ``sim_metrics.json``, the TCP paths (``sim_paths.png``) and rendered frames of ``frames`` arms
+    (``sim_frames.png``) into ``out`` (default ``RUN/sim_SCENARIO``)."""
+    from ..checkpoint import atomic_write
+    from . import simulate as sim
+    from .scene import build_scene
+
+    policy, kind = policy_of(run_dir)
     sim_config = sim.SimConfig(scenario=scenario, arms=arms, seed=seed, **({"steps": steps} if steps else {}))
     mj_model = build_scene(contacts=contacts)
-    result = sim.simulate(mj_model, lambda x: model.policy(params, x), sim_config)
-    metrics = {**sim.metrics(result, sim_config, mj_model), "contacts": contacts, "run": str(run_dir)}
+    result = sim.simulate(mj_model, policy, sim_config)
+    metrics = {**sim.metrics(result, sim_config, mj_model), "contacts": contacts, "policy": kind,
+               "run": str(run_dir)}
     out = Path(out or Path(run_dir) / f"sim_{scenario}")
     out.mkdir(parents=True, exist_ok=True)
     atomic_write(out / "sim_metrics.json", json.dumps(metrics, indent=2))
@@ -69,7 +103,33 @@ def simulate_job(run_dir, arms: int, scenario: str, steps: int | None = None, ou
     paths_figure(out / "sim_paths.png", list(tcp[: min(arms, 200)]), SceneConfig(),
                  f"{scenario}: {metrics['success_pct']:.1f} % of {arms} arms reached a handle",
                  ok=list(reached[:200]))
+    if frames:
+        frames_figure(out / "sim_frames.png", mj_model, result, sim_config, min(frames, arms))
     return metrics
+
+
+def frame_times(reach_step: int, steps: int, config) -> np.ndarray:
+    """Control steps worth a frame for one arm: the start, half-way to the handle, the gripper closed, the
+    box lifted, back home; evenly spaced over the run for an arm that never reached a handle."""
+    if reach_step < 0:
+        return np.linspace(0, steps - 1, 5).round().astype(int)
+    closed = reach_step + config.close_steps
+    events = [0, reach_step // 2, closed, closed + config.lift_steps, closed + config.lift_steps + config.home_steps]
+    return np.minimum(events, steps - 1)
+
+
+def frames_figure(path, mj_model, result, config, n_arms: int):
+    """Rendered frames (collision spheres, table, box) of the first ``n_arms`` arms at their key moments."""
+    from .render import render_frames
+    from .simulate import PHASES
+
+    qpos = np.swapaxes(np.asarray(result.traces.qpos[:, :n_arms]), 0, 1)  # (arms, steps, nq)
+    phases = np.asarray(result.traces.phase)
+    times = [frame_times(int(result.states.reach_step[a]), qpos.shape[1], config) for a in range(n_arms)]
+    titles = [[f"arm {a}, t = {t * config.control_dt:.1f} s ({PHASES[int(phases[t, a])]})" for t in times[a]]
+              for a in range(n_arms)]
+    frames = np.stack([qpos[a, times[a]] for a in range(n_arms)])
+    return render_frames(mj_model, frames, path, titles=titles)
 
 
 def paths_figure(path, paths, scene: SceneConfig, title: str, ok=None):
