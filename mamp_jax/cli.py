@@ -52,6 +52,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--contacts", action="store_true", help="simulate contacts (grasp and lift the box; slower)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--frames", type=int, default=4, help="arms shown in the rendered frames (0: none)")
+    s.add_argument("--arm-batch", type=int, default=None,
+                   help="arms per compiled call (default: 128 on the CPU, all at once on a GPU; 0: all at once)")
     s.add_argument("--out", default=None, help="output folder (default: RUN/sim_SCENARIO)")
 
     rd = sub.add_parser("robot-demos", help="record kinesthetic-like iiwa demonstrations of the two-handle grasp")
@@ -84,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
 
             if args.command == "simulate":
                 metrics = job.simulate_job(args.run, args.arms, args.scenario, args.steps, args.out,
-                                           contacts=args.contacts, seed=args.seed, frames=args.frames)
+                                           contacts=args.contacts, seed=args.seed, frames=args.frames,
+                                           arm_batch=args.arm_batch)
             else:
                 metrics = job.demos_job(args.out, args.per_handle, args.points, args.seed, joints_from=args.joints)
             print(json.dumps(metrics, indent=2))

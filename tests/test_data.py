@@ -496,3 +496,20 @@ def test_prepare_end_at_goal_leaves_quaternions_on_the_sphere():
     np.testing.assert_allclose(np.linalg.norm(quats, axis=-1), 1.0, atol=1e-5)
     ends = data.demos[np.arange(4), data.lengths - 1]
     np.testing.assert_allclose(ends[:, :3], data.goals[data.goal_ids][:, :3], atol=1e-6)
+
+
+def test_prepare_aligns_quaternion_signs_across_demos():
+    # two goals 20 cm apart with the same tool-down orientation (w = 0): half the demos end on -q
+    rng = np.random.default_rng(2)
+    q_goal = np.array([0.0, 0.0, 1.0, 0.0])
+    demos = []
+    for k in range(8):
+        end = np.array([0.0, 0.2 if k % 2 else -0.2, 0.0])
+        pos = np.linspace(end + rng.normal(0, 0.1, 3), end, 30)
+        quat = np.tile(q_goal * (1 if k < 4 else -1), (30, 1)) + np.linspace(0.2, 0.0, 30)[:, None] * [1, 0, 0, 0]
+        demos.append(np.hstack([pos, quat]))
+    data = prepare(demos, n_goals=2, window=5, space="R3xS3")
+    ends = data.demos[np.arange(8), data.lengths - 1]
+    assert np.abs(np.abs(ends[:, 3:] @ q_goal) - 1).max() < 1e-5
+    assert np.all(ends[:, 3:] @ ends[0, 3:] > 0.99)  # one sign for all
+    np.testing.assert_array_equal(data.goal_ids, [0, 1] * 4 if data.goals[0, 1] < 0 else [1, 0] * 4)  # by place

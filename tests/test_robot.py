@@ -84,8 +84,8 @@ def test_frame_times_follow_the_grasp():
     from mamp_jax.robot.simulate import SimConfig
 
     c = SimConfig()
-    assert list(frame_times(100, 500, c)) == [0, 50, 125, 175, 250]
-    assert list(frame_times(400, 500, c)) == [0, 200, 425, 475, 499]  # clipped to the run
+    assert list(frame_times(100, 500, c)) == [0, 50, 126, 176, 251]
+    assert list(frame_times(400, 500, c)) == [0, 200, 426, 476, 499]  # clipped to the run
     assert list(frame_times(-1, 101, c)) == [0, 25, 50, 75, 100]
 
 
@@ -98,6 +98,10 @@ def test_static_closed_loop_reaches_both_handles(check):
     assert m["returned_home_pct"] == 100.0 and m["phase_counts"]["done"] == m["arms"]
     assert m["grasp_error_set"] and m["trace_qpos_shape"][1:] == [m["arms"], 16]  # steps, arms, nq
     assert m["near_singular_arms"] == 0
+
+
+def test_batched_arms_match_one_call(check):
+    assert check["batched_shape"] == [20, 5, 3] and check["batched_tcp_difference"] < 1e-5
 
 
 def test_pose_policy_round_trips_the_measured_rotation(check):

@@ -3,16 +3,17 @@
 #                demos carried in .gl/robot_demos, into $OUT/robot_pos
 #   train_pose   multi_puma R3xS3 pose model (IP= iterations, default 10 000) into $OUT/robot_pose
 #   static | perturbed | moving_target | contacts | pose
-#                mamp simulate with A= arms (default 1024) of RUN= (default $OUT/robot_pos; "pose": $OUT/robot_pose)
+#                mamp simulate with A= arms (default 1024; NAME:N for N arms) of RUN= (default $OUT/robot_pos; "pose": $OUT/robot_pose)
 #   bench        benchmarks/mjx_arms.py, BA= arm counts (default 1,16,128,1024,4096,8192), BC=1 with contacts
 # Needs .whl (mujoco, mujoco-mjx, mujoco-menagerie and their wheels) and .gl/{menagerie,robot_demos} carried.
 source benchmarks/device/_setup.sh
 export MENAGERIE_ROOT=$PWD/.gl/menagerie MUJOCO_GL=egl
-A=${A:-1024}
+A0=${A:-1024}
 RUN=${RUN:-$OUT/robot_pos}
 show() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(sys.argv[1], {k: d[k] for k in d if k not in ('run',)})" "$1"; }
-for step in ${STEPS:-train static perturbed moving_target}; do
-  echo "== $step at $SECONDS s"
+for item in ${STEPS:-train static perturbed moving_target}; do
+  step=${item%%:*}; A=${A0:-1024}; [ "$item" != "$step" ] && A=${item#*:}  # "static:4096": 4096 arms
+  echo "== $step ($A arms) at $SECONDS s"
   case $step in
     train) mamp train --method multi_condor --data files:.gl/robot_demos/positions --goals 2 --preset condor \
              --iterations ${I:-20000} --out $OUT/robot_pos --no-progress --set grid=40 2>&1 | tail -4 ;;

@@ -515,6 +515,7 @@ def prepare(
     checked = [_on_spheres(demo, sphere_parts, f"{source}: demo {i}") for i, demo in enumerate(checked)]
     if resample is not None:
         checked = [_on_spheres(resample_arclength(demo, resample), sphere_parts, source) for demo in checked]
+    checked = _align_quaternion_signs(checked, sphere_parts)
     for i, demo in enumerate(checked):
         if len(demo) < window:
             raise ValueError(f"{source}: demo {i} has {len(demo)} points, fewer than the training window "
@@ -620,6 +621,26 @@ def _on_spheres(demo: np.ndarray, parts: list[tuple[slice, bool]], label: str) -
             signs = np.concatenate([[1.0], np.cumprod(np.where(dots < 0, -1.0, 1.0))])
             demo[:, part] *= signs[:, None]
     return demo
+
+
+def _align_quaternion_signs(demos: list[np.ndarray], parts: list[tuple[slice, bool]]) -> list[np.ndarray]:
+    """Whole demonstrations flipped (``q -> -q``, the same rotations) so that demonstrations ending at one
+    orientation end on the same sign: each demo's last quaternion takes the sign of the most aligned (in
+    ``|dot|``) last quaternion of the demos before it. Sign continuity along each demo leaves its end sign
+    to chance when the goal has ``w`` near 0 (the iiwa's tool-down grasp): the two signs then sit 2 apart
+    in R^4 and k-means would split the goals by sign instead of by place."""
+    quaternions = [part for part, is_quaternion in parts if is_quaternion]
+    if not quaternions:
+        return demos
+    out = [demo.copy() for demo in demos]
+    for part in quaternions:
+        ends = [out[0][-1, part]]
+        for demo in out[1:]:
+            dots = np.array([float(demo[-1, part] @ e) for e in ends])
+            if dots[np.argmax(np.abs(dots))] < 0:
+                demo[:, part] *= -1.0
+            ends.append(demo[-1, part])
+    return out
 
 
 def stack_datasets(datasets: Sequence[Dataset]) -> Dataset:

@@ -81,16 +81,22 @@ def policy_of(run_dir):
 
 
 def simulate_job(run_dir, arms: int, scenario: str, steps: int | None = None, out=None, contacts: bool = False,
-                 seed: int = 0, frames: int = 4) -> dict:
+                 seed: int = 0, frames: int = 4, arm_batch: int | None = None) -> dict:
     """Drives ``arms`` simulated arms with the position or pose model of ``run_dir``; writes
     ``sim_metrics.json``, the TCP paths (``sim_paths.png``) and rendered frames of ``frames`` arms
-    (``sim_frames.png``) into ``out`` (default ``RUN/sim_SCENARIO``)."""
+    (``sim_frames.png``) into ``out`` (default ``RUN/sim_SCENARIO``). ``arm_batch``: arms per compiled call
+    (default: 128 on the CPU, all at once elsewhere)."""
     from ..checkpoint import atomic_write
     from . import simulate as sim
     from .scene import build_scene
 
     policy, kind = policy_of(run_dir)
-    sim_config = sim.SimConfig(scenario=scenario, arms=arms, seed=seed, **({"steps": steps} if steps else {}))
+    if arm_batch is None:  # see SimConfig.arm_batch
+        import jax
+
+        arm_batch = 128 if jax.default_backend() == "cpu" else 0
+    sim_config = sim.SimConfig(scenario=scenario, arms=arms, seed=seed, arm_batch=arm_batch,
+                               **({"steps": steps} if steps else {}))
     mj_model = build_scene(contacts=contacts)
     result = sim.simulate(mj_model, policy, sim_config)
     metrics = {**sim.metrics(result, sim_config, mj_model), "contacts": contacts, "policy": kind,
@@ -113,7 +119,7 @@ def frame_times(reach_step: int, steps: int, config) -> np.ndarray:
     box lifted, back home; evenly spaced over the run for an arm that never reached a handle."""
     if reach_step < 0:
         return np.linspace(0, steps - 1, 5).round().astype(int)
-    closed = reach_step + config.close_steps
+    closed = reach_step + config.close_steps + 1  # the first step of the next phase
     events = [0, reach_step // 2, closed, closed + config.lift_steps, closed + config.lift_steps + config.home_steps]
     return np.minimum(events, steps - 1)
 

@@ -59,13 +59,17 @@ class SimConfig:
     target_shift: float = 0.08  # m, moving_target: the box slides this far, in a random horizontal direction
     target_window: tuple[int, int] = (25, 125)  # control steps of the slide (minimum-jerk profile)
     singular_threshold: float = 0.01  # manipulability below this counts as near-singular
+    # Arms per compiled call (0: all in one). On the 2-core CPU (jaxlib 0.10) one call of 256 or more arms
+    # stalled in block_until_ready with every thread idle; 128 at a time ran.
+    arm_batch: int = 0
     seed: int = 0
 
     def __post_init__(self):
         if self.scenario not in SCENARIOS:
             raise ValueError(f"scenario={self.scenario!r} (valid: {', '.join(SCENARIOS)})")
-        if self.arms < 1 or self.steps < 1:
-            raise ValueError(f"arms={self.arms}, steps={self.steps}: both must be >= 1")
+        if self.arms < 1 or self.steps < 1 or self.arm_batch < 0:
+            raise ValueError(f"arms={self.arms}, steps={self.steps}, arm_batch={self.arm_batch}: arms and steps "
+                             "must be >= 1, arm_batch >= 0")
 
 
 class ArmState(NamedTuple):
@@ -280,20 +284,27 @@ class SimResult(NamedTuple):
 
 
 def simulate(model, policy: Callable, config: SimConfig, scene: SceneConfig | None = None) -> SimResult:
-    """Runs ``config.arms`` arms for ``config.steps`` control steps as one compiled program."""
+    """Runs ``config.arms`` arms for ``config.steps`` control steps: one compiled program for a batch of
+    ``config.arm_batch`` arms (all at once when 0), called batch after batch (the last one padded)."""
     scene = scene or SceneConfig()
     import time
 
     init, run = make_simulation(model, policy, config, scene)
     keys = jax.random.split(jax.random.key(config.seed), config.arms)
+    batch = config.arm_batch or config.arms
+    n_batches = -(-config.arms // batch)
+    padded = jnp.concatenate([keys, keys[: n_batches * batch - config.arms]]) if n_batches * batch > config.arms \
+        else keys
     program = jax.jit(lambda ks: jax.vmap(run)(jax.vmap(init)(ks)))
     start = time.perf_counter()
-    compiled = program.lower(keys).compile()
+    compiled = program.lower(padded[:batch]).compile()
     compile_s = time.perf_counter() - start
     start = time.perf_counter()
-    states, traces = jax.block_until_ready(compiled(keys))
+    parts = [jax.block_until_ready(compiled(padded[i * batch:(i + 1) * batch])) for i in range(n_batches)]
+    seconds = time.perf_counter() - start
+    states, traces = jax.tree.map(lambda *a: jnp.concatenate(a)[: config.arms], *parts)
     traces = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), traces)
-    return SimResult(states, traces, time.perf_counter() - start, compile_s)
+    return SimResult(states, traces, seconds, compile_s)
 
 
 def metrics(result: SimResult, config: SimConfig, model, scene: SceneConfig | None = None) -> dict:
