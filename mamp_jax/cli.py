@@ -25,6 +25,9 @@ def _parser() -> argparse.ArgumentParser:
                         "set's own number for synthetic data, else 2)")
     t.add_argument("--iterations", type=int, default=None, help="training iterations")
     t.add_argument("--seeds", type=int, default=1, help="train this many seeds in one vmapped call")
+    t.add_argument("--devices", default=None, metavar="N|all",
+                   help="shard the seeds over N devices (or all), e.g. every GPU of the machine; the seed count "
+                        "must be a multiple of N")
     t.add_argument("--seed", type=int, default=0, help="first seed")
     t.add_argument("--out", default=None, help="run folder (default: runs/METHOD-DATA)")
     t.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
@@ -147,7 +150,13 @@ def _train(args) -> int:
 
     out = args.out or f"runs/{args.method}-{args.data.replace(':', '_').replace('/', '_').replace('*', 'x')}"
     args._out = out
-    metrics = train_job(config, args.data, out, n_seeds=args.seeds, seed=args.seed, progress=not args.no_progress)
+    devices = args.devices
+    if devices is not None and devices != "all":
+        if not devices.isdigit():
+            raise ValueError(f"--devices {devices!r}: a device count or 'all'")
+        devices = int(devices)
+    metrics = train_job(config, args.data, out, n_seeds=args.seeds, seed=args.seed, progress=not args.no_progress,
+                        devices=devices)
     _print_summary(out, metrics)
     return 0
 

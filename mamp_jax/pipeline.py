@@ -100,8 +100,9 @@ def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Confi
 
 
 def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int = 0,
-              progress: bool = True, resume: Progress | None = None) -> dict:
-    """Trains ``n_seeds`` models in one vmapped program, evaluates them and writes the run folder.
+              progress: bool = True, resume: Progress | None = None, devices=None) -> dict:
+    """Trains ``n_seeds`` models in one vmapped program (sharded over ``devices``, see
+    :func:`~mamp_jax.train.fit`), evaluates them and writes the run folder.
 
     Writes ``config.json`` first (with ``"status": "training"``), then, every ``config.checkpoint_every``
     iterations, ``train_state.npz`` (everything :func:`resume_job` needs); at the end ``params.msgpack``
@@ -127,7 +128,8 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
 
     try:
         result: FitResult = fit_method(config, prepared.dataset, seed_keys(seed, n_seeds), progress=progress,
-                                       desc=f"{config.method} {prepared.name}", resume=resume, on_chunk=on_chunk)
+                                       desc=f"{config.method} {prepared.name}", resume=resume, on_chunk=on_chunk,
+                                       devices=devices)
     except ValueError:
         if fresh and not latest:  # rejected before the first chunk: leave no run folder behind
             shutil.rmtree(out_dir, ignore_errors=True)

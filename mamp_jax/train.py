@@ -174,7 +174,7 @@ class NumericalFault(RuntimeError):
 
 def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: bool = True,
         desc: str = "train", resume: Progress | None = None,
-        on_chunk: Callable[[Progress], None] | None = None) -> FitResult:
+        on_chunk: Callable[[Progress], None] | None = None, devices=None) -> FitResult:
     """Trains one model per key, all in one vmapped program, in chunks of ``config.chunk`` iterations.
 
     Args:
@@ -184,6 +184,10 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
         resume: a :class:`Progress` saved by an earlier, interrupted call with the same arguments; the
             run continues from it and ends exactly where an uninterrupted run would.
         on_chunk: called with the :class:`Progress` after every finished, finite chunk (checkpointing).
+        devices: spread the runs over these devices (a list, a count of ``jax.devices()``, or ``"all"``):
+            the run axis is sharded over a one-axis :class:`jax.sharding.Mesh` (``NamedSharding``, runs
+            padded to a multiple of the device count by repeating the last one); each device trains its
+            share of the runs, and the result equals the unsharded one (:func:`run_sharding`).
 
     Raises:
         NumericalFault: a loss term or a parameter is NaN/inf after a chunk; it names the first bad
@@ -194,6 +198,13 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     trainer = make_trainer(config, data.goals.shape[-1])
     data = jax.tree.map(jnp.asarray, data)
     keys = jnp.asarray(keys)
+    n_runs = keys.shape[0]
+    mesh = run_mesh(devices)
+    if mesh is not None:
+        if n_runs % mesh.devices.size and (resume is not None or on_chunk is not None):
+            raise ValueError(f"{n_runs} runs over {mesh.devices.size} devices: a checkpointed or resumed sharded "
+                             "fit needs a run count divisible by the device count")
+        keys, data = _shard_runs(mesh, keys, data, data_axis)
     # A single run is traced without vmap: batched matmuls of batch 1 are slower on CPU.
     batch = _over_runs if keys.shape[0] > 1 or data_axis is not None else _single_run
     state = jax.jit(batch(trainer.init, data_axis))(keys, data)
@@ -231,7 +242,60 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     seconds = time.perf_counter() - start
     params = batch(trainer.params, data_axis)(state, data)
     best_step = np.asarray(state.best_step).reshape(-1)
+    if keys.shape[0] > n_runs:  # padding runs of a sharded fit
+        params = jax.tree.map(lambda a: a[:n_runs], params)
+        history = {k: v[:n_runs] for k, v in history.items()}
+        best_step = best_step[:n_runs]
     return FitResult(params, history, seconds, first or 0.0, best_step)
+
+
+RUN_AXIS = "runs"
+
+
+def run_mesh(devices=None):
+    """A one-axis :class:`jax.sharding.Mesh` (axis ``"runs"``) over ``devices`` (a list, a count of
+    ``jax.devices()``, or ``"all"``), or None for one device / None."""
+    from jax.sharding import Mesh
+
+    if devices is None:
+        return None
+    if devices == "all":
+        devices = jax.devices()
+    elif isinstance(devices, int):
+        available = jax.devices()
+        if not 1 <= devices <= len(available):
+            raise ValueError(f"devices={devices}: this process has {len(available)} device(s) "
+                             f"({available[0].platform}); on the CPU, simulate more with "
+                             "JAX_NUM_CPU_DEVICES=N (set before JAX starts)")
+        devices = available[:devices]
+    devices = list(devices)
+    return Mesh(np.array(devices), (RUN_AXIS,)) if len(devices) > 1 else None
+
+
+def run_sharding(mesh, ndim: int):
+    """The sharding of an array whose leading axis is the run axis: split over the mesh, the rest whole."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    return NamedSharding(mesh, PartitionSpec(RUN_AXIS, *([None] * (ndim - 1))))
+
+
+def _shard_runs(mesh, keys, data, data_axis):
+    """``keys`` (and ``data`` when batched over runs) padded to a multiple of the mesh size and placed with the
+    run axis split over the mesh; unbatched data is replicated."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    n_devices = mesh.devices.size
+    pad = -keys.shape[0] % n_devices
+    if pad:
+        keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], pad, axis=0)])
+        if data_axis is not None:
+            data = jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), data)
+    keys = jax.device_put(keys, run_sharding(mesh, keys.ndim))
+    if data_axis is None:
+        data = jax.device_put(data, NamedSharding(mesh, PartitionSpec()))
+    else:
+        data = jax.tree.map(lambda a: jax.device_put(a, run_sharding(mesh, a.ndim)), data)
+    return keys, data
 
 
 @jax.jit
@@ -288,7 +352,7 @@ def state_leaves(state: TrainState) -> list[np.ndarray]:
 
 def fit_method(config: Config, data, keys, *, data_axis: int | None = None, progress: bool = True,
                desc: str = "train", resume: Progress | None = None,
-               on_chunk: Callable[[Progress], None] | None = None) -> FitResult:
+               on_chunk: Callable[[Progress], None] | None = None, devices=None) -> FitResult:
     """:func:`fit` for any method: one model per key, returned as params of
     :func:`mamp_jax.methods.build_model`.
 
@@ -297,7 +361,7 @@ def fit_method(config: Config, data, keys, *, data_axis: int | None = None, prog
     """
     if config.method != "stacked_condor":
         return fit(config, data, keys, data_axis=data_axis, progress=progress, desc=desc, resume=resume,
-                   on_chunk=on_chunk)
+                   on_chunk=on_chunk, devices=devices)
     from .data.preprocess import stack_datasets
     from .methods import stacked
 
@@ -311,7 +375,7 @@ def fit_method(config: Config, data, keys, *, data_axis: int | None = None, prog
         split = stacked.split_by_goal(run)
         per_goal += [jax.tree.map(lambda a, k=k: np.asarray(a)[k], split) for k in range(n_goals)]
     result = fit(stacked.single_goal_config(config), stack_datasets(per_goal), stacked.goal_keys(keys, n_goals),
-                 data_axis=0, progress=progress, desc=desc, resume=resume, on_chunk=on_chunk)
+                 data_axis=0, progress=progress, desc=desc, resume=resume, on_chunk=on_chunk, devices=devices)
     net = jax.tree.map(lambda a: jnp.reshape(a, (n_runs, n_goals) + a.shape[1:]), result.params.net)
     stats = jax.tree.map(lambda *xs: jnp.stack(xs), *[stats_from_dataset(run) for run in runs])
     # Logs and selected iterations per run: averaged / earliest over the run's goals.
