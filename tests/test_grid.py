@@ -50,3 +50,24 @@ def test_batched_lax_map_equals_one_vmap():
     full = end_states(step, starts, 50)
     batched = jax.jit(lambda s: end_states(step, s, 50, batch_size=32))(starts)
     np.testing.assert_allclose(full, batched, rtol=1e-6, atol=1e-6)
+
+
+def test_grid_evaluation_compiles_once_per_shape(tiny_config, two_goal_data):
+    """A second evaluation of other parameters of the same shapes reuses the compiled program."""
+    import jax
+
+    from mamp_jax.evaluate import _compiled_evaluate, evaluate
+    from mamp_jax.methods import build_model
+    from mamp_jax.model import stats_from_dataset
+
+    config = tiny_config.replace(n_goals=2, method="multi_condor", latent_dynamics="gaussian")
+    model = build_model(config, 2)
+    stats = stats_from_dataset(two_goal_data.dataset)
+    params = jax.vmap(lambda k: model.init(k, stats))(jax.random.split(jax.random.key(0), 2))
+    other = jax.vmap(lambda k: model.init(k, stats))(jax.random.split(jax.random.key(1), 2))
+    settings = dict(grid=8, grid_steps=20, threshold=0.5)
+    first = evaluate(model, params, two_goal_data.demos, two_goal_data.lengths, **settings)
+    second = evaluate(model, other, two_goal_data.demos, two_goal_data.lengths, **settings)
+    compiled = _compiled_evaluate(model, 8, 20, 0.5, None, 1, False)
+    assert compiled._cache_size() == 1
+    assert not np.allclose(np.asarray(first.grid.ends), np.asarray(second.grid.ends))  # other params, other ends

@@ -291,7 +291,7 @@ def simulate(model, policy: Callable, config: SimConfig, scene: SceneConfig | No
 
     init, run = make_simulation(model, policy, config, scene)
     keys = jax.random.split(jax.random.key(config.seed), config.arms)
-    batch = config.arm_batch or config.arms
+    batch = min(config.arm_batch or config.arms, config.arms)
     n_batches = -(-config.arms // batch)
     padded = jnp.concatenate([keys, keys[: n_batches * batch - config.arms]]) if n_batches * batch > config.arms \
         else keys
