@@ -15,15 +15,15 @@ for item in ${STEPS:-train static perturbed moving_target}; do
   step=${item%%:*}; A=${A0:-1024}; [ "$item" != "$step" ] && A=${item#*:}  # "static:4096": 4096 arms
   echo "== $step ($A arms) at $SECONDS s"
   case $step in
-    train) mamp train --method multi_condor --data files:.gl/robot_demos/positions --goals 2 --preset condor \
+    train) python3 -m mamp_jax.cli train --method multi_condor --data files:.gl/robot_demos/positions --goals 2 --preset condor \
              --iterations ${I:-20000} --out $OUT/robot_pos --no-progress --set grid=40 2>&1 | tail -4 ;;
-    train_pose) mamp train --method multi_puma --data files:.gl/robot_demos/poses --goals 2 --preset condor \
+    train_pose) python3 -m mamp_jax.cli train --method multi_puma --data files:.gl/robot_demos/poses --goals 2 --preset condor \
              --iterations ${IP:-10000} --out $OUT/robot_pose --no-progress --set space=R3xS3 2>&1 | tail -4 ;;
-    static|perturbed|moving_target) mamp simulate --run $RUN --arms $A --scenario $step --out $OUT/sim_${step}_$A \
+    static|perturbed|moving_target) python3 -m mamp_jax.cli simulate --run $RUN --arms $A --scenario $step --out $OUT/sim_${step}_$A \
              > /dev/null 2>$OUT/sim_${step}_$A.log; tail -2 $OUT/sim_${step}_$A.log; show $OUT/sim_${step}_$A/sim_metrics.json ;;
-    contacts) mamp simulate --run $RUN --arms $A --scenario static --contacts --out $OUT/sim_contacts_$A \
+    contacts) python3 -m mamp_jax.cli simulate --run $RUN --arms $A --scenario static --contacts --out $OUT/sim_contacts_$A \
              > /dev/null 2>$OUT/sim_contacts_$A.log; tail -2 $OUT/sim_contacts_$A.log; show $OUT/sim_contacts_$A/sim_metrics.json ;;
-    pose) mamp simulate --run ${POSE_RUN:-$OUT/robot_pose} --arms $A --scenario static --out $OUT/sim_pose_$A \
+    pose) python3 -m mamp_jax.cli simulate --run ${POSE_RUN:-$OUT/robot_pose} --arms $A --scenario static --out $OUT/sim_pose_$A \
              > /dev/null 2>$OUT/sim_pose_$A.log; tail -2 $OUT/sim_pose_$A.log; show $OUT/sim_pose_$A/sim_metrics.json ;;
     bench) python3 benchmarks/mjx_arms.py --arms ${BA:-1,16,128,1024,4096,8192} --contacts ${BC:-0} 2>/dev/null \
              | tee $OUT/mjx_arms_c${BC:-0}.txt | python3 benchmarks/device/rows.py device simulator arms contacts \

@@ -16,6 +16,11 @@ SIM_FLAG = "--xla_cpu_use_fusion_emitters=false"
 def simulation_flags() -> None:
     """MJX on the CPU is ~100x slower with XLA's fusion emitters (jaxlib 0.10): switch them off for this
     process, before JAX compiles anything (the flag slows other JAX code, so only simulation jobs set it)."""
+    from importlib.metadata import version
+
+    # XLA 0.11 (jaxlib 0.11.2 on the GPU machine) no longer knows the flag and aborts on it.
+    if tuple(int(x) for x in version("jaxlib").split(".")[:2]) >= (0, 11):
+        return
     flags = os.environ.get("XLA_FLAGS", "")
     if "fusion_emitters" not in flags:
         os.environ["XLA_FLAGS"] = f"{flags} {SIM_FLAG}".strip()
