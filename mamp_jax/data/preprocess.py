@@ -626,7 +626,8 @@ def _on_spheres(demo: np.ndarray, parts: list[tuple[slice, bool]], label: str) -
 def _align_quaternion_signs(demos: list[np.ndarray], parts: list[tuple[slice, bool]]) -> list[np.ndarray]:
     """Whole demonstrations flipped (``q -> -q``, the same rotations) so that demonstrations ending at one
     orientation end on the same sign: each demo's last quaternion takes the sign of the most aligned (in
-    ``|dot|``) last quaternion of the demos before it. Sign continuity along each demo leaves its end sign
+    ``|dot|``) last quaternion of the demos before it, if that one is within ~50 degrees (``|dot| > 0.9``;
+    demos ending at other orientations keep their sign). Sign continuity along each demo leaves its end sign
     to chance when the goal has ``w`` near 0 (the iiwa's tool-down grasp): the two signs then sit 2 apart
     in R^4 and k-means would split the goals by sign instead of by place."""
     quaternions = [part for part, is_quaternion in parts if is_quaternion]
@@ -637,7 +638,8 @@ def _align_quaternion_signs(demos: list[np.ndarray], parts: list[tuple[slice, bo
         ends = [out[0][-1, part]]
         for demo in out[1:]:
             dots = np.array([float(demo[-1, part] @ e) for e in ends])
-            if dots[np.argmax(np.abs(dots))] < 0:
+            best = dots[np.argmax(np.abs(dots))]
+            if best < -0.9:  # the same end orientation (within ~50 degrees) on the other sign
                 demo[:, part] *= -1.0
             ends.append(demo[-1, part])
     return out
