@@ -104,11 +104,13 @@ for scenario in scenarios:
     m["grasp_error_set"] = bool(np.isfinite(np.asarray(result.states.grasp_error)).all())
     out[scenario] = m
 
-# Arms simulated in batches (SimConfig.arm_batch, the last batch padded) match one call.
-whole = sim.simulate(model, sim.position_policy(oracle), sim.SimConfig(arms=5, steps=20))
-batched = sim.simulate(model, sim.position_policy(oracle), sim.SimConfig(arms=5, steps=20, arm_batch=2))
-out["batched_tcp_difference"] = float(np.max(np.abs(np.asarray(whole.traces.tcp) - np.asarray(batched.traces.tcp))))
-out["batched_shape"] = list(np.shape(batched.traces.tcp))
+# Arms simulated in batches (SimConfig.arm_batch, the last batch padded) match one call (argument "batched").
+if "batched" in sys.argv[4:]:
+    whole = sim.simulate(model, sim.position_policy(oracle), sim.SimConfig(arms=5, steps=20))
+    batched = sim.simulate(model, sim.position_policy(oracle), sim.SimConfig(arms=5, steps=20, arm_batch=2))
+    out["batched_tcp_difference"] = float(np.max(np.abs(np.asarray(whole.traces.tcp) -
+                                                        np.asarray(batched.traces.tcp))))
+    out["batched_shape"] = list(np.shape(batched.traces.tcp))
 
 # The pose policy's quaternion round trip: a pose "model" that keeps the orientation it is given and steps
 # the position like the oracle returns the measured rotation as its target.

@@ -100,8 +100,10 @@ def test_static_closed_loop_reaches_both_handles(check):
     assert m["near_singular_arms"] == 0
 
 
-def test_batched_arms_match_one_call(check):
-    assert check["batched_shape"] == [20, 5, 3] and check["batched_tcp_difference"] < 1e-5
+@pytest.mark.slow
+def test_batched_arms_match_one_call():
+    out = _run_check(2, "static", 10, "batched")
+    assert out["batched_shape"] == [20, 5, 3] and out["batched_tcp_difference"] < 1e-5
 
 
 def test_pose_policy_round_trips_the_measured_rotation(check):
