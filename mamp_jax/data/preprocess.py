@@ -512,6 +512,9 @@ def prepare(
             raise ValueError(f"{source}: max_points must be an integer >= 2, got {max_points!r}")
         checked = subsample_time(checked, max_points)
     sphere_parts = _sphere_parts(space, checked[0].shape[1], source)
+    on_sphere = np.zeros(checked[0].shape[1], bool)
+    for part, _ in sphere_parts:
+        on_sphere[part] = True
     checked = [_on_spheres(demo, sphere_parts, f"{source}: demo {i}") for i, demo in enumerate(checked)]
     if resample is not None:
         checked = [_on_spheres(resample_arclength(demo, resample), sphere_parts, source) for demo in checked]
@@ -536,17 +539,11 @@ def prepare(
     for part, _ in sphere_parts:  # a centroid of unit vectors lies inside the sphere: put it back on
         goals[:, part] /= np.linalg.norm(goals[:, part], axis=1, keepdims=True)
     if end_at_goal:
-        euclidean = np.ones(checked[0].shape[1], bool)
-        for part, _ in sphere_parts:
-            euclidean[part] = False
-        normalised = bend_to_goals(normalised, goals[goal_ids], euclidean)
+        normalised = bend_to_goals(normalised, goals[goal_ids], ~on_sphere)
     padded, lengths = pad_edge(normalised)
     windows = imitation_windows(padded, lengths, window)
     vel_min, vel_max = _step_bounds(normalised)
     if sphere_parts:
-        on_sphere = np.zeros(len(vel_min), bool)
-        for part, _ in sphere_parts:
-            on_sphere[part] = True
         largest = max(np.abs(vel_min[on_sphere]).max(), np.abs(vel_max[on_sphere]).max())
         vel_min, vel_max = np.where(on_sphere, -largest, vel_min), np.where(on_sphere, largest, vel_max)
     return Dataset(

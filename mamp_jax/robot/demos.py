@@ -121,17 +121,30 @@ def tcp_poses(model, joints):
     return np.asarray(pos).reshape(*shape, 3), np.asarray(rot).reshape(*shape, 3, 3)
 
 
-def joints_to_poses(model, joints) -> np.ndarray:
-    """``(n, T, 7)`` poses ``(px, py, pz [mm], qw, qx, qy, qz)`` of joint trajectories ``(n, T, 7)`` (rad)."""
+def joints_to_poses(model, joints):
+    """Poses ``(px, py, pz [mm], qw, qx, qy, qz)`` of joint trajectories (rad): an ``(n, T, 7)`` array gives
+    ``(n, T, 7)``; a list of ``(T_i, 7)`` arrays (any lengths) a list of ``(T_i, 7)``. All points go through
+    one forward-kinematics call; each demo's quaternions are made sign-continuous on their own."""
     from ..data.poses import poses_from_matrices
 
-    joints = np.asarray(joints, np.float64)
-    if joints.ndim != 3 or joints.shape[-1] != N_JOINTS:
-        raise ValueError(f"joint trajectories: expected (n_demos, T, {N_JOINTS}) radians, got shape {joints.shape}")
-    if not np.isfinite(joints).all():
+    ragged = isinstance(joints, (list, tuple))
+    if not ragged:
+        array = np.asarray(joints, np.float64)
+        if array.ndim != 3 or array.shape[-1] != N_JOINTS:
+            raise ValueError(f"joint trajectories: expected (n_demos, T, {N_JOINTS}) radians, got shape {array.shape}")
+        joints = list(array)
+    demos = [np.asarray(j, np.float64) for j in joints]
+    for demo in demos:
+        if demo.ndim != 2 or demo.shape[-1] != N_JOINTS:
+            raise ValueError(f"joint trajectories: expected (n_demos, T, {N_JOINTS}) radians, got a demo of shape "
+                             f"{demo.shape}")
+    flat = np.concatenate(demos)
+    if not np.isfinite(flat).all():
         raise ValueError("joint trajectories: non-finite value (NaN/inf)")
-    pos, rot = tcp_poses(model, joints)
-    return np.stack([poses_from_matrices(p * MM_PER_M, r) for p, r in zip(pos, rot)])
+    pos, rot = tcp_poses(model, flat)
+    cuts = np.cumsum([len(d) for d in demos])[:-1]
+    poses = [poses_from_matrices(p * MM_PER_M, r) for p, r in zip(np.split(pos, cuts), np.split(rot, cuts))]
+    return poses if ragged else np.stack(poses)
 
 
 def generate(model, scene: SceneConfig | None = None, config: DemoConfig | None = None):
@@ -153,7 +166,8 @@ def save(out: Path, joints, poses, handle) -> list[Path]:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".demos-", dir=out.parent))
     try:
-        for name, arrays in (("joints", joints), ("poses", poses), ("positions", np.asarray(poses)[..., :3])):
+        positions = [np.asarray(p)[:, :3] for p in poses]  # the demos may differ in length
+        for name, arrays in (("joints", joints), ("poses", poses), ("positions", positions)):
             (tmp / name).mkdir()
             for i, a in enumerate(arrays):
                 np.save(tmp / name / f"demo_{i:02d}.npy", np.asarray(a, np.float32))

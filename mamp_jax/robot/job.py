@@ -38,10 +38,7 @@ def demos_job(out, n_per_handle: int = 5, n_points: int = 200, seed: int = 0, jo
     if joints_from is not None:
         joints = load_files(joints_from)
         try:
-            if len({len(j) for j in joints}) > 1:  # demos of different lengths: one by one
-                poses = [demos.joints_to_poses(model, j[None])[0] for j in joints]
-            else:
-                poses = list(demos.joints_to_poses(model, np.stack(joints)))
+            poses = demos.joints_to_poses(model, list(joints))
         except ValueError as error:
             raise ValueError(f"{joints_from}: {error}") from None
         handles_mm = SceneConfig().handle_positions() * MM_PER_M
@@ -76,7 +73,9 @@ def policy_of(run_dir):
     step = lambda x: model.policy(params, x)
     if dim == 3:
         return sim.position_policy(step), "position"
-    if dim == 7 and config.space.replace(" ", "") in ("R3xS3", "R^3xS^3"):
+    from ..manifolds import POSE, space_for
+
+    if dim == 7 and space_for(config.space, dim).names == POSE.names:
         from ..model import goals_data_units
 
         return sim.pose_policy(step, np.asarray(goals_data_units(params.stats))), "pose"

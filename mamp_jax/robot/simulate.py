@@ -118,14 +118,18 @@ def pose_policy(step: Callable, goals) -> Callable:
 
 
 def _tilted(key, rotation, max_deg: float):
-    """``rotation`` turned about a random axis by a random angle of up to ``max_deg`` degrees (Rodrigues)."""
+    """``rotation`` turned about a random axis by a random angle of up to ``max_deg`` degrees."""
+    from ..manifolds import matrix_from_quat, normalize
+
     k_axis, k_angle = jax.random.split(key)
-    axis = jax.random.normal(k_axis, (3,))
-    axis = axis / jnp.linalg.norm(axis)
-    angle = jnp.radians(max_deg) * jax.random.uniform(k_angle, ())
-    cross = jnp.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    turn = jnp.eye(3) + jnp.sin(angle) * cross + (1.0 - jnp.cos(angle)) * cross @ cross
-    return turn @ rotation
+    axis = normalize(jax.random.normal(k_axis, (3,)))
+    half = 0.5 * jnp.radians(max_deg) * jax.random.uniform(k_angle, ())
+    return matrix_from_quat(jnp.concatenate([jnp.cos(half)[None], jnp.sin(half) * axis])) @ rotation
+
+
+def _min_jerk(u):
+    """The minimum-jerk profile ``10 u^3 - 15 u^4 + 6 u^5`` of ``u`` in [0, 1]."""
+    return 10 * u**3 - 15 * u**4 + 6 * u**5
 
 
 def home_position(model) -> np.ndarray:
@@ -199,7 +203,7 @@ def make_simulation(model, policy: Callable, config: SimConfig, scene: SceneConf
             return jnp.zeros(3)
         start, end = config.target_window
         u = jnp.clip((step - start) / (end - start), 0.0, 1.0)
-        return shift * (10 * u**3 - 15 * u**4 + 6 * u**5)
+        return shift * _min_jerk(u)
 
     def control(state: ArmState, step):
         data = state.data
@@ -212,10 +216,10 @@ def make_simulation(model, policy: Callable, config: SimConfig, scene: SceneConf
         x_field, rot_field = policy((pos - offset) * MM_PER_M, rot)
         x_field = x_field / MM_PER_M + offset
         lifted = jnp.where(state.phase >= HOME, 1.0, jnp.minimum(1.0, state.phase_steps / config.lift_steps))
-        lift_top = state.grasp_pos + jnp.array([0.0, 0.0, config.lift_height])
-        lift_target = state.grasp_pos + (lift_top - state.grasp_pos) * lifted
+        up = jnp.array([0.0, 0.0, config.lift_height])
+        lift_target = state.grasp_pos + up * lifted
         u = jnp.where(state.phase == DONE, 1.0, jnp.minimum(1.0, state.phase_steps / config.home_steps))
-        home_target = lift_top + (home - lift_top) * (10 * u**3 - 15 * u**4 + 6 * u**5)
+        home_target = state.grasp_pos + up + (home - state.grasp_pos - up) * _min_jerk(u)
         # The field's velocity at the measured TCP, Euler-integrated from the desired TCP (the command's own
         # pose): the servos lag the command by about kd / kp = 0.1 s, and a target placed one step ahead of the
         # *measured* TCP would slow the arm ~6x. IK runs on the command itself (stable whatever the lag); a
@@ -293,8 +297,7 @@ def simulate(model, policy: Callable, config: SimConfig, scene: SceneConfig | No
     keys = jax.random.split(jax.random.key(config.seed), config.arms)
     batch = min(config.arm_batch or config.arms, config.arms)
     n_batches = -(-config.arms // batch)
-    padded = jnp.concatenate([keys, keys[: n_batches * batch - config.arms]]) if n_batches * batch > config.arms \
-        else keys
+    padded = jnp.concatenate([keys, keys[: n_batches * batch - config.arms]])  # the last batch filled up
     program = jax.jit(lambda ks: jax.vmap(run)(jax.vmap(init)(ks)))
     start = time.perf_counter()
     compiled = program.lower(padded[:batch]).compile()
@@ -335,8 +338,7 @@ def metrics(result: SimResult, config: SimConfig, model, scene: SceneConfig | No
     reach_time = np.where(reached, np.asarray(s.reach_step) * config.control_dt, np.nan)
     manip = np.asarray(s.min_manip)
     arm_steps = n_arms * config.steps * substeps_of(model, config)
-    ok = finite if finite.any() else np.ones(n_arms, bool)
-    stat = lambda f, v: float(f(v[ok])) if finite.any() else None
+    stat = lambda f, v: float(f(v[finite])) if finite.any() else None  # over the arms without NaN
     return {
         "scenario": config.scenario, "arms": n_arms, "control_steps": config.steps,
         "control_dt": config.control_dt, "reach_tol_mm": config.reach_tol_mm,
