@@ -26,6 +26,11 @@ _VALID_METRIC = ("euclidean", "spherical")
 _VALID_SPHERE_STEP = ("exp", "projected")
 
 
+# Config.matmul_precision -> the jax.lax.DotAlgorithmPreset name every training matmul uses (None: platform default).
+MATMUL_ALGORITHMS: dict[str, str | None] = {"default": None, "float32": "F32_F32_F32",
+                                            "tensorfloat32": "TF32_TF32_F32", "bfloat16": "BF16_BF16_F32"}
+
+
 @dataclasses.dataclass(frozen=True)
 class Config:
     """Everything that shapes a run. Hashable, so it can be closed over by jitted functions.
@@ -140,6 +145,10 @@ class Config:
     defer_weight_grads: str = "auto"
     # AdamW on one flat vector of all parameters (optax.flatten): one fused update instead of one per leaf.
     flat_optimizer: bool = False
+    # Matrix-unit precision of the training step's matmuls (forward and backward): "default" (the platform's:
+    # TF32 on NVIDIA GPUs since Ampere, float32 on CPUs), "float32", "tensorfloat32" or "bfloat16" (bf16
+    # inputs, float32 accumulation). Evaluation always runs at the default precision.
+    matmul_precision: str = "default"
     # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
     # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.
     select_every: int = 1000
@@ -194,6 +203,7 @@ class Config:
                             ("distance_metric", _VALID_METRIC), ("sphere_step", _VALID_SPHERE_STEP),
                             ("selection_distance", ("metric", "euclidean")),
                             ("defer_weight_grads", ("auto", "on", "off")),
+                            ("matmul_precision", tuple(MATMUL_ALGORITHMS)),
                             ("encoder_output", _VALID_ENCODER_OUTPUT)):
             if getattr(self, name) not in valid:
                 problems.append(f"{name}={getattr(self, name)!r} (valid: {', '.join(valid)})")

@@ -7,6 +7,7 @@ under a host loop that shows a progress bar.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import time
 from collections.abc import Callable
@@ -18,7 +19,7 @@ import numpy as np
 import optax
 
 from . import tape
-from .config import Config
+from .config import MATMUL_ALGORITHMS, Config
 from .methods import CONDOR_FAMILY, Method, make_method
 from .model import Params, stats_from_dataset
 from .selection import Score, better, score, worst
@@ -81,9 +82,13 @@ def make_trainer(config: Config, dim: int) -> Trainer:
         zero = jnp.zeros((), jnp.int32)
         return TrainState(net, optimizer.init(net), k_train, zero, net, worst(), zero)
 
+    algorithm = MATMUL_ALGORITHMS[config.matmul_precision]
+
     def one_step(state: TrainState, data):
         key, k_loss = jax.random.split(state.key)
-        grads, logs = grad_fn(state.net, stats_from_dataset(data), k_loss, data, state.step)
+        # The precision is read when the matmuls are traced, so the context covers forward and backward.
+        with jax.default_matmul_precision(algorithm) if algorithm else contextlib.nullcontext():
+            grads, logs = grad_fn(state.net, stats_from_dataset(data), k_loss, data, state.step)
         updates, opt_state = optimizer.update(grads, state.opt_state, state.net)
         net = optax.apply_updates(state.net, updates)
         return state._replace(net=net, opt_state=opt_state, key=key, step=state.step + 1), logs

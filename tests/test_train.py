@@ -109,3 +109,32 @@ def test_cosine_learning_rate_decays_to_the_final_fraction(tiny_config):
     np.testing.assert_allclose(sizes[0.1][0], lr, rtol=1e-3)
     np.testing.assert_allclose(sizes[0.1][50], lr * (0.1 + 0.9 * 0.5), rtol=1e-2)  # half-way down the cosine
     np.testing.assert_allclose(sizes[0.1][100], 0.1 * lr, rtol=1e-2)
+
+
+def _dot_algorithms(config, data):
+    trainer = make_trainer(config, data.demos.shape[-1])
+    data = jax.tree.map(jnp.asarray, data)
+    state = trainer.init(jax.random.key(0), data)
+    text = str(jax.make_jaxpr(lambda s: trainer.run(s, data, 2))(state))
+    return text.count("dot_general["), text.count("precision=BF16_BF16_F32")
+
+
+def test_matmul_precision_reaches_every_training_matmul(tiny_config, two_goal_data):
+    """bfloat16 applies to the forward, backward and deferred weight-gradient matmuls alike; default to none."""
+    for defer in ("off", "on"):
+        config = tiny_config.replace(defer_weight_grads=defer)
+        n_dots, n_bf16 = _dot_algorithms(config, two_goal_data.dataset)
+        assert n_dots > 20 and n_bf16 == 0
+        n_dots, n_bf16 = _dot_algorithms(config.replace(matmul_precision="bfloat16"), two_goal_data.dataset)
+        assert n_bf16 == n_dots
+    bf16 = fit(tiny_config.replace(matmul_precision="bfloat16", iterations=150, chunk=50), two_goal_data.dataset,
+               seed_keys(0, 1), progress=False)
+    loss = bf16.logs["loss"][0]
+    assert np.isfinite(loss).all() and loss[-20:].mean() < 0.5 * loss[:20].mean()
+
+
+def test_unknown_matmul_precision_is_rejected(tiny_config):
+    import pytest
+
+    with pytest.raises(ValueError, match="matmul_precision='fp8'"):
+        tiny_config.replace(matmul_precision="fp8")
