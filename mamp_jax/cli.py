@@ -1,10 +1,11 @@
-"""The ``mamp`` command: ``train``, ``evaluate``, ``plot``, ``simulate`` and ``robot-demos``."""
+"""The ``mamp`` command: ``train``, ``tune``, ``evaluate``, ``plot``, ``simulate`` and ``robot-demos``."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+from collections import Counter
 
 from .config import METHODS, PRESETS, parse_overrides, preset
 
@@ -34,6 +35,25 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     t.add_argument("--resume", default=None, metavar="DIR",
                    help="continue the interrupted run in DIR (its config and data; other options are ignored)")
+
+    tu = sub.add_parser("tune", help="hyperparameter search with Optuna: many trainings, pruned early when poor")
+    tu.add_argument("--method", default="multi_condor", choices=sorted(METHODS),
+                    help="learning method (default: multi_condor)")
+    tu.add_argument("--data", default="synthetic:two_goals", help="data spec, as for 'mamp train'")
+    tu.add_argument("--trials", type=int, required=True, help="trials this process runs (added to the study)")
+    tu.add_argument("--storage", default=None, metavar="URL",
+                    help="Optuna storage (default: sqlite:///OUT/optuna.db); processes with the same --storage and "
+                         "--study share one study, e.g. postgresql://user:pass@host/db across machines")
+    tu.add_argument("--study", default=None, metavar="NAME", help="study name (default: METHOD-DATA)")
+    tu.add_argument("--iterations", type=int, default=None, help="training iterations per trial")
+    tu.add_argument("--preset", default="condor", choices=sorted(PRESETS), help="base hyperparameter preset")
+    tu.add_argument("--goals", type=int, default=None, help="number of goals, as for 'mamp train'")
+    tu.add_argument("--space", default=None, metavar="FILE.json",
+                    help="search space (default: the method's, see mamp_jax.tune.default_space)")
+    tu.add_argument("--out", default=None, help="report folder (default: runs/tune-METHOD-DATA)")
+    tu.add_argument("--seed", type=int, default=0, help="training seed of every trial")
+    tu.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override base config fields")
+    tu.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
     e = sub.add_parser("evaluate", help="re-evaluate a saved run, optionally on other data")
     e.add_argument("--run", required=True, help="run folder written by 'mamp train'")
@@ -75,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "train":
             return _train(args)
+        if args.command == "tune":
+            return _tune(args)
         if args.command == "evaluate":
             from .pipeline import evaluate_job
 
@@ -107,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         where = getattr(args, "resume", None) or getattr(args, "_out", None)
         hint = f"; continue with: mamp train --resume {where}" if where else ""
+        if args.command == "tune":  # the study keeps its finished trials
+            hint = "; run the same command again to add trials to the study"
         print(f"mamp {args.command}: interrupted{hint}", file=sys.stderr)
         return 130
     except Exception as err:
@@ -126,6 +150,31 @@ def _train(args) -> int:
         metrics = resume_job(args.resume, progress=not args.no_progress)
         _print_summary(args.resume, metrics)
         return 0
+    if args.seeds < 1:
+        raise ValueError(f"--seeds {args.seeds}: must be >= 1")
+    config = _base_config(args)
+    from .pipeline import train_job
+
+    out = args.out or f"runs/{args.method}-{_slug(args.data)}"
+    args._out = out
+    devices = args.devices
+    if devices is not None and devices != "all":
+        if not devices.isdigit():
+            raise ValueError(f"--devices {devices!r}: a device count or 'all'")
+        devices = int(devices)
+    metrics = train_job(config, args.data, out, n_seeds=args.seeds, seed=args.seed, progress=not args.no_progress,
+                        devices=devices)
+    _print_summary(out, metrics)
+    return 0
+
+
+def _slug(spec: str) -> str:
+    return spec.replace(':', '_').replace('/', '_').replace('*', 'x')
+
+
+def _base_config(args):
+    """The config ``mamp train``/``mamp tune`` build from --method, --preset, --data, --goals, --iterations and
+    --set (the same rules for both, so a tuned config trains the same way)."""
     overrides = parse_overrides(args.set)
     if args.goals is not None:
         overrides["n_goals"] = args.goals
@@ -143,21 +192,40 @@ def _train(args) -> int:
         overrides["iterations"] = args.iterations
     if args.method == "continuous" and not args.data.startswith(("image:", "shape:")):
         overrides.setdefault("imitation_weight", 1.0)  # demonstrations given: imitate them (circle through goals)
-    if args.seeds < 1:
-        raise ValueError(f"--seeds {args.seeds}: must be >= 1")
-    config = preset(args.preset, args.method).replace(**overrides)
-    from .pipeline import train_job
+    return preset(args.preset, args.method).replace(**overrides)
 
-    out = args.out or f"runs/{args.method}-{args.data.replace(':', '_').replace('/', '_').replace('*', 'x')}"
-    args._out = out
-    devices = args.devices
-    if devices is not None and devices != "all":
-        if not devices.isdigit():
-            raise ValueError(f"--devices {devices!r}: a device count or 'all'")
-        devices = int(devices)
-    metrics = train_job(config, args.data, out, n_seeds=args.seeds, seed=args.seed, progress=not args.no_progress,
-                        devices=devices)
-    _print_summary(out, metrics)
+
+def _tune(args) -> int:
+    # Every input is checked (here and in tune()) before the report folder or the storage is created.
+    if args.trials < 1:
+        raise ValueError(f"--trials {args.trials}: must be >= 1")
+    config = _base_config(args)
+    from .tune import SearchSpace, tune  # Optuna is imported only now
+
+    space = SearchSpace.load(args.space) if args.space else None
+    out = args.out or f"runs/tune-{args.method}-{_slug(args.data)}"
+    train_args = ["--method", args.method, "--data", args.data, "--preset", args.preset, "--seed", str(args.seed)]
+    if args.goals is not None:
+        train_args += ["--goals", str(args.goals)]
+    if args.iterations is not None:
+        train_args += ["--iterations", str(args.iterations)]
+    if args.set:
+        train_args += ["--set", *args.set]
+    if not args.no_progress:
+        import optuna
+
+        optuna.logging.set_verbosity(optuna.logging.WARNING)  # the progress bar tells the per-trial story
+    study = tune(config, args.data, args.trials, storage=args.storage, study_name=args.study, space=space,
+                 out_dir=out, seed=args.seed, progress=not args.no_progress, train_args=train_args)
+    states = dict(Counter(t.state.name.lower() for t in study.get_trials(deepcopy=False)))
+    complete = [t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
+    best = min(complete, key=lambda t: t.value) if complete else None
+    print(json.dumps({"out": str(out), "study": study.study_name, "trials": states,
+                      "best_value": best.value if best else None, "best_params": best.params if best else None},
+                      indent=2))
+    if best is None:
+        print(f"mamp tune: no trial of study {study.study_name!r} has finished (all pruned or failed)", file=sys.stderr)
+        return 4
     return 0
 
 
