@@ -42,3 +42,55 @@ def report(name: str, figures: dict) -> None:
         return
     with open(Path(__file__).with_name("results.jsonl"), "a") as f:
         f.write(json.dumps(row) + "\n")
+
+
+def compile_and_time(fn, *args, repeats: int = 3) -> tuple[float, float]:
+    """``(compile_seconds, run_seconds)`` of ``jax.jit(fn)(*args)``: lowering and XLA compilation timed
+    apart from the best of ``repeats`` runs of the compiled program (after one warm-up run)."""
+    start = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_seconds = time.perf_counter() - start
+    return compile_seconds, timed(compiled, *args, repeats=repeats)
+
+
+def versions() -> str:
+    import platform
+    import subprocess
+
+    try:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                cwd=Path(__file__).parent, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        commit = "unknown"
+    return f"JAX {jax.__version__}, Python {platform.python_version()}, commit `{commit}`"
+
+
+def append_table(title: str, rows: list[dict], columns: list[str], note: str = "") -> None:
+    """Appends ``rows`` as a Markdown table to ``RESULTS.md`` under a heading that names the machine, the
+    device, the versions and the date (skipped under ``MAMP_BENCH_NO_RECORD``, as the tests run it)."""
+    import os
+    import platform
+
+    from mamp_jax.pipeline import device_description
+
+    if os.environ.get("MAMP_BENCH_NO_RECORD") or not rows:
+        return
+    cores = os.cpu_count()
+    lines = [f"\n### {title}\n", f"{device_description()}, {cores} CPU cores ({platform.processor() or 'cpu'}), "
+             f"{versions()}, {time.strftime('%Y-%m-%d')}.{' ' + note if note else ''}\n",
+             "| " + " | ".join(columns) + " |", "|" + "---:|" * len(columns)]
+    for row in rows:
+        lines.append("| " + " | ".join(_cell(row.get(c, "")) for c in columns) + " |")
+    with open(RESULTS, "a") as f:
+        f.write("\n".join(lines) + "\n")
+
+
+def _cell(value) -> str:
+    if isinstance(value, float):
+        return f"{value:,.4g}" if abs(value) < 1e4 else f"{value:,.0f}"
+    return f"{value:,}" if isinstance(value, int) else str(value)
+
+
+def int_list(text: str) -> list[int]:
+    """``"1,4,16"`` -> ``[1, 4, 16]`` (empty string -> ``[]``)."""
+    return [int(t) for t in text.split(",") if t.strip()]

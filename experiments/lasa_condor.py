@@ -46,6 +46,7 @@ def main():
     ap.add_argument("--grid-steps", type=int, default=2000)
     ap.add_argument("--threshold", type=float, default=2.0, help="spurious threshold in mm")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", type=int, default=1, help="models per shape (seeds), all trained in the same call")
     ap.add_argument("--out", default=str(RESULTS / "lasa_condor"), help="output path without extension")
     ap.add_argument("--save-params", action="store_true", help="also write the stacked params (.msgpack)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
@@ -60,12 +61,17 @@ def main():
     if args.iterations:
         config = config.replace(iterations=args.iterations)
     names = list(LASA_NAMES) if args.shapes == "all" else args.shapes.split(",")
+    if args.seeds < 1:
+        raise SystemExit(f"--seeds {args.seeds}: must be >= 1")
     prepared = [prepare_spec(f"lasa:{n}", config) for n in names]
-    data = stack([p.dataset for p in prepared])
-    demos = np.stack([p.demos for p in prepared])
-    lengths = np.stack([p.lengths for p in prepared])
+    # Run i trains shape i // seeds: the shapes' datasets repeated once per seed, stacked on one run axis.
+    per_run = [p for p in prepared for _ in range(args.seeds)]
+    data = stack([p.dataset for p in per_run])
+    demos = np.stack([p.demos for p in per_run])
+    lengths = np.stack([p.lengths for p in per_run])
 
-    result = fit(config, data, seed_keys(args.seed, len(names)), data_axis=0, desc=f"CONDOR x{len(names)} LASA")
+    n_runs = len(per_run)
+    result = fit(config, data, seed_keys(args.seed, n_runs), data_axis=0, desc=f"CONDOR x{n_runs} LASA")
     model = make_model(config, 2)
     start = time.perf_counter()
     ev = jax.block_until_ready(evaluate(model, result.params, demos, lengths, grid=config.grid,
@@ -75,14 +81,19 @@ def main():
 
     rows = []
     for i, name in enumerate(names):
+        runs = slice(i * args.seeds, (i + 1) * args.seeds)  # this shape's seeds; the row is their mean
         rows.append({
-            "shape": name, "selected_iteration": int(result.selected_step[i]),
-            "rmse": float(np.mean(ev.rmse[i])), "dtwd": float(np.mean(ev.dtw[i])),
-            "frechet": float(np.mean(ev.frechet[i])),
-            "spurious_pct": float(ev.grid.spurious_pct[i]), "goal_distance": float(ev.grid.mean_goal_distance[i]),
+            "shape": name, "selected_iteration": int(np.median(result.selected_step[runs])),
+            "rmse": float(np.mean(ev.rmse[runs])), "dtwd": float(np.mean(ev.dtw[runs])),
+            "frechet": float(np.mean(ev.frechet[runs])),
+            "spurious_pct": float(np.mean(ev.grid.spurious_pct[runs])),
+            "goal_distance": float(np.mean(ev.grid.mean_goal_distance[runs])),
+            "runs_with_spurious": int(np.sum(np.asarray(ev.grid.spurious_pct[runs]) > 0)),
         })
     summary = summarize_rows(rows, {
         "device": device_description(), "preset": args.preset, "iterations": config.iterations,
+        "seeds_per_shape": args.seeds, "models": n_runs,
+        "models_per_hour": n_runs * 3600 / (result.seconds + eval_seconds),
         "train_seconds": result.seconds, "eval_seconds": eval_seconds, "grid": config.grid,
         "select_every": config.select_every, "overrides": args.set,
         "grid_steps": config.grid_steps, "threshold_mm": config.threshold,
@@ -91,7 +102,7 @@ def main():
     out = Path(args.out)
     atomic_write(out.with_suffix(".json"), json.dumps({"summary": summary, "shapes": rows}, indent=2))
     atomic_write(out.with_suffix(".md"), markdown(rows, summary))
-    figure(out.with_suffix(".png"), names, model, result.params, prepared, ev)
+    figure(out.with_suffix(".png"), names, model, result.params, prepared, ev, stride=args.seeds)
     if args.save_params:
         save_params(out.with_suffix(".msgpack"), result.params)
     print(markdown(rows, summary))
@@ -128,12 +139,16 @@ def merge(paths, out: Path):
 def markdown(rows, summary) -> str:
     calls = summary.get("calls", 1)
     together = "all shapes together" if calls == 1 else f"in {calls} runs, the shapes of each run together"
+    k = summary.get("seeds_per_shape", 1)
+    seeds = "one model" if k == 1 else f"{k} seeds (models)"
+    rate = f": **{summary['models_per_hour']:.0f} models per hour**" if "models_per_hour" in summary else ""
     lines = [
         "# CONDOR on LASA (all shapes, one vmapped training)",
         "",
-        f"Preset `{summary['preset']}`, {summary['iterations']} iterations, one model per shape, trained in "
+        f"Preset `{summary['preset']}`, {summary['iterations']} iterations, {seeds} per shape "
+        f"({summary.get('models', summary['shapes'])} models), trained in "
         f"{summary['train_seconds']:.0f} s on {summary['device']} ({together}); evaluation "
-        f"{summary['eval_seconds']:.1f} s. Reproductions from the 7 demo starts; grid of "
+        f"{summary['eval_seconds']:.1f} s{rate}. Reproductions from the 7 demo starts; grid of "
         f"{summary['grid']}x{summary['grid']} starts, {summary['grid_steps']} Euler steps, spurious if "
         f"farther than {summary['threshold_mm']} mm from the goal. Distances in mm. Checkpoint selection every "
         f"{summary['select_every']} iterations (0: last iterate); overrides: {summary['overrides'] or 'none'}.",
@@ -151,7 +166,8 @@ def markdown(rows, summary) -> str:
     return "\n".join(lines)
 
 
-def figure(path, names, model, params, prepared, ev):
+def figure(path, names, model, params, prepared, ev, stride: int = 1):
+    """Each shape's first seed (run ``i * stride``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -162,23 +178,24 @@ def figure(path, names, model, params, prepared, ev):
     fig, axes = plt.subplots(rows, cols, figsize=(3 * cols, 2.8 * rows), squeeze=False)
     for i, name in enumerate(names):
         ax = axes[i // cols, i % cols]
-        p = first_run(params, i)
+        run = i * stride
+        p = first_run(params, run)
         bounds = (np.asarray(p.stats.x_min), np.asarray(p.stats.x_max))
         xs, ys, vel = field_on_grid(model, p, bounds, n=40)
         ax.streamplot(xs, ys, vel[..., 0], vel[..., 1], color="0.6", density=0.8, linewidth=0.5, arrowsize=0.5)
         demos, lengths = prepared[i].demos, prepared[i].lengths
         for d, n in zip(demos, lengths):
             ax.plot(d[:n, 0], d[:n, 1], "k", lw=0.8)
-        reps = np.asarray(ev.reproductions[i])
+        reps = np.asarray(ev.reproductions[run])
         for r in reps:
             ax.plot(r[:, 0], r[:, 1], "tab:blue", lw=0.8)
-        spurious = np.asarray(ev.grid.spurious[i])
-        starts = np.asarray(ev.grid.starts[i])
+        spurious = np.asarray(ev.grid.spurious[run])
+        starts = np.asarray(ev.grid.starts[run])
         if spurious.any():
             ax.scatter(starts[spurious, 0], starts[spurious, 1], c="red", s=4)
         g = np.asarray(goals_data_units(p.stats))
         ax.plot(g[:, 0], g[:, 1], "*", color="gold", mec="k", ms=10)
-        ax.set_title(f"{name} ({float(ev.grid.spurious_pct[i]):.1f}% sp.)", fontsize=9)
+        ax.set_title(f"{name} ({float(ev.grid.spurious_pct[run]):.1f}% sp.)", fontsize=9)
         ax.set_xticks([])
         ax.set_yticks([])
         ax.set_xlim(bounds[0][0], bounds[1][0])

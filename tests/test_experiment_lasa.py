@@ -31,3 +31,19 @@ def test_lasa_experiment_writes_table_and_merges(tmp_path):
     assert [r["shape"] for r in merged["shapes"]] == ["Angle", "Line", "Sshape"]
     assert merged["summary"]["shapes"] == 3
     assert merged["summary"]["rmse"] == np.mean([r["rmse"] for r in merged["shapes"]])
+
+
+def test_lasa_experiment_trains_several_seeds_per_shape(tmp_path):
+    """--seeds K: K models per shape in the same call; each row is the mean over its shape's seeds."""
+    common = ["--preset", "tiny", "--grid", "4", "--grid-steps", "10", "--set", "iterations=20", "chunk=10"]
+    _run("--shapes", "Line,Sshape", "--seeds", "2", "--out", str(tmp_path / "s"), *common)
+    table = json.loads((tmp_path / "s.json").read_text())
+    assert table["summary"]["models"] == 4 and table["summary"]["seeds_per_shape"] == 2
+    seconds = table["summary"]["train_seconds"] + table["summary"]["eval_seconds"]
+    assert abs(table["summary"]["models_per_hour"] - 4 * 3600 / seconds) < 1e-6 * table["summary"]["models_per_hour"]
+    # Seed 0 of Line is the same model as the one-seed run (the same first key), seed 1 another one: the mean
+    # over both differs from the one-seed row.
+    _run("--shapes", "Line", "--out", str(tmp_path / "one"), *common)
+    one = json.loads((tmp_path / "one.json").read_text())
+    assert table["shapes"][0]["shape"] == "Line" and table["shapes"][0]["rmse"] != one["shapes"][0]["rmse"]
+    assert "2 seeds (models) per shape (4 models)" in (tmp_path / "s.md").read_text()
