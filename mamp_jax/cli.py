@@ -29,6 +29,13 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--devices", default=None, metavar="N|all",
                    help="shard the seeds over N devices (or all), e.g. every GPU of the machine; the seed count "
                         "must be a multiple of N")
+    t.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="several machines: address of process 0 (jax.distributed); with --num-processes and "
+                        "--process-id, the same command on every machine, --devices all")
+    t.add_argument("--num-processes", type=int, default=None, metavar="N", help="processes (machines) taking part")
+    t.add_argument("--process-id", type=int, default=None, metavar="I", help="this process's index, 0..N-1")
+    t.add_argument("--distributed", action="store_true",
+                   help="join a cluster that JAX detects by itself (SLURM, Open MPI, Kubernetes)")
     t.add_argument("--seed", type=int, default=0, help="first seed")
     t.add_argument("--out", default=None, help="run folder (default: runs/METHOD-DATA)")
     t.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
@@ -152,6 +159,10 @@ def _train(args) -> int:
         return 0
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: must be >= 1")
+    if args.distributed or args.coordinator or args.num_processes is not None or args.process_id is not None:
+        from .distributed import initialize
+
+        initialize(args.coordinator, args.num_processes, args.process_id)  # before any JAX computation
     config = _base_config(args)
     from .pipeline import train_job
 

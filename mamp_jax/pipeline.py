@@ -26,6 +26,7 @@ from .checkpoint import (
 )
 from .config import Config
 from .data import Dataset, denormalize, load_spec, prepare
+from .distributed import is_main_process
 from .evaluate import Evaluation, evaluate, summarize
 from .methods import build_model
 from .model import Model, Params, goals_data_units
@@ -79,7 +80,8 @@ def _prepare_contour(spec: str, config: Config) -> Prepared:
 def device_description() -> str:
     dev = jax.devices()[0]
     kind = getattr(dev, "device_kind", dev.platform)
-    return f"{dev.platform}:{kind} x{jax.device_count()} ({platform.node()})"
+    where = f"{jax.process_count()} processes" if jax.process_count() > 1 else platform.node()
+    return f"{dev.platform}:{kind} x{jax.device_count()} ({where})"
 
 
 def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Config, *, grid=None,
@@ -116,8 +118,14 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     prepared = prepare_spec(spec, config)  # bad data fails here, before anything is written
     model = build_model(config, prepared.dataset.dim)
     run_info = {"data": spec, "seed": seed, "n_seeds": n_seeds}
+    # Several processes (jax.distributed): all train and evaluate, process 0 alone writes the run folder.
+    multi, main = jax.process_count() > 1, is_main_process()
+    if multi and (config.checkpoint_every or resume is not None):
+        raise ValueError("checkpoint_every and --resume work within one process only, not across "
+                         f"{jax.process_count()} processes (jax.distributed): set checkpoint_every=0")
     fresh = resume is None and not out_dir.exists()
-    write_meta(out_dir, config, {**run_info, "status": "training"})
+    if main:
+        write_meta(out_dir, config, {**run_info, "status": "training"})
     latest: list[Progress] = []
 
     def on_chunk(p: Progress):
@@ -131,17 +139,21 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
                                        desc=f"{config.method} {prepared.name}", resume=resume, on_chunk=on_chunk,
                                        devices=devices)
     except ValueError:
-        if fresh and not latest:  # rejected before the first chunk: leave no run folder behind
+        if main and fresh and not latest:  # rejected before the first chunk: leave no run folder behind
             shutil.rmtree(out_dir, ignore_errors=True)
         raise
     except KeyboardInterrupt:
+        if multi or not main:
+            raise
         if latest:
             save_progress(out_dir / TRAIN_STATE_FILE, latest[0])
         write_meta(out_dir, config, {**run_info, "status": "interrupted",
                                      "iterations_done": latest[0].iterations_done if latest else 0})
         raise
     except NumericalFault as fault:
-        if fault.last_good.chunks_done:
+        if not main:
+            raise
+        if fault.last_good.chunks_done and not multi:
             save_progress(out_dir / TRAIN_STATE_FILE, fault.last_good)
         atomic_write(out_dir / "fault.json", json.dumps({"message": str(fault), "iteration": fault.iteration,
                                                          "runs": fault.runs, "loss_terms": fault.terms}, indent=2))
@@ -160,6 +172,8 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
         "selected_iteration": [int(v) for v in result.selected_step],
         "resumed_from_iteration": resume.iterations_done if resume is not None else None,
     }
+    if not main:
+        return metrics
     save_run(out_dir, result.params, config, {**run_info, "status": "writing results"})
     _save_losses(out_dir / "losses.npz", result.logs)
     write_plots(out_dir, model, result.params, prepared, evaluation, result.logs)

@@ -20,6 +20,7 @@ import optax
 
 from . import tape
 from .config import MATMUL_ALGORITHMS, Config
+from .distributed import to_host
 from .methods import CONDOR_FAMILY, Method, make_method
 from .model import Params, stats_from_dataset
 from .selection import Score, better, score, worst
@@ -232,7 +233,7 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
               unit="it") as bar:
         for n in chunks[done:]:
             new_state, logs = compiled(n)(state, data)
-            logs = {k: np.asarray(v) for k, v in jax.device_get(logs).items()}
+            logs = to_host(logs)  # (gathered from every process in a multi-process run)
             if first is None:
                 first = time.perf_counter() - start
             if not (all(np.isfinite(v).all() for v in logs.values()) and bool(_all_finite(new_state.net))):
@@ -246,7 +247,9 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
                 on_chunk(Progress(state, done, history))
     seconds = time.perf_counter() - start
     params = batch(trainer.params, data_axis)(state, data)
-    best_step = np.asarray(state.best_step).reshape(-1)
+    if jax.process_count() > 1:  # every process gets every run's params, as in a single-process run
+        params = jax.tree.map(jnp.asarray, to_host(params))
+    best_step = to_host(state.best_step).reshape(-1)
     if keys.shape[0] > n_runs:  # padding runs of a sharded fit
         params = jax.tree.map(lambda a: a[:n_runs], params)
         history = {k: v[:n_runs] for k, v in history.items()}
@@ -295,12 +298,23 @@ def _shard_runs(mesh, keys, data, data_axis):
         keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], pad, axis=0)])
         if data_axis is not None:
             data = jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), data)
-    keys = jax.device_put(keys, run_sharding(mesh, keys.ndim))
+    keys = _place(keys, run_sharding(mesh, keys.ndim))
     if data_axis is None:
-        data = jax.device_put(data, NamedSharding(mesh, PartitionSpec()))
+        data = jax.tree.map(lambda a: _place(a, NamedSharding(mesh, PartitionSpec())), data)
     else:
-        data = jax.tree.map(lambda a: jax.device_put(a, run_sharding(mesh, a.ndim)), data)
+        data = jax.tree.map(lambda a: _place(a, run_sharding(mesh, a.ndim)), data)
     return keys, data
+
+
+def _place(x, sharding):
+    """``x`` laid out by ``sharding``; over several processes the same host value on each one becomes one
+    global array (device_put takes host values there, not arrays already on a device)."""
+    if jax.process_count() == 1:
+        return jax.device_put(x, sharding)
+    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+        raw = jax.device_put(np.asarray(jax.random.key_data(x)), sharding)
+        return jax.random.wrap_key_data(raw, impl=jax.random.key_impl(x))
+    return jax.device_put(np.asarray(x), sharding)
 
 
 @jax.jit
