@@ -95,7 +95,14 @@ if with_contacts:  # grasp and lift with real contacts
     model = build_scene(contacts=True)
 for scenario in scenarios:
     cfg = sim.SimConfig(scenario=scenario, arms=arms, steps=steps)
-    result = sim.simulate(model, sim.position_policy(oracle), cfg)
+    simulator = sim.Simulator(model, sim.position_policy(oracle), cfg)
+    result = simulator()
+    if scenario == "static":  # a second call with other starts reuses the compiled program
+        again = simulator(seed=cfg.seed + 1)
+        out["second_call"] = {"compilations": simulator.compilations, "compile_seconds": again.compile_seconds,
+                              "starts_differ": bool(np.any(np.asarray(again.traces.qpos[0]) !=
+                                                           np.asarray(result.traces.qpos[0]))),
+                              "success_pct": sim.metrics(again, cfg, model)["success_pct"]}
     m = sim.metrics(result, cfg, model)
     box = np.asarray(result.traces.box)
     m["box_travel_mm"] = float(np.max(np.linalg.norm(box - box[:, :1], axis=-1)) * MM_PER_M)

@@ -89,6 +89,12 @@ def test_frame_times_follow_the_grasp():
     assert list(frame_times(-1, 101, c)) == [0, 25, 50, 75, 100]
 
 
+def test_simulation_compiles_once_for_further_calls(check):
+    second = check["second_call"]
+    assert second["compilations"] == 1 and second["compile_seconds"] == 0.0
+    assert second["starts_differ"] and second["success_pct"] == 100.0
+
+
 def test_static_closed_loop_reaches_both_handles(check):
     m = check["static"]
     assert m["success_pct"] == 100.0 and m["nan_arms"] == 0

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -287,27 +287,55 @@ class SimResult(NamedTuple):
     compile_seconds: float
 
 
-def simulate(model, policy: Callable, config: SimConfig, scene: SceneConfig | None = None) -> SimResult:
-    """Runs ``config.arms`` arms for ``config.steps`` control steps: one compiled program for a batch of
-    ``config.arm_batch`` arms (all at once when 0), called batch after batch (the last one padded)."""
-    scene = scene or SceneConfig()
-    import time
+class Simulator:
+    """The compiled closed loop of one (model, policy, config, scene): calling it again, with other seeds or
+    arm counts, reuses the compiled program (one compilation per arm-batch size, counted in ``compilations``).
 
-    init, run = make_simulation(model, policy, config, scene)
-    keys = jax.random.split(jax.random.key(config.seed), config.arms)
-    batch = min(config.arm_batch or config.arms, config.arms)
-    n_batches = -(-config.arms // batch)
-    padded = jnp.concatenate([keys, keys[: n_batches * batch - config.arms]])  # the last batch filled up
-    program = jax.jit(lambda ks: jax.vmap(run)(jax.vmap(init)(ks)))
-    start = time.perf_counter()
-    compiled = program.lower(padded[:batch]).compile()
-    compile_s = time.perf_counter() - start
-    start = time.perf_counter()
-    parts = [jax.block_until_ready(compiled(padded[i * batch:(i + 1) * batch])) for i in range(n_batches)]
-    seconds = time.perf_counter() - start
-    states, traces = jax.tree.map(lambda *a: jnp.concatenate(a)[: config.arms], *parts)
-    traces = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), traces)
-    return SimResult(states, traces, seconds, compile_s)
+    ``Simulator(model, policy, config)()`` runs ``config.arms`` arms for ``config.steps`` control steps, in
+    batches of ``config.arm_batch`` arms (all at once when 0), the last batch padded.
+    """
+
+    def __init__(self, model, policy: Callable, config: SimConfig, scene: SceneConfig | None = None):
+        self.config, self.scene = config, scene or SceneConfig()
+        init, run = make_simulation(model, policy, config, self.scene)
+        self._program = jax.jit(lambda ks: jax.vmap(run)(jax.vmap(init)(ks)))
+        self._compiled: dict[int, Any] = {}
+        self.compilations = 0
+
+    def _executable(self, keys) -> tuple[Any, float]:
+        """The compiled program for a batch of ``keys`` and the seconds its compilation took (0 if cached)."""
+        import time
+
+        batch = keys.shape[0]
+        if batch in self._compiled:
+            return self._compiled[batch], 0.0
+        start = time.perf_counter()
+        self._compiled[batch] = self._program.lower(keys).compile()
+        self.compilations += 1
+        return self._compiled[batch], time.perf_counter() - start
+
+    def __call__(self, seed: int | None = None, arms: int | None = None) -> SimResult:
+        import time
+
+        seed = self.config.seed if seed is None else seed
+        arms = self.config.arms if arms is None else arms
+        keys = jax.random.split(jax.random.key(seed), arms)
+        batch = min(self.config.arm_batch or arms, arms)
+        n_batches = -(-arms // batch)
+        padded = jnp.concatenate([keys, keys[: n_batches * batch - arms]])  # the last batch filled up
+        compiled, compile_s = self._executable(padded[:batch])
+        start = time.perf_counter()
+        parts = [jax.block_until_ready(compiled(padded[i * batch:(i + 1) * batch])) for i in range(n_batches)]
+        seconds = time.perf_counter() - start
+        states, traces = jax.tree.map(lambda *a: jnp.concatenate(a)[:arms], *parts)
+        traces = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), traces)
+        return SimResult(states, traces, seconds, compile_s)
+
+
+def simulate(model, policy: Callable, config: SimConfig, scene: SceneConfig | None = None) -> SimResult:
+    """Runs ``config.arms`` arms for ``config.steps`` control steps (see :class:`Simulator`, which keeps the
+    compiled program for further calls)."""
+    return Simulator(model, policy, config, scene)()
 
 
 def metrics(result: SimResult, config: SimConfig, model, scene: SceneConfig | None = None) -> dict:
