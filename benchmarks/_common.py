@@ -36,7 +36,8 @@ def report(name: str, figures: dict) -> None:
     from mamp_jax.pipeline import device_description
 
     row = {"benchmark": name, "device": device_description(), "jax": jax.__version__,
-           "date": time.strftime("%Y-%m-%d"), "xla_flags": os.environ.get("XLA_FLAGS", ""), **figures}
+           "date": time.strftime("%Y-%m-%d"), "commit": _commit(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
+           **figures}
     print(json.dumps(row, indent=2))
     if os.environ.get("MAMP_BENCH_NO_RECORD"):  # tests run the scripts without adding rows
         return
@@ -53,19 +54,23 @@ def compile_and_time(fn, *args, repeats: int = 3) -> tuple[float, float]:
     return compile_seconds, timed(compiled, *args, repeats=repeats)
 
 
-def versions() -> str:
-    import platform
+def _commit() -> str:
     import subprocess
 
     try:
-        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                                cwd=Path(__file__).parent, check=True).stdout.strip()
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=Path(__file__).parent, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
-        commit = "unknown"
-    return f"JAX {jax.__version__}, Python {platform.python_version()}, commit `{commit}`"
+        return "unknown"
 
 
-def append_table(title: str, rows: list[dict], columns: list[str], note: str = "") -> None:
+def versions(commit: str | None = None) -> str:
+    import platform
+
+    return f"JAX {jax.__version__}, Python {platform.python_version()}, commit `{commit or _commit()}`"
+
+
+def append_table(title: str, rows: list[dict], columns: list[str], note: str = "", commit: str | None = None) -> None:
     """Appends ``rows`` as a Markdown table to ``RESULTS.md`` under a heading that names the machine, the
     device, the versions and the date (skipped under ``MAMP_BENCH_NO_RECORD``, as the tests run it)."""
     import os
@@ -77,7 +82,7 @@ def append_table(title: str, rows: list[dict], columns: list[str], note: str = "
         return
     cores = os.cpu_count()
     lines = [f"\n### {title}\n", f"{device_description()}, {cores} CPU cores ({platform.processor() or 'cpu'}), "
-             f"{versions()}, {time.strftime('%Y-%m-%d')}.{' ' + note if note else ''}\n",
+             f"{versions(commit)}, {time.strftime('%Y-%m-%d')}.{' ' + note if note else ''}\n",
              "| " + " | ".join(columns) + " |", "|" + "---:|" * len(columns)]
     for row in rows:
         lines.append("| " + " | ".join(_cell(row.get(c, "")) for c in columns) + " |")

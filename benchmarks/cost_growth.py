@@ -45,11 +45,12 @@ def curves(rows: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     for steps in sorted({r["steps"] for r in rows if r["benchmark"] == "grid_eval"}):
         out[f"grid: start states ({steps} steps)"] = [(r["grid_points"], r["seconds"]) for r in rows
                                                       if r["benchmark"] == "grid_eval" and r["steps"] == steps]
-    sizes = sorted({r["grid_points"] for r in rows if r["benchmark"] == "grid_eval"})
-    if sizes:
-        big = sizes[-1]
-        out[f"grid: steps ({big} starts)"] = [(r["steps"], r["seconds"]) for r in rows
-                                              if r["benchmark"] == "grid_eval" and r["grid_points"] == big]
+    grid = [r for r in rows if r["benchmark"] == "grid_eval"]
+    steps_of = lambda n: {r["steps"] for r in grid if r["grid_points"] == n}  # noqa: E731
+    swept = sorted(n for n in {r["grid_points"] for r in grid} if len(steps_of(n)) > 1)
+    if swept:  # the largest grid measured at several step counts
+        big = swept[-1]
+        out[f"grid: steps ({big} starts)"] = [(r["steps"], r["seconds"]) for r in grid if r["grid_points"] == big]
     for r in rows:
         if r["benchmark"] == "train_sweep":
             label = f"{r['method']}: {r['axis']}"
