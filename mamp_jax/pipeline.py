@@ -6,6 +6,7 @@ import json
 import platform
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -102,7 +103,8 @@ def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Confi
 
 
 def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int = 0,
-              progress: bool = True, resume: Progress | None = None, devices=None) -> dict:
+              progress: bool = True, resume: Progress | None = None, devices=None,
+              on_progress: Callable[[int, int], None] | None = None) -> dict:
     """Trains ``n_seeds`` models in one vmapped program (sharded over ``devices``, see
     :func:`~mamp_jax.train.fit`), evaluates them and writes the run folder.
 
@@ -112,6 +114,8 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     ``"complete"``. Every file is written atomically. On Ctrl-C the last finished chunk is checkpointed
     (status ``"interrupted"``); on a NaN/inf the last good state stays checkpointed, ``fault.json``
     says where it happened (status ``"diverged"``) and :class:`~mamp_jax.train.NumericalFault` is raised.
+    ``on_progress(iterations_done, iterations)`` is called after every finished chunk (e.g. a progress bar
+    in ``mamp record``'s page); after the last one, evaluation and writing the results follow.
     Returns the metrics dictionary.
     """
     out_dir = Path(out_dir)
@@ -133,6 +137,8 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
         every = config.checkpoint_every
         if every and p.iterations_done // every > (p.iterations_done - _last_chunk(config, p)) // every:
             save_progress(out_dir / TRAIN_STATE_FILE, p)
+        if on_progress is not None:
+            on_progress(p.iterations_done, config.iterations)
 
     try:
         result: FitResult = fit_method(config, prepared.dataset, seed_keys(seed, n_seeds), progress=progress,
