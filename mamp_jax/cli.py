@@ -1,4 +1,5 @@
-"""The ``mamp`` command: ``train``, ``tune``, ``evaluate``, ``plot``, ``simulate`` and ``robot-demos``."""
+"""The ``mamp`` command: ``train``, ``tune``, ``evaluate``, ``plot``, ``simulate``, ``robot-demos``, ``record`` and
+``view``."""
 
 from __future__ import annotations
 
@@ -94,7 +95,22 @@ def _parser() -> argparse.ArgumentParser:
     rd.add_argument("--joints", default=None, metavar="GLOB",
                     help="convert these recorded joint trajectories ((T, 7) radians per file: .npy/.npz/.csv, a "
                          "folder or a glob) instead of recording new ones")
+
+    rec = sub.add_parser("record", help="draw demonstrations in the browser, train on them and view the learned field")
+    rec.add_argument("--out", required=True, metavar="DIR",
+                     help="folder for the demonstrations (demo_000.npy, ... and recording.json) and the run (DIR/run)")
+    rec.add_argument("--canvas", default=None, metavar="WxH",
+                     help="canvas size in pixels (default: the saved recording's, else 640x480)")
+    _server_args(rec)
+    vw = sub.add_parser("view", help="show a saved 2-D run in the browser: field, goals, grid ends, rollouts")
+    vw.add_argument("--run", required=True, metavar="DIR", help="run folder written by 'mamp train'")
+    _server_args(vw)
     return p
+
+
+def _server_args(parser) -> None:
+    parser.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default 0: a free one)")
+    parser.add_argument("--no-browser", action="store_true", help="only print the address, do not open a browser")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -124,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
                 metrics = job.demos_job(args.out, args.per_handle, args.points, args.seed, joints_from=args.joints)
             print(json.dumps(metrics, indent=2))
             return 0
+        if args.command in ("record", "view"):
+            return _serve(args)
         if args.command == "plot":
             from .pipeline import plot_job
 
@@ -177,6 +195,27 @@ def _train(args) -> int:
                         devices=devices)
     _print_summary(out, metrics)
     return 0
+
+
+def _serve(args) -> int:
+    import os
+
+    from .web.api import App
+    from .web.server import serve
+
+    if args.command == "record":
+        canvas = None
+        if args.canvas is not None:
+            width, sep, height = args.canvas.lower().partition("x")
+            if not (sep and width.isdigit() and height.isdigit()):
+                raise ValueError(f"--canvas {args.canvas!r}: expected WIDTHxHEIGHT in pixels, e.g. 800x600")
+            canvas = (int(width), int(height))
+        app = App("record", out_dir=args.out, canvas=canvas)
+    else:
+        app = App("view", run_dir=args.run)
+    # A browser is opened only where one can show up (on Linux: a graphical session).
+    graphical = sys.platform != "linux" or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return serve(app, args.port, open_browser=graphical and not args.no_browser)
 
 
 def _slug(spec: str) -> str:
