@@ -1,0 +1,148 @@
+"""`mamp record` and `mamp view` in a real browser: headless Chromium (Debian's `chromium`, driven by Playwright)
+draws strokes, saves them, trains a tiny model and shows its field; a hover draws the rollout from a point.
+
+Screenshots go to tests/artifacts/ (git-ignored): record_drawn.png, record_trained.png, record_hover.png,
+view.png. `.ci/run` installs chromium; without it (or without playwright) these tests are skipped.
+"""
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mamp_jax.data.files import load_files
+from mamp_jax.web.api import App
+from mamp_jax.web.server import start_in_thread
+
+sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install -e '.[test]')")
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH (.ci/run installs Debian's chromium "
+                                                          "package: apt-get install chromium)")
+ARTIFACTS = Path(__file__).parent / "artifacts"
+# Fast to train on 2 cores (compilation is most of the ~15 s), and good enough to reach both goals.
+TRAIN_SET = "threshold=10 end_at_goal=true grid_steps=400 learning_rate=1e-3"
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        yield browser
+        browser.close()
+
+
+@pytest.fixture(scope="module")
+def recorder(tmp_path_factory):
+    out = tmp_path_factory.mktemp("record") / "demos"
+    app = App("record", out_dir=out)
+    server, url = start_in_thread(app)
+    yield app, url, out
+    server.shutdown()
+    server.server_close()
+
+
+def _draw(page, box, points, steps=12):
+    """One stroke through ``points`` (canvas pixels from the top-left), like a hand: press, drag, release."""
+    x0, y0 = box["x"], box["y"]
+    page.mouse.move(x0 + points[0][0], y0 + points[0][1])
+    page.mouse.down()
+    for x, y in points[1:]:
+        page.mouse.move(x0 + x, y0 + y, steps=steps)
+    page.mouse.up()
+
+
+def _shot(page, name) -> Path:
+    ARTIFACTS.mkdir(exist_ok=True)
+    path = ARTIFACTS / name
+    page.screenshot(path=str(path), full_page=True)
+    return path
+
+
+def test_record_train_and_hover_in_chromium(browser, recorder):
+    app, url, out = recorder
+    page = browser.new_page(viewport={"width": 1100, "height": 900})
+    errors = []
+    page.on("pageerror", lambda err: errors.append(str(err)))
+    page.goto(url)
+    page.wait_for_function("window.mamp.mode === 'record'")
+    box = page.locator("#fg").bounding_box()
+    assert (box["width"], box["height"]) == (640, 480)
+
+    # Two demonstrations end near each goal: one goal on the left, one on the right of the canvas.
+    left, right = (170, 240), (470, 240)
+    for path in ([(60, 60), (120, 140), left], [(60, 420), (110, 330), (left[0] + 4, left[1] + 3)],
+                 [(580, 60), (520, 150), right], [(580, 420), (530, 330), (right[0] - 3, right[1] + 4)]):
+        _draw(page, box, path)
+    page.mouse.click(box["x"] + 320, box["y"] + 60)  # a click is a stroke of one point: refused, with a message
+    assert "Stroke 5: only 1 distinct point" in page.inner_text("#message")
+    assert page.evaluate("window.mamp.strokes.length") == 4
+
+    page.click("#save")
+    page.wait_for_function("window.mamp.saved")
+    assert "Saved 4 demonstrations" in page.inner_text("#message")
+    demos = load_files(str(out / "demo_*.npy"))  # what `mamp train --data files:DIR/demo_*.npy` reads
+    assert len(demos) == 4 and all(d.shape[1] == 2 and len(d) > 20 for d in demos)
+    np.testing.assert_allclose(demos[0][-1], [left[0], 480 - left[1]], atol=1.0)  # y up, pixels
+    drawn = _shot(page, "record_drawn.png")
+
+    page.select_option("#preset", "tiny")
+    page.fill("#iterations", "1500")
+    page.fill("#set", TRAIN_SET)
+    page.click("#train")
+    page.wait_for_function("window.mamp.fieldDrawn || window.mamp.status.state === 'failed'", timeout=90_000)
+    assert page.evaluate("window.mamp.status.state") == "complete", page.inner_text("#message")
+    states = page.evaluate("window.mamp.states")
+    assert "training" in states and states[-1] == "complete"  # the progress bar moved through the run
+    assert page.evaluate("document.getElementById('progress').value") == page.evaluate(
+        "document.getElementById('progress').max") == 1500
+    assert page.evaluate("window.mamp.streamlines") > 10
+    field = page.evaluate("window.mamp.field")
+    goals = np.asarray(field["goals"])
+    assert goals.shape == (2, 2)
+    assert np.min(np.linalg.norm(goals - [left[0], 480 - left[1]], axis=1)) < 15
+    assert np.min(np.linalg.norm(goals - [right[0], 480 - right[1]], axis=1)) < 15
+    assert field["grid"]["spurious_pct"] == 0.0  # every grid start reaches a goal
+    trained = _shot(page, "record_trained.png")
+
+    box = page.locator("#fg").bounding_box()  # (the same place unless a long message moved it)
+    before = page.evaluate("document.getElementById('fg').toDataURL()")
+    page.mouse.move(box["x"] + 300, box["y"] + 100)
+    page.wait_for_function("window.mamp.trajectory !== null")
+    trajectory = page.evaluate("window.mamp.trajectory")
+    assert len(trajectory["path"]) > 10 and trajectory["steps"] == 400
+    np.testing.assert_allclose(trajectory["start"], [300, 380], atol=1.0)
+    assert page.evaluate("document.getElementById('fg').toDataURL()") != before  # the rollout is drawn
+    assert "ends" in page.inner_text("#summary")
+    hover = _shot(page, "record_hover.png")
+
+    page.click("#clear")
+    page.click("#train")
+    assert "Nothing drawn" in page.inner_text("#message")
+    assert not errors, errors
+    for path in (drawn, trained, hover):
+        assert path.stat().st_size > 10_000, path
+    page.close()
+
+
+def test_view_a_saved_run_in_chromium(browser, recorder):
+    app, _, out = recorder
+    run = out / "run"
+    if not (run / "metrics.json").is_file():
+        pytest.skip("needs the run trained by test_record_train_and_hover_in_chromium")
+    viewer = App("view", run_dir=run)
+    server, url = start_in_thread(viewer)
+    try:
+        page = browser.new_page(viewport={"width": 1000, "height": 900})
+        page.goto(url)
+        page.wait_for_function("window.mamp.fieldDrawn", timeout=60_000)
+        assert page.evaluate("window.mamp.mode") == "view"
+        assert page.evaluate("window.mamp.streamlines") > 10
+        assert page.is_hidden("#train") and page.is_hidden("#save")
+        assert len(page.evaluate("window.mamp.field.demos")) == 4
+        shot = _shot(page, "view.png")
+        assert shot.stat().st_size > 10_000
+        page.close()
+    finally:
+        server.shutdown()
+        server.server_close()
