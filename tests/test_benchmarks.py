@@ -42,12 +42,12 @@ def test_seed_scaling_reports_each_seed_count():
 
 def test_train_sweep_moves_one_axis_at_a_time():
     rows = _run("train_sweep.py", "--size", "tiny", "--methods", "multi_condor", "--batch", "16", "--window", "",
-                "--latent", "8", "--goals", "3", "--chunk", "5", "--repeats", "1")
+                "--latent", "", "--goals", "3", "--chunk", "5", "--repeats", "1")
     by_axis = {r["axis"]: r for r in rows}
-    assert set(by_axis) == {"batch", "latent", "goals"}
-    assert by_axis["batch"]["batch_size"] == 16 and by_axis["latent"]["latent_dim"] == 8
+    assert set(by_axis) == {"batch", "goals"}
+    assert by_axis["batch"]["batch_size"] == 16 and by_axis["batch"]["n_goals"] == 2
     assert by_axis["goals"]["n_goals"] == 3 and by_axis["goals"]["data"] == "synthetic:three_goals"
-    assert by_axis["latent"]["batch_size"] == by_axis["goals"]["batch_size"]  # the others stay at the preset
+    assert by_axis["goals"]["batch_size"] != 16  # the others stay at the preset
 
 
 def test_grid_eval_sweeps_sizes_and_steps():

@@ -28,6 +28,9 @@ def _env(devices: int):
     return {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_NUM_CPU_DEVICES": str(devices), "MPLBACKEND": "Agg"}
 
 
+pytestmark = pytest.mark.slow  # two extra JAX processes with gloo: about 45 s on 2 cores
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     base = tmp_path_factory.mktemp("distributed")

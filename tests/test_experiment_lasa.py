@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -15,9 +16,22 @@ def _run(*args):
     return subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT)
 
 
-def test_lasa_experiment_writes_table_and_merges(tmp_path):
-    common = ["--preset", "tiny", "--grid", "4", "--grid-steps", "10", "--set", "iterations=20", "chunk=10"]
-    _run("--shapes", "Line,Sshape", "--out", str(tmp_path / "a"), *common)
+COMMON = ["--preset", "tiny", "--grid", "4", "--grid-steps", "10", "--set", "iterations=20", "chunk=10"]
+
+
+@pytest.fixture(scope="module")
+def two_shapes(tmp_path_factory):
+    """One model per shape for Line and Sshape (one seed each)."""
+    out = tmp_path_factory.mktemp("lasa") / "a"
+    _run("--shapes", "Line,Sshape", "--out", str(out), *COMMON)
+    return out
+
+
+def test_lasa_experiment_writes_table_and_merges(two_shapes, tmp_path):
+    common = COMMON
+    (tmp_path / "a.json").write_text(two_shapes.with_suffix(".json").read_text())
+    (tmp_path / "a.png").write_bytes(two_shapes.with_suffix(".png").read_bytes())
+    (tmp_path / "a.md").write_text(two_shapes.with_suffix(".md").read_text())
     _run("--shapes", "Angle", "--out", str(tmp_path / "b"), *common)
     a = json.loads((tmp_path / "a.json").read_text())
     assert [r["shape"] for r in a["shapes"]] == ["Line", "Sshape"]
@@ -33,17 +47,14 @@ def test_lasa_experiment_writes_table_and_merges(tmp_path):
     assert merged["summary"]["rmse"] == np.mean([r["rmse"] for r in merged["shapes"]])
 
 
-def test_lasa_experiment_trains_several_seeds_per_shape(tmp_path):
+def test_lasa_experiment_trains_several_seeds_per_shape(two_shapes, tmp_path):
     """--seeds K: K models per shape in the same call; each row is the mean over its shape's seeds."""
-    common = ["--preset", "tiny", "--grid", "4", "--grid-steps", "10", "--set", "iterations=20", "chunk=10"]
-    _run("--shapes", "Line,Sshape", "--seeds", "2", "--out", str(tmp_path / "s"), *common)
+    _run("--shapes", "Line,Sshape", "--seeds", "2", "--out", str(tmp_path / "s"), *COMMON)
     table = json.loads((tmp_path / "s.json").read_text())
     assert table["summary"]["models"] == 4 and table["summary"]["seeds_per_shape"] == 2
     seconds = table["summary"]["train_seconds"] + table["summary"]["eval_seconds"]
     assert abs(table["summary"]["models_per_hour"] - 4 * 3600 / seconds) < 1e-6 * table["summary"]["models_per_hour"]
-    # Seed 0 of Line is the same model as the one-seed run (the same first key), seed 1 another one: the mean
-    # over both differs from the one-seed row.
-    _run("--shapes", "Line", "--out", str(tmp_path / "one"), *common)
-    one = json.loads((tmp_path / "one.json").read_text())
+    # Seed 1 of Line is another model than the one-seed run's: the mean over both seeds differs from that row.
+    one = json.loads(two_shapes.with_suffix(".json").read_text())
     assert table["shapes"][0]["shape"] == "Line" and table["shapes"][0]["rmse"] != one["shapes"][0]["rmse"]
     assert "2 seeds (models) per shape (4 models)" in (tmp_path / "s.md").read_text()
