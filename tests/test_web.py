@@ -237,3 +237,26 @@ def test_view_of_a_bad_run_folder_is_a_cli_error(tmp_path, capsys, make, message
 def test_bad_canvas_option_is_a_cli_error(tmp_path, capsys):
     assert main(["record", "--out", str(tmp_path), "--canvas", "big", "--no-browser"]) == 2
     assert "--canvas 'big': expected WIDTHxHEIGHT" in capsys.readouterr().err
+
+
+def test_mamp_view_serves_until_ctrl_c(trained):
+    import signal
+    import subprocess
+    import sys
+
+    _, out = trained
+    process = subprocess.Popen([sys.executable, "-m", "mamp_jax.cli", "view", "--run", str(out / "run"), "--port", "0",
+                                "--no-browser"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = process.stdout.readline()  # printed once the server listens
+        assert line.startswith(f"mamp view: viewing {out / 'run'}; open http://127.0.0.1:"), line
+        url = line.split("open ")[1].split()[0]
+        with urllib.request.urlopen(url + "api/info", timeout=30) as response:
+            assert json.loads(response.read())["run_dir"] == str(out / "run")
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=30) == 0
+        assert "mamp view: stopped" in process.stderr.read()
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.wait()

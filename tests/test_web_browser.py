@@ -52,6 +52,21 @@ def _draw(page, box, points, steps=12):
     page.mouse.up()
 
 
+def _pen_stroke(page, box, points):
+    """A stroke of a pen (Chromium's own pen input, through the DevTools protocol)."""
+    cdp = page.context.new_cdp_session(page)
+    x0, y0 = box["x"], box["y"]
+    common = {"button": "left", "pointerType": "pen", "clickCount": 1}
+    cdp.send("Input.dispatchMouseEvent", {"type": "mousePressed", "x": x0 + points[0][0], "y": y0 + points[0][1],
+                                          **common})
+    for x, y in points[1:]:
+        cdp.send("Input.dispatchMouseEvent", {"type": "mouseMoved", "x": x0 + x, "y": y0 + y, "buttons": 1,
+                                              **common})
+    cdp.send("Input.dispatchMouseEvent", {"type": "mouseReleased", "x": x0 + points[-1][0],
+                                          "y": y0 + points[-1][1], **common})
+    cdp.detach()
+
+
 def _shot(page, name) -> Path:
     ARTIFACTS.mkdir(exist_ok=True)
     path = ARTIFACTS / name
@@ -76,6 +91,10 @@ def test_record_train_and_hover_in_chromium(browser, recorder):
         _draw(page, box, path)
     page.mouse.click(box["x"] + 320, box["y"] + 60)  # a click is a stroke of one point: refused, with a message
     assert "Stroke 5: only 1 distinct point" in page.inner_text("#message")
+    assert page.evaluate("window.mamp.strokes.length") == 4
+    _pen_stroke(page, box, [(300, 400), (320, 380), (340, 350), (360, 330)])  # a pen stroke counts too ...
+    assert page.evaluate("window.mamp.strokes.length") == 5 and page.evaluate("window.mamp.lastPointer") == "pen"
+    page.click("#undo")  # ... and Undo takes it back
     assert page.evaluate("window.mamp.strokes.length") == 4
 
     page.click("#save")
@@ -119,6 +138,11 @@ def test_record_train_and_hover_in_chromium(browser, recorder):
     page.click("#clear")
     page.click("#train")
     assert "Nothing drawn" in page.inner_text("#message")
+    page.fill("#width", "800")
+    page.fill("#height", "500")
+    page.click("#resize")  # the canvas size setting
+    box = page.locator("#fg").bounding_box()
+    assert (box["width"], box["height"]) == (800, 500)
     assert not errors, errors
     for path in (drawn, trained, hover):
         assert path.stat().st_size > 10_000, path
