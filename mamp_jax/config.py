@@ -147,7 +147,8 @@ class Config:
     flat_optimizer: bool = False
     # Matrix-unit precision of the training step's matmuls (forward and backward): "default" (the platform's:
     # TF32 on NVIDIA GPUs since Ampere, float32 on CPUs), "float32", "tensorfloat32" or "bfloat16" (bf16
-    # inputs, float32 accumulation). Evaluation always runs at the default precision.
+    # inputs, float32 accumulation). Evaluation always runs at the default precision. XLA's CPU backend
+    # computes every one of these at float32 (a bf16 matmul there equals the float32 one exactly).
     matmul_precision: str = "default"
     # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
     # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.
