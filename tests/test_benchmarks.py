@@ -31,6 +31,7 @@ def _json_objects(text):
                 yield text[start:i + 1]
 
 
+@pytest.mark.slow
 def test_seed_scaling_reports_each_seed_count():
     rows = _run("seed_scaling.py", "--size", "tiny", "--seeds", "1,4", "--chunk", "5", "--repeats", "1")
     assert [r["seeds"] for r in rows] == [1, 4]
@@ -40,6 +41,7 @@ def test_seed_scaling_reports_each_seed_count():
         assert r["model_iterations_per_second"] == pytest.approx(r["iterations_per_second"] * r["seeds"], rel=1e-3)
 
 
+@pytest.mark.slow
 def test_train_sweep_moves_one_axis_at_a_time():
     rows = _run("train_sweep.py", "--size", "tiny", "--methods", "multi_condor", "--batch", "16", "--window", "",
                 "--latent", "", "--goals", "3", "--chunk", "5", "--repeats", "1")

@@ -47,6 +47,7 @@ def test_lasa_experiment_writes_table_and_merges(two_shapes, tmp_path):
     assert merged["summary"]["rmse"] == np.mean([r["rmse"] for r in merged["shapes"]])
 
 
+@pytest.mark.slow
 def test_lasa_experiment_trains_several_seeds_per_shape(two_shapes, tmp_path):
     """--seeds K: K models per shape in the same call; each row is the mean over its shape's seeds."""
     _run("--shapes", "Line,Sshape", "--seeds", "2", "--out", str(tmp_path / "s"), *COMMON)

@@ -84,7 +84,7 @@ def test_the_step_moves_quaternions_on_the_sphere_and_positions_in_the_box():
 
 @pytest.mark.parametrize("selection", ["task", "latent", "demo"])
 @pytest.mark.parametrize("metric", ["euclidean", "spherical"])
-@pytest.mark.parametrize("selection_distance", ["metric", "euclidean"])
+@pytest.mark.parametrize("selection_distance", ["metric", pytest.param("euclidean", marks=pytest.mark.slow)])
 def test_loss_and_gradient_are_finite_for_every_selection_and_metric(selection, metric, selection_distance):
     config = preset("tiny", "multi_puma").replace(space="R3xS3", goal_selection=selection, distance_metric=metric,
                                                   boundary_weight=1.0, selection_distance=selection_distance)
