@@ -250,7 +250,7 @@ def _tune(args) -> int:
     if args.trials < 1:
         raise ValueError(f"--trials {args.trials}: must be >= 1")
     config = _base_config(args)
-    from .tune import SearchSpace, tune  # Optuna is imported only now
+    from .tune import SearchSpace, best_summary, tune  # Optuna is imported only now
 
     space = SearchSpace.load(args.space) if args.space else None
     out = args.out or f"runs/tune-{args.method}-{_slug(args.data)}"
@@ -268,10 +268,9 @@ def _tune(args) -> int:
     study = tune(config, args.data, args.trials, storage=args.storage, study_name=args.study, space=space,
                  out_dir=out, seed=args.seed, progress=not args.no_progress, train_args=train_args)
     states = dict(Counter(t.state.name.lower() for t in study.get_trials(deepcopy=False)))
-    complete = [t for t in study.get_trials(deepcopy=False) if t.state.name == "COMPLETE"]
-    best = min(complete, key=lambda t: t.value) if complete else None
+    best = best_summary(study, config)
     print(json.dumps({"out": str(out), "study": study.study_name, "trials": states,
-                      "best_value": best.value if best else None, "best_params": best.params if best else None},
+                      "best_value": best["value"] if best else None, "best_params": best["params"] if best else None},
                       indent=2))
     if best is None:
         print(f"mamp tune: no trial of study {study.study_name!r} has finished (all pruned or failed)", file=sys.stderr)

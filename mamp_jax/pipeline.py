@@ -149,7 +149,7 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
             shutil.rmtree(out_dir, ignore_errors=True)
         raise
     except KeyboardInterrupt:
-        if multi or not main:
+        if multi:  # no checkpoint across processes
             raise
         if latest:
             save_progress(out_dir / TRAIN_STATE_FILE, latest[0])
