@@ -1,6 +1,6 @@
 """Training speed of a preset: iterations per second of the jitted ``lax.scan`` training chunk.
 
-Usage: ``python benchmarks/train_step.py [--preset condor] [--chunk 500] [--seeds 1]``.
+Usage: ``python benchmarks/train_step.py [--preset condor] [--chunk 500] [--seeds 1] [--narrow 0|1]``.
 Prints JSON (device, iterations/s, projected time for the preset's iterations) and appends it to
 ``benchmarks/results.jsonl``; the curated table lives in ``benchmarks/RESULTS.md``.
 """
@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 from _common import benchmark_dataset, report, timed
 
+from mamp_jax import tape
 from mamp_jax.config import parse_overrides, preset
 from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads
 
@@ -27,8 +28,12 @@ def main():
     ap.add_argument("--data", default="lasa:Sshape")
     ap.add_argument("--unroll", type=int, choices=(0, 1), default=None, help="override config.unroll")
     ap.add_argument("--shared", type=int, choices=(0, 1), default=None, help="override config.shared_rollout")
+    ap.add_argument("--narrow", type=int, choices=(0, 1), default=1,
+                    help="0: 2-4-wide tapped layers as matmuls (mamp_jax.tape.NARROW = 0), to measure that form")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
     args = ap.parse_args()
+    if not args.narrow:
+        tape.NARROW = 0
 
     # Time the training iterations alone: checkpoint selection (every 1000 iterations) is off here.
     config = preset(args.preset).replace(select_every=0, **parse_overrides(args.set))
@@ -55,6 +60,7 @@ def main():
         "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk,
         "unroll": config.unroll, "shared_rollout": config.shared_rollout,
         "deferred_weight_grads": uses_deferred_grads(config), "flat_optimizer": config.flat_optimizer,
+        "narrow_dense": tape.NARROW, "matmul_precision": config.matmul_precision,
         "overrides": args.set,
         "iterations_per_second": round(its, 2),
         "model_iterations_per_second": round(its * args.seeds, 2),

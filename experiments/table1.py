@@ -107,6 +107,7 @@ def run_method(method: str, n_goals: int, runs, n_seeds: int, args, overrides: d
     per_run = {"rmse": mean_real(ev.rmse), "dtwd": mean_real(ev.dtw), "frechet": mean_real(ev.frechet),
                "spurious_pct": np.asarray(ev.grid.spurious_pct),
                "spurious_pct_relative": 100.0 * relative.mean(axis=1),
+               "spurious_moving_pct": np.asarray(ev.grid.still_moving_pct),
                "goal_distance": np.asarray(ev.grid.mean_goal_distance)}
     return config, model, result, ev, per_run, time.perf_counter() - start
 
@@ -253,20 +254,25 @@ def markdown(table: dict) -> str:
              f"{s['grid']}x{s['grid']} over each dataset's workspace, {s['grid_steps']} Euler steps; a start is "
              f"spurious if it ends farther than {s['threshold']} data units from every goal (data units: mm for "
              f"synthetic and LASA sets, pixels for LAIR)"
+             + "; 'of which still moving': spurious starts that one more step still moves by more than "
+               "1/1000 of the threshold (late, not trapped)"
              + (f"; the '% spurious (rel.)' column uses {100 * s['relative_threshold']:g} % of the workspace "
                 "diagonal instead (scale-free)" if "relative_threshold" in s else "")
              + f". Overrides: {s['overrides'] or 'none'}. {s['date']}.", ""]
     for n_goals, group in table["rows"].items():
         title = f"{n_goals} goals" if n_goals.isdigit() else f"{n_goals.split('-')[0]} goals, looping demonstrations"
         lines += [f"## {title}", "", "Datasets: " + ", ".join(f"`{d}`" for d in group["datasets"]), "",
-                  "| method | RMSE | DTWD | FD | % spurious | runs with spurious | % spurious (rel.) | goal dist. | "
-                  "train s | stable by construction |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+                  "| method | RMSE | DTWD | FD | % spurious | of which still moving | runs with spurious | "
+                  "% spurious (rel.) | goal dist. | train s | stable by construction |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
         for method, row in group.items():
             if method == "datasets":
                 continue
             n_runs = len(next(iter(row["per_dataset"].values()))["rmse"]) * len(row["per_dataset"])
             lines.append(f"| {method} | {fmt(row['rmse'])} | {fmt(row['dtwd'])} | {fmt(row['frechet'])} | "
-                         f"{fmt(row['spurious_pct'])} | {row['runs_with_spurious']}/{n_runs} | "
+                         f"{fmt(row['spurious_pct'])} | "
+                         f"{fmt(row['spurious_moving_pct']) if 'spurious_moving_pct' in row else '-'} | "
+                         f"{row['runs_with_spurious']}/{n_runs} | "
                          f"{fmt(row['spurious_pct_relative']) if 'spurious_pct_relative' in row else '-'} | "
                          f"{fmt(row['goal_distance'])} | {row['train_seconds']:.0f} | {row['by_construction']} |")
         lines.append("")

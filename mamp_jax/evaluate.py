@@ -63,9 +63,11 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
 
     s = params.stats
     starts_norm = grid_points(grid, model.dim)
-    ends_norm = end_states(lambda z: model.step_normalized(params, z), starts_norm, grid_steps, grid_batch)
+    step = lambda z: model.step_normalized(params, z)  # noqa: E731
+    ends_norm = end_states(step, starts_norm, grid_steps, grid_batch)
+    next_norm = jax.vmap(step)(ends_norm)  # one step more: is a spurious end trapped or still on its way?
     result = classify_ends(denormalize(starts_norm, s.x_min, s.x_max), denormalize(ends_norm, s.x_min, s.x_max),
-                           goals_data_units(s), threshold)
+                           goals_data_units(s), threshold, next_ends=denormalize(next_norm, s.x_min, s.x_max))
     goals = goal_linearization(lambda z: model.step_normalized(params, z), s.goals, scale=0.5 * (s.x_max - s.x_min),
                                tolerance=threshold, radius=GOAL_RADIUS)
     return Evaluation(reproductions, curves["rmse"], curves["dtw"], curves["frechet"], result, goals)
@@ -107,7 +109,9 @@ def summarize(evaluation: Evaluation) -> dict:
     """JSON-ready metrics: mean/std over runs and the per-run values.
 
     ``rmse``/``dtwd``/``frechet`` are averaged over demonstrations within a run; ``spurious_pct`` is the
-    percentage of grid starts ending farther than the threshold from every goal; ``goal_distance`` is
+    percentage of grid starts ending farther than the threshold from every goal, and ``spurious_moving_pct``
+    the part of it still moving at the end (late rather than trapped, see
+    :func:`mamp_jax.metrics.grid.classify_ends`); ``goal_distance`` is
     the mean distance of the grid end states to their nearest goal.
 
     The goals' stability (see :func:`goal_report`): ``goals_stable`` is one boolean, True when every goal of
@@ -123,6 +127,7 @@ def summarize(evaluation: Evaluation) -> dict:
         "dtwd": np.asarray(evaluation.dtw).mean(axis=-1),
         "frechet": np.asarray(evaluation.frechet).mean(axis=-1),
         "spurious_pct": np.asarray(evaluation.grid.spurious_pct),
+        "spurious_moving_pct": np.asarray(evaluation.grid.still_moving_pct),
         "goal_distance": np.asarray(evaluation.grid.mean_goal_distance),
     }
     out = {name: _mean_std(values) for name, values in per_run.items()}

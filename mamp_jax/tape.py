@@ -69,13 +69,36 @@ def active() -> _Tape | None:
     return getattr(_local, "tape", None)
 
 
+NARROW = 4
+"""A tapped dense layer with at most this many inputs or outputs (the task-space ends of the encoder and
+decoder: 2 or 3 coordinates) is computed as broadcast products and sums instead of a matmul."""
+
+
 def dense(params, x, path: tuple[str, ...]):
     """``x @ kernel + bias`` (a Flax ``Dense`` parameter dict), tapped when a tape is active."""
     tape = active()
     if tape is None:
         return x @ params["kernel"] + params["bias"]
     kernel, bias = jax.lax.stop_gradient((params["kernel"], params["bias"]))
-    return tape.add(x @ kernel + bias, x, path, "dense")
+    return tape.add(_narrow_matmul(x, kernel) + bias, x, path, "dense")
+
+
+def _narrow_matmul(x, kernel):
+    """``x @ kernel``; where a side is at most :data:`NARROW` wide, as elementwise products and row sums.
+
+    A matmul with 2 contracted or 2 output features is one more GPU kernel (and one more in the backward
+    pass) whose latency costs as much as a 300-wide one; written elementwise, XLA fuses it (and its
+    transpose) into the neighbouring LayerNorm/GELU kernels. Same sum, in float32.
+    """
+    n_in, n_out = kernel.shape
+    if n_in <= NARROW:
+        out = x[..., 0:1] * kernel[0]
+        for k in range(1, n_in):
+            out = out + x[..., k:k + 1] * kernel[k]
+        return out
+    if n_out <= NARROW:
+        return jnp.stack([jnp.sum(x * kernel[:, j], axis=-1) for j in range(n_out)], axis=-1)
+    return x @ kernel
 
 
 def affine(params, normalized, path: tuple[str, ...]):

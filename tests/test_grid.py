@@ -71,3 +71,35 @@ def test_grid_evaluation_compiles_once_per_shape(tiny_config, two_goal_data):
     compiled = _compiled_evaluate(model, 8, 20, 0.5, None, 1, False)
     assert compiled._cache_size() == 1
     assert not np.allclose(np.asarray(first.grid.ends), np.asarray(second.grid.ends))  # other params, other ends
+
+
+def test_spurious_ends_are_told_apart_as_trapped_or_still_moving():
+    # An equilibrium at x = -0.5 that is not a goal traps the left half. The right half drifts slowly to
+    # the goal at +0.5 and is still on its way after 20 steps: spurious by distance, but still moving.
+    def step(x):
+        target = jnp.stack([jnp.where(x[..., 0] > 0, 0.5, -0.5), jnp.zeros_like(x[..., 1])], axis=-1)
+        rate = jnp.where(x[..., :1] > 0, 0.01, 0.5)
+        return x + rate * (target - x)
+
+    starts = grid_points(10, 2)
+    ends = end_states(step, starts, 20)
+    goal = jnp.array([[0.5, 0.0]])
+    result = classify_ends(starts, ends, goal, threshold=0.01, next_ends=jax.vmap(step)(ends))
+    left = np.asarray(starts[:, 0] < 0)
+    far_right = ~left & (np.linalg.norm(np.asarray(ends - goal), axis=-1) > 0.01)
+    assert far_right.sum() > 0  # the slow half has starts that have not arrived
+    np.testing.assert_array_equal(np.asarray(result.spurious), left | far_right)
+    np.testing.assert_array_equal(np.asarray(result.still_moving), far_right)
+    assert float(result.still_moving_pct) == pytest.approx(100.0 * far_right.mean())
+    # A tolerance above the slow half's speed counts it as trapped too; without next_ends nothing is known.
+    strict = classify_ends(starts, ends, goal, threshold=0.01, next_ends=jax.vmap(step)(ends),
+                           moving_tolerance=1.0)
+    assert not np.any(np.asarray(strict.still_moving))
+    assert np.isnan(float(classify_ends(starts, ends, goal, threshold=0.01).still_moving_pct))
+
+
+def test_diverged_end_is_spurious_and_not_still_moving():
+    ends = jnp.array([[jnp.nan, 0.0], [0.0, 0.0]])
+    result = classify_ends(ends, ends, jnp.zeros((1, 2)), threshold=0.1, next_ends=ends + 1.0)
+    np.testing.assert_array_equal(np.asarray(result.spurious), [True, False])
+    np.testing.assert_array_equal(np.asarray(result.still_moving), [False, False])

@@ -41,7 +41,7 @@ def test_deferred_gradient_equals_autodiff(method, spec, n_goals, overrides):
     g_def, aux_def = jax.jit(tape.deferred_grad(m.loss))(net, *args)
     assert jax.tree.structure(g_ref) == jax.tree.structure(g_def)
     assert _max_rel_error(g_ref, g_def) < 1e-4
-    assert float(aux_ref["loss"]) == pytest.approx(float(aux_def["loss"]), rel=1e-6)
+    assert float(aux_ref["loss"]) == pytest.approx(float(aux_def["loss"]), rel=1e-5)  # summation order
     # Not vacuous: every weight has a non-zero gradient that the deferred pass had to supply.
     assert all(float(jnp.max(jnp.abs(g))) > 0 for g in jax.tree.leaves(g_def["encoder"]))
 
@@ -112,3 +112,24 @@ def test_training_with_deferred_grads_follows_the_same_path():
     assert _max_rel_error(nets["off"][0], nets["on"][0]) < 1e-3
     np.testing.assert_allclose(nets["off"][1], nets["on"][1], rtol=1e-3)
     assert nets["on"][1][-1] < nets["on"][1][0]  # it trains
+
+
+@pytest.mark.parametrize("shape", [(2, 300), (3, 64), (300, 2), (64, 4), (32, 32)])
+def test_narrow_dense_equals_matmul_with_its_gradient(shape):
+    """The elementwise form of 2-4-wide layers is the same function as ``x @ W``, forward and backward."""
+    x = jax.random.normal(jax.random.key(0), (7, 5, shape[0]))
+    w = jax.random.normal(jax.random.key(1), shape)
+    g = jax.random.normal(jax.random.key(2), (7, 5, shape[1]))
+    np.testing.assert_allclose(tape._narrow_matmul(x, w), x @ w, rtol=1e-5, atol=1e-5)
+    vjp_ref = jax.vjp(lambda a, b: a @ b, x, w)[1](g)
+    vjp_got = jax.vjp(tape._narrow_matmul, x, w)[1](g)
+    for ref, got in zip(vjp_ref, vjp_got):
+        np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-4)
+
+
+def test_narrow_dense_leaves_no_matmul_in_the_program():
+    """Not vacuous: a (.., 2) @ (2, 300) layer compiles without a dot, a 32 x 32 one with one."""
+    x = jnp.ones((4, 2))
+    hlo = lambda w: jax.jit(tape._narrow_matmul).lower(x if w.shape[0] == 2 else jnp.ones((4, 32)), w).as_text()
+    assert "dot_general" not in hlo(jnp.ones((2, 300)))
+    assert "dot_general" in hlo(jnp.ones((32, 32)))

@@ -20,6 +20,9 @@ class GridResult(NamedTuple):
         nearest_goal: ``(n_points,)`` index of the goal closest to each end state.
         goal_distance: ``(n_points,)`` distance from each end state to its nearest goal.
         spurious: ``(n_points,)`` True where that distance exceeds the threshold.
+        still_moving: ``(n_points,)`` True where a spurious end state was still moving: one more step
+            carries it farther than ``moving_tolerance`` (see :func:`classify_ends`). Such a start is
+            late, not trapped: a longer rollout may yet bring it to a goal. ``None`` when not measured.
     """
 
     starts: jnp.ndarray
@@ -27,10 +30,18 @@ class GridResult(NamedTuple):
     nearest_goal: jnp.ndarray
     goal_distance: jnp.ndarray
     spurious: jnp.ndarray
+    still_moving: jnp.ndarray | None = None
 
     @property
     def spurious_pct(self):
         return 100.0 * jnp.mean(self.spurious, axis=-1)
+
+    @property
+    def still_moving_pct(self):
+        """Percentage of all starts that are spurious but still moving (NaN when not measured)."""
+        if self.still_moving is None:
+            return jnp.full(self.spurious.shape[:-1], jnp.nan)
+        return 100.0 * jnp.mean(self.still_moving, axis=-1)
 
     @property
     def mean_goal_distance(self):
@@ -58,10 +69,23 @@ def end_states(step: Callable, starts, n_steps: int, batch_size: int | None = No
     return jax.lax.map(one, starts, batch_size=batch_size)
 
 
-def classify_ends(starts, ends, goals, threshold: float) -> GridResult:
-    """Distances of ``ends`` to the nearest of ``goals`` ``(n_goals, dim)``, same units as ``threshold``."""
+def classify_ends(starts, ends, goals, threshold: float, next_ends=None,
+                  moving_tolerance: float | None = None) -> GridResult:
+    """Distances of ``ends`` to the nearest of ``goals`` ``(n_goals, dim)``, same units as ``threshold``.
+
+    With ``next_ends`` (the states one step after ``ends``), each spurious end is also told apart as
+    trapped (it moved at most ``moving_tolerance`` in that step: at or near an equilibrium away from the
+    goals) or still moving. The default tolerance is ``threshold / 1000``: a state that slow needs more
+    than a thousand further steps to cover the threshold.
+    """
     distances = jnp.linalg.norm(ends[:, None, :] - goals[None, :, :], axis=-1)
     nearest = jnp.argmin(distances, axis=-1)
     goal_distance = jnp.min(distances, axis=-1)
     # A state that diverged (inf/NaN) is spurious too: test 'not within the threshold'.
-    return GridResult(starts, ends, nearest, goal_distance, ~(goal_distance <= threshold))
+    spurious = ~(goal_distance <= threshold)
+    still_moving = None
+    if next_ends is not None:
+        tolerance = threshold / 1000.0 if moving_tolerance is None else moving_tolerance
+        # NaN speed (diverged) compares False: a diverged start is never 'still moving'.
+        still_moving = spurious & (jnp.linalg.norm(next_ends - ends, axis=-1) > tolerance)
+    return GridResult(starts, ends, nearest, goal_distance, spurious, still_moving)
