@@ -107,23 +107,29 @@ def vector_field(path, xs, ys, velocity, demos, lengths, goals, bounds=None, tit
     return _finish(fig, ax, path, title, bounds)
 
 
-def basins(path, starts, ends, nearest_goal, spurious, goals, bounds=None, title="grid: goal reached"):
-    """Grid starts coloured by the goal their rollout reached; spurious starts and ends in red."""
+def basins(path, starts, ends, nearest_goal, spurious, goals, bounds=None, title="grid: goal reached",
+           still_moving=None):
+    """Grid starts coloured by the goal their rollout reached; spurious starts and ends in red, those
+    still moving at the end (``still_moving``, late rather than trapped) in orange."""
     plt = _plt()
     colors = np.array(_goal_colors(len(goals)))
     fig, ax = plt.subplots(figsize=(6, 5))
     ok = ~spurious
+    moving = np.zeros_like(spurious) if still_moving is None else still_moving & spurious
+    trapped = spurious & ~moving
     size = float(np.clip(12000.0 / max(len(starts), 1), 2.0, 60.0))  # squares that tile the grid
     ax.scatter(starts[ok, 0], starts[ok, 1], c=colors[nearest_goal[ok]], s=size, marker="s", alpha=0.5, lw=0)
+    for mask, color, name in ((trapped, "red", "spurious"), (moving, "orange", "spurious, still moving")):
+        if mask.any():
+            ax.scatter(starts[mask, 0], starts[mask, 1], c=color, s=10, marker="x", label=f"{name} start")
+            ax.scatter(ends[mask, 0], ends[mask, 1], c=color, s=40, marker="o", edgecolors="k", label=f"{name} end")
     if spurious.any():
-        ax.scatter(starts[spurious, 0], starts[spurious, 1], c="red", s=10, marker="x", label="spurious start")
-        ax.scatter(ends[spurious, 0], ends[spurious, 1], c="red", s=40, marker="o", edgecolors="k",
-                   label="spurious end")
         ax.legend(loc="best", fontsize=8)
     ax.scatter(ends[ok, 0], ends[ok, 1], c="k", s=4)
     _draw_goals(ax, goals)
     pct = 100.0 * spurious.mean()
-    return _finish(fig, ax, path, f"{title} ({pct:.2f}% spurious)", bounds)
+    late = f", {100.0 * moving.mean():.2f}% still moving" if moving.any() else ""
+    return _finish(fig, ax, path, f"{title} ({pct:.2f}% spurious{late})", bounds)
 
 
 def losses(path, logs: dict, title="training losses"):

@@ -1,0 +1,32 @@
+"""The basin plot shows trapped and still-moving spurious starts apart."""
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+from matplotlib import image  # noqa: E402
+
+from mamp_jax import plot  # noqa: E402
+
+
+def _orange_and_red_pixels(path):
+    rgb = image.imread(path)[..., :3]
+    orange = (rgb[..., 0] > 0.9) & (np.abs(rgb[..., 1] - 0.65) < 0.08) & (rgb[..., 2] < 0.1)
+    red = (rgb[..., 0] > 0.9) & (rgb[..., 1] < 0.1) & (rgb[..., 2] < 0.1)
+    return int(orange.sum()), int(red.sum())
+
+
+def test_still_moving_spurious_ends_are_drawn_in_their_own_colour(tmp_path):
+    g = np.linspace(-1, 1, 10)
+    starts = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    ends = np.where(starts[:, :1] > 0, 0.9, -0.2) * np.ones((1, 2))
+    goals = np.array([[0.9, 0.9]])
+    spurious = starts[:, 0] < 0
+    moving = spurious & (starts[:, 1] > 0.5)
+    both = plot.basins(tmp_path / "both.png", starts, ends, np.zeros(100, int), spurious, goals,
+                       still_moving=moving)
+    trapped_only = plot.basins(tmp_path / "trapped.png", starts, ends, np.zeros(100, int), spurious, goals)
+    orange, red = _orange_and_red_pixels(both)
+    assert orange > 20 and red > 20
+    orange, red = _orange_and_red_pixels(trapped_only)
+    assert orange == 0 and red > 20
