@@ -40,14 +40,19 @@ def main():
         row = {"method": args.method, "size": args.size, "data": spec, "seeds": seeds, "chunk": args.chunk,
                "matmul_precision": config.matmul_precision, **figures,
                "seconds_per_seed_per_iteration": figures["seconds_per_chunk"] / args.chunk / seeds,
-               "cost_vs_one_seed": round(figures["seconds_per_chunk"] / one_seed, 2) if one_seed else None}
+               "cost_vs_one_seed": round(figures["seconds_per_chunk"] / one_seed, 2) if one_seed else None,
+               # Training alone at this rate (no compile, no checkpoint selection): the upper bound of
+               # the end-to-end figure that experiments/lasa_condor.py measures.
+               "projected_models_per_hour": round(figures["model_iterations_per_second"] * 3600
+                                                  / config.iterations, 1)}
         report("seed_scaling", row)
         rows.append(row)
     append_table(f"Seed scaling (`seed_scaling.py`, `{args.method}` at size `{args.size}`, {spec})", rows,
                  ["seeds", "compile_seconds", "seconds_per_chunk", "seconds_per_seed_per_iteration",
-                  "cost_vs_one_seed", "model_iterations_per_second"],
+                  "cost_vs_one_seed", "model_iterations_per_second", "projected_models_per_hour"],
                  note=f"{args.chunk}-iteration chunks; cost_vs_one_seed = wall time of the S-seed call / the "
-                      "1-seed call.")
+                      f"1-seed call; projected_models_per_hour = model-iterations/s x 3600 / {config.iterations} "
+                      "(the preset's iterations; training only).")
 
 
 if __name__ == "__main__":

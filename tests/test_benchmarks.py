@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from mamp_jax.config import preset
+
 ROOT = Path(__file__).resolve().parents[1]
 BENCH = ROOT / "benchmarks"
 
@@ -39,6 +41,8 @@ def test_seed_scaling_reports_each_seed_count():
     for r in rows:
         assert r["compile_seconds"] > 0 and r["seconds_per_chunk"] > 0
         assert r["model_iterations_per_second"] == pytest.approx(r["iterations_per_second"] * r["seeds"], rel=1e-3)
+        assert r["projected_models_per_hour"] == pytest.approx(
+            r["model_iterations_per_second"] * 3600 / preset("tiny").iterations, rel=1e-3)
 
 
 @pytest.mark.slow
