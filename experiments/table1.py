@@ -158,11 +158,14 @@ def main():
                                "max_points": preset(args.preset).replace(**overrides).max_points,
                                "overrides": args.set, "date": time.strftime("%Y-%m-%d")}, "rows": {}}
     fields = {}
+    started = time.perf_counter()
     try:
         run_groups(args, overrides, methods, out, table, fields)
     except Stopped:
         print("stopped: writing the finished part of the table", flush=True)
         table["summary"]["stopped_early"] = True
+    # Everything from data preparation to the last evaluation (compiles included), before the files.
+    table["summary"]["wall_seconds"] = round(time.perf_counter() - started, 1)
     atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
     atomic_write(out.with_suffix(".md"), markdown(table))
     figure_fields(out.with_name(out.name + "_fields.png"), fields, args.seeds)
@@ -190,6 +193,10 @@ def merge_tables(tables: list[dict]) -> dict:
     merged = {"summary": {**first, "device": "; ".join(dict.fromkeys(t["summary"]["device"] for t in tables)),
                           "date": max(t["summary"]["date"] for t in tables)}, "rows": {}}
     merged["summary"].pop("stopped_early", None)
+    walls = [t["summary"].get("wall_seconds") for t in tables]
+    if all(w is not None for w in walls):  # the sweep run in parts: its total is the parts' sum
+        merged["summary"]["wall_seconds"] = round(sum(walls), 1)
+        merged["summary"]["parts"] = len(tables)
     for t in tables:
         for group, rows in t["rows"].items():
             target = merged["rows"].setdefault(group, {"datasets": rows["datasets"]})
@@ -258,7 +265,10 @@ def markdown(table: dict) -> str:
                "1/1000 of the threshold (late, not trapped)"
              + (f"; the '% spurious (rel.)' column uses {100 * s['relative_threshold']:g} % of the workspace "
                 "diagonal instead (scale-free)" if "relative_threshold" in s else "")
-             + f". Overrides: {s['overrides'] or 'none'}. {s['date']}.", ""]
+             + f". Overrides: {s['overrides'] or 'none'}. {s['date']}."
+             + (f" Total wall time {s['wall_seconds']:.0f} s" + (f" over {s['parts']} calls" if s.get("parts", 1) > 1
+                                                                 else "") + " (compiles included)."
+                if "wall_seconds" in s else ""), ""]
     for n_goals, group in table["rows"].items():
         title = f"{n_goals} goals" if n_goals.isdigit() else f"{n_goals.split('-')[0]} goals, looping demonstrations"
         lines += [f"## {title}", "", "Datasets: " + ", ".join(f"`{d}`" for d in group["datasets"]), "",

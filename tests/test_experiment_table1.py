@@ -33,6 +33,14 @@ def test_table1_writes_rows_per_method_with_one_value_per_dataset_and_seed(tmp_p
     # The scale-free column: a percentage per run, shown in the markdown.
     assert 0 <= row["spurious_pct_relative"]["mean"] <= 100
     assert "% spurious (rel.)" in md
+    # Still-moving spurious starts are a part of the spurious ones; the run's wall time covers its training.
+    for method in ("stacked_condor", "multi_condor"):
+        r = group[method]
+        assert 0 <= r["spurious_moving_pct"]["mean"] <= r["spurious_pct"]["mean"] + 1e-9
+    assert "of which still moving" in md
+    trained = sum(group[m]["train_seconds"] for m in ("stacked_condor", "multi_condor"))
+    assert table["summary"]["wall_seconds"] >= trained
+    assert "Total wall time" in md
 
 
 def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
@@ -42,7 +50,8 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
                "goal_distance": {"mean": 0.1, "std": 0.0}, "runs_with_spurious": 0, "train_seconds": 1.0,
                "by_construction": "no", "per_dataset": {"a": {"rmse": [1.0] * seeds}}}
         return {"summary": {"device": "gpu", "preset": "table", "seeds": seeds, "grid": 100, "grid_steps": 500,
-                            "threshold": 2.0, "overrides": [], "iterations": 5000, "date": "2026-12-14"},
+                            "threshold": 2.0, "overrides": [], "iterations": 5000, "date": "2026-12-14",
+                            "wall_seconds": 100.0 + len(method)},
                 "rows": {group: {"datasets": ["a"], method: row}}}
 
     paths = []
@@ -57,6 +66,9 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
     assert set(merged["rows"]["2"]) == {"datasets", "multi_condor", "stable_node"}
     md = (tmp_path / "m.md").read_text()
     assert md.count("| multi_condor |") == 2 and "with 5000 iterations" in md
+    # The sweep's total time is the sum of its parts' (one per device call).
+    assert merged["summary"]["wall_seconds"] == 3 * 100.0 + 2 * len("multi_condor") + len("stable_node")
+    assert merged["summary"]["parts"] == 3 and "over 3 calls" in md
 
     (tmp_path / "bad.json").write_text(json.dumps(table("3", "stable_node", seeds=3)))
     bad = subprocess.run([sys.executable, script, "--merge", str(paths[0]), str(tmp_path / "bad.json"), "--out",
