@@ -108,6 +108,7 @@ def run_method(method: str, n_goals: int, runs, n_seeds: int, args, overrides: d
                "spurious_pct": np.asarray(ev.grid.spurious_pct),
                "spurious_pct_relative": 100.0 * relative.mean(axis=1),
                "spurious_moving_pct": np.asarray(ev.grid.still_moving_pct),
+               "own_goal_pct": 100.0 * mean_real(ev.reached_own_goal),
                "goal_distance": np.asarray(ev.grid.mean_goal_distance)}
     return config, model, result, ev, per_run, time.perf_counter() - start
 
@@ -273,8 +274,8 @@ def markdown(table: dict) -> str:
         title = f"{n_goals} goals" if n_goals.isdigit() else f"{n_goals.split('-')[0]} goals, looping demonstrations"
         lines += [f"## {title}", "", "Datasets: " + ", ".join(f"`{d}`" for d in group["datasets"]), "",
                   "| method | RMSE | DTWD | FD | % spurious | of which still moving | runs with spurious | "
-                  "% spurious (rel.) | goal dist. | train s | stable by construction |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+                  "% spurious (rel.) | goal dist. | demos to own goal % | train s | stable by construction |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
         for method, row in group.items():
             if method == "datasets":
                 continue
@@ -284,7 +285,9 @@ def markdown(table: dict) -> str:
                          f"{fmt(row['spurious_moving_pct']) if 'spurious_moving_pct' in row else '-'} | "
                          f"{row['runs_with_spurious']}/{n_runs} | "
                          f"{fmt(row['spurious_pct_relative']) if 'spurious_pct_relative' in row else '-'} | "
-                         f"{fmt(row['goal_distance'])} | {row['train_seconds']:.0f} | {row['by_construction']} |")
+                         f"{fmt(row['goal_distance'])} | "
+                         f"{fmt(row['own_goal_pct']) if 'own_goal_pct' in row else '-'} | "
+                         f"{row['train_seconds']:.0f} | {row['by_construction']} |")
         lines.append("")
     if "scaling" in table:
         lines += ["## Many goals (multi_condor)", "", "| goals | RMSE | % spurious | % spurious (rel.) | goal dist. | "

@@ -44,6 +44,10 @@ class Evaluation(NamedTuple):
     frechet: jnp.ndarray  # (n_demos,)
     grid: GridResult  # starts and ends in data units
     goals: GoalLinearization  # the policy's residual and Jacobian at each goal, see goal_report
+    # (n_demos,) True where the reproduction ends nearer to its own demonstration's goal (the goal nearest
+    # the demo's last point) than to any other: a model that sends two goals' demos to one goal has a low
+    # score even when its RMSE is small (overlapping demos) and no grid start is spurious.
+    reached_own_goal: jnp.ndarray | None = None
 
 
 def reproduce(model: Model, params: Params, starts, n_steps: int):
@@ -70,7 +74,15 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
                            goals_data_units(s), threshold, next_ends=denormalize(next_norm, s.x_min, s.x_max))
     goals = goal_linearization(lambda z: model.step_normalized(params, z), s.goals, scale=0.5 * (s.x_max - s.x_min),
                                tolerance=threshold, radius=GOAL_RADIUS)
-    return Evaluation(reproductions, curves["rmse"], curves["dtw"], curves["frechet"], result, goals)
+    goal_points = goals_data_units(s)
+    own = _nearest(demos[:, -1], goal_points)  # edge-padded: the last row is each demo's last point
+    reached = _nearest(reproductions[:, -1], goal_points) == own
+    return Evaluation(reproductions, curves["rmse"], curves["dtw"], curves["frechet"], result, goals, reached)
+
+
+def _nearest(points, goals):
+    """``(n,)`` index of the goal ``(n_goals, dim)`` nearest each of ``points`` ``(n, dim)``."""
+    return jnp.argmin(jnp.linalg.norm(points[:, None, :] - goals[None, :, :], axis=-1), axis=-1)
 
 
 def evaluate(model: Model, params: Params, demos, lengths, *, grid: int, grid_steps: int, threshold: float,
@@ -111,7 +123,8 @@ def summarize(evaluation: Evaluation) -> dict:
     ``rmse``/``dtwd``/``frechet`` are averaged over demonstrations within a run; ``spurious_pct`` is the
     percentage of grid starts ending farther than the threshold from every goal, and ``spurious_moving_pct``
     the part of it still moving at the end (late rather than trapped, see
-    :func:`mamp_jax.metrics.grid.classify_ends`); ``goal_distance`` is
+    :func:`mamp_jax.metrics.grid.classify_ends`); ``own_goal_pct`` the percentage of demonstrations whose
+    reproduction ends at their own goal (nearest to it of all goals); ``goal_distance`` is
     the mean distance of the grid end states to their nearest goal.
 
     The goals' stability (see :func:`goal_report`): ``goals_stable`` is one boolean, True when every goal of
@@ -128,6 +141,7 @@ def summarize(evaluation: Evaluation) -> dict:
         "frechet": np.asarray(evaluation.frechet).mean(axis=-1),
         "spurious_pct": np.asarray(evaluation.grid.spurious_pct),
         "spurious_moving_pct": np.asarray(evaluation.grid.still_moving_pct),
+        "own_goal_pct": 100.0 * np.asarray(evaluation.reached_own_goal).mean(axis=-1),
         "goal_distance": np.asarray(evaluation.grid.mean_goal_distance),
     }
     out = {name: _mean_std(values) for name, values in per_run.items()}
