@@ -251,6 +251,11 @@ def fmt(cell: dict) -> str:
     return f"{cell['mean']:.2f} ± {cell['std']:.2f}"
 
 
+def fmt_if(row: dict, key: str) -> str:
+    """``fmt`` of a column that tables written by older runs may lack ('-' there)."""
+    return fmt(row[key]) if key in row else "-"
+
+
 def markdown(table: dict) -> str:
     s = table["summary"]
     lines = ["# Table 1: multi-goal methods (means ± std over seeds and datasets)", "",
@@ -281,20 +286,17 @@ def markdown(table: dict) -> str:
                 continue
             n_runs = len(next(iter(row["per_dataset"].values()))["rmse"]) * len(row["per_dataset"])
             lines.append(f"| {method} | {fmt(row['rmse'])} | {fmt(row['dtwd'])} | {fmt(row['frechet'])} | "
-                         f"{fmt(row['spurious_pct'])} | "
-                         f"{fmt(row['spurious_moving_pct']) if 'spurious_moving_pct' in row else '-'} | "
-                         f"{row['runs_with_spurious']}/{n_runs} | "
-                         f"{fmt(row['spurious_pct_relative']) if 'spurious_pct_relative' in row else '-'} | "
-                         f"{fmt(row['goal_distance'])} | "
-                         f"{fmt(row['own_goal_pct']) if 'own_goal_pct' in row else '-'} | "
+                         f"{fmt(row['spurious_pct'])} | {fmt_if(row, 'spurious_moving_pct')} | "
+                         f"{row['runs_with_spurious']}/{n_runs} | {fmt_if(row, 'spurious_pct_relative')} | "
+                         f"{fmt(row['goal_distance'])} | {fmt_if(row, 'own_goal_pct')} | "
                          f"{row['train_seconds']:.0f} | {row['by_construction']} |")
         lines.append("")
     if "scaling" in table:
         lines += ["## Many goals (multi_condor)", "", "| goals | RMSE | % spurious | % spurious (rel.) | goal dist. | "
                   "train s |", "|---:|---:|---:|---:|---:|---:|"]
         for n_goals, row in table["scaling"].items():
-            rel = fmt(row["spurious_pct_relative"]) if "spurious_pct_relative" in row else "-"
-            lines.append(f"| {n_goals} | {fmt(row['rmse'])} | {fmt(row['spurious_pct'])} | {rel} | "
+            lines.append(f"| {n_goals} | {fmt(row['rmse'])} | {fmt(row['spurious_pct'])} | "
+                         f"{fmt_if(row, 'spurious_pct_relative')} | "
                          f"{fmt(row['goal_distance'])} | {row['train_seconds']:.0f} |")
         lines.append("")
     return "\n".join(lines)

@@ -47,7 +47,7 @@ class Evaluation(NamedTuple):
     # (n_demos,) True where the reproduction ends nearer to its own demonstration's goal (the goal nearest
     # the demo's last point) than to any other: a model that sends two goals' demos to one goal has a low
     # score even when its RMSE is small (overlapping demos) and no grid start is spurious.
-    reached_own_goal: jnp.ndarray | None = None
+    reached_own_goal: jnp.ndarray
 
 
 def reproduce(model: Model, params: Params, starts, n_steps: int):
@@ -66,15 +66,15 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
     curves = curve_metrics(reproductions, demos, lengths)
 
     s = params.stats
+    goal_points = goals_data_units(s)
     starts_norm = grid_points(grid, model.dim)
     step = lambda z: model.step_normalized(params, z)  # noqa: E731
     ends_norm = end_states(step, starts_norm, grid_steps, grid_batch)
     next_norm = jax.vmap(step)(ends_norm)  # one step more: is a spurious end trapped or still on its way?
     result = classify_ends(denormalize(starts_norm, s.x_min, s.x_max), denormalize(ends_norm, s.x_min, s.x_max),
-                           goals_data_units(s), threshold, next_ends=denormalize(next_norm, s.x_min, s.x_max))
-    goals = goal_linearization(lambda z: model.step_normalized(params, z), s.goals, scale=0.5 * (s.x_max - s.x_min),
-                               tolerance=threshold, radius=GOAL_RADIUS)
-    goal_points = goals_data_units(s)
+                           goal_points, threshold, next_ends=denormalize(next_norm, s.x_min, s.x_max))
+    goals = goal_linearization(step, s.goals, scale=0.5 * (s.x_max - s.x_min), tolerance=threshold,
+                               radius=GOAL_RADIUS)
     own = _nearest(demos[:, -1], goal_points)  # edge-padded: the last row is each demo's last point
     reached = _nearest(reproductions[:, -1], goal_points) == own
     return Evaluation(reproductions, curves["rmse"], curves["dtw"], curves["frechet"], result, goals, reached)

@@ -84,20 +84,14 @@ def dense(params, x, path: tuple[str, ...]):
 
 
 def _narrow_matmul(x, kernel):
-    """``x @ kernel``; where a side is at most :data:`NARROW` wide, as elementwise products and row sums.
+    """``x @ kernel``; where a side is at most :data:`NARROW` wide, as a broadcast product and a sum.
 
     A matmul with 2 contracted or 2 output features is one more GPU kernel (and one more in the backward
     pass) whose latency costs as much as a 300-wide one; written elementwise, XLA fuses it (and its
     transpose) into the neighbouring LayerNorm/GELU kernels. Same sum, in float32.
     """
-    n_in, n_out = kernel.shape
-    if n_in <= NARROW:
-        out = x[..., 0:1] * kernel[0]
-        for k in range(1, n_in):
-            out = out + x[..., k:k + 1] * kernel[k]
-        return out
-    if n_out <= NARROW:
-        return jnp.stack([jnp.sum(x * kernel[:, j], axis=-1) for j in range(n_out)], axis=-1)
+    if min(kernel.shape) <= NARROW:
+        return jnp.sum(x[..., :, None] * kernel, axis=-2)
     return x @ kernel
 
 
