@@ -20,7 +20,10 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH (.ci/run installs Debian's chromium "
                                                           "package: apt-get install chromium)")
 ARTIFACTS = Path(__file__).parent / "artifacts"
-# Fast to train on 2 cores (compilation is most of the ~15 s), and good enough to reach both goals.
+# Fast to train on 2 cores (about 10 s, half of it compilation) and good enough to reach both goals: on the
+# strokes drawn below, 2 000, 2 500, 3 000 and 4 000 iterations left 0 % spurious starts, while 1 500 (enough in
+# earlier CI runs) left a right-hand attractor 20 px off its goal and 51 % spurious with jax 0.10.2, flax 0.12.8.
+ITERATIONS = 3000
 TRAIN_SET = "threshold=10 end_at_goal=true grid_steps=400 learning_rate=1e-3"
 
 
@@ -106,7 +109,7 @@ def test_record_train_and_hover_in_chromium(browser, recorder):
     drawn = _shot(page, "record_drawn.png")
 
     page.select_option("#preset", "tiny")
-    page.fill("#iterations", "1500")
+    page.fill("#iterations", str(ITERATIONS))
     page.fill("#set", TRAIN_SET)
     page.click("#train")
     page.wait_for_function("window.mamp.fieldDrawn || window.mamp.status.state === 'failed'", timeout=90_000)
@@ -114,7 +117,7 @@ def test_record_train_and_hover_in_chromium(browser, recorder):
     states = page.evaluate("window.mamp.states")
     assert "training" in states and states[-1] == "complete"  # the progress bar moved through the run
     assert page.evaluate("document.getElementById('progress').value") == page.evaluate(
-        "document.getElementById('progress').max") == 1500
+        "document.getElementById('progress').max") == ITERATIONS
     assert page.evaluate("window.mamp.streamlines") > 10
     field = page.evaluate("window.mamp.field")
     goals = np.asarray(field["goals"])
