@@ -41,15 +41,24 @@ from mamp_jax.train import fit_method, seed_keys
 RESULTS = Path(__file__).with_name("results")
 LAIR = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "lair"
 
-# The table's groups: number of goals and datasets. "2" and "3" are the thesis' halves, on demonstrations
-# that do not cross themselves; the "-loops" groups are the stress case of demonstrations that loop
-# (self-intersecting paths, which a first-order field can only follow by breaking its own stability:
-# single-goal CONDOR also ends 9 % of the grid in limit cycles on the first goal of `cyclic`).
+# The table's groups: number of goals and datasets. "2" and "3" are the thesis' halves: demonstrations
+# whose starts lie next to another goal's paths but whose paths never cross another goal's (the integral
+# curves of a first-order field never meet, so where two goals' demonstrations cross a policy can follow
+# one of them at most; mamp_jax.data.crossings counts such pairs, tests/test_crossings.py checks these
+# groups). The "-cross" groups keep the mixes of earlier runs, whose shapes are drawn over one another
+# (at spacing 0.6, 49 of 49 Sshape/Angle demo pairs cross, 49 of 147 Angle/Sshape/CShape, 96 of 196
+# mountain/G_angle and 1 of 245 LShape/mountain/JShape; at 0.8 and 0.7 the last two have none): there a
+# model can send one shape's demonstrations to another goal and still score 0 % spurious. The "-loops"
+# groups are the stress case of demonstrations that loop (self-intersecting paths, which a first-order
+# field can only follow by breaking its own stability: single-goal CONDOR also ends 9 % of the grid in
+# limit cycles on the first goal of `cyclic`).
 DATASETS = {
-    "2": (2, ["synthetic:two_goals", "synthetic:close_goals", "mix:lasa:Sshape+lasa:Angle",
-              "mix:files:{lair}/mountain+files:{lair}/G_angle"]),
-    "3": (3, ["synthetic:three_goals", "synthetic:overlapping_starts", "mix:lasa:Angle+lasa:Sshape+lasa:CShape",
-              "mix:lasa:LShape+files:{lair}/mountain+lasa:JShape"]),
+    "2": (2, ["synthetic:two_goals", "synthetic:close_goals", "mix:lasa:JShape+lasa:Sshape",
+              "mix:files:{lair}/mountain+files:{lair}/G_angle#spacing=0.8"]),
+    "3": (3, ["synthetic:three_goals", "synthetic:overlapping_starts", "mix:lasa:JShape+lasa:Sshape+lasa:Khamesh",
+              "mix:lasa:LShape+files:{lair}/mountain+lasa:JShape#spacing=0.7"]),
+    "2-cross": (2, ["mix:lasa:Sshape+lasa:Angle", "mix:files:{lair}/mountain+files:{lair}/G_angle"]),
+    "3-cross": (3, ["mix:lasa:Angle+lasa:Sshape+lasa:CShape", "mix:lasa:LShape+files:{lair}/mountain+lasa:JShape"]),
     "2-loops": (2, ["synthetic:cyclic",
                     "mix:files:{lair}/two+files:{lair}/Lag"]),
     "3-loops": (3, ["mix:files:{lair}/e+files:{lair}/mountain+files:{lair}/phi"]),

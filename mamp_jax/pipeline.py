@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import platform
 import shutil
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -27,6 +28,7 @@ from .checkpoint import (
 )
 from .config import Config
 from .data import Dataset, denormalize, load_spec, prepare
+from .data.crossings import crossing_pairs
 from .distributed import is_main_process
 from .evaluate import Evaluation, evaluate, summarize
 from .methods import build_model
@@ -102,6 +104,22 @@ def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Confi
                     threshold=config.threshold, grid_batch=config.grid_batch, run_axes=1)
 
 
+def data_crossings(prepared: Prepared) -> dict | None:
+    """For planar multi-goal demonstrations, how many pairs of demonstrations with different goals cross
+    (:func:`mamp_jax.data.crossings.crossing_pairs`): ``crossing_pairs`` and ``pairs_of_different_goals``.
+    None for other data (one goal, a contour, more than 2 dimensions)."""
+    dataset = prepared.dataset
+    if not isinstance(dataset, Dataset) or dataset.dim != 2 or len(prepared.demos) < 2:
+        return None
+    goal_ids = np.asarray(dataset.goal_ids)
+    if len(np.unique(goal_ids)) < 2:
+        return None
+    demos = [d[:n] for d, n in zip(prepared.demos, prepared.lengths)]
+    n_ids = np.bincount(goal_ids)
+    return {"crossing_pairs": len(crossing_pairs(demos, goal_ids)),
+            "pairs_of_different_goals": int((len(goal_ids) ** 2 - np.sum(n_ids ** 2)) // 2)}
+
+
 def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int = 0,
               progress: bool = True, resume: Progress | None = None, devices=None,
               on_progress: Callable[[int, int], None] | None = None) -> dict:
@@ -124,6 +142,12 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     run_info = {"data": spec, "seed": seed, "n_seeds": n_seeds}
     # Several processes (jax.distributed): all train and evaluate, process 0 alone writes the run folder.
     multi, main = jax.process_count() > 1, is_main_process()
+    crossings = data_crossings(prepared)
+    if main and crossings and crossings["crossing_pairs"]:
+        print(f"note: {crossings['crossing_pairs']} of {crossings['pairs_of_different_goals']} pairs of "
+              "demonstrations with different goals cross each other; no first-order field follows both "
+              "through a crossing, so expect those reproductions to deviate there (see own_goal_pct)",
+              file=sys.stderr, flush=True)
     if multi and (config.checkpoint_every or resume is not None):
         raise ValueError("checkpoint_every and --resume work within one process only, not across "
                          f"{jax.process_count()} processes (jax.distributed): set checkpoint_every=0")
@@ -178,6 +202,8 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
         "selected_iteration": [int(v) for v in result.selected_step],
         "resumed_from_iteration": resume.iterations_done if resume is not None else None,
     }
+    if crossings is not None:
+        metrics["data"] = crossings
     if not main:
         return metrics
     save_run(out_dir, result.params, config, {**run_info, "status": "writing results"})

@@ -153,11 +153,12 @@ def test_stacked_condor_trains_one_model_per_goal_and_seed(two_goal_data):
 
 
 @pytest.mark.skipif(not LAIR.is_dir(), reason="LAIR demonstrations not found in ../shared")
-def test_cli_trains_multi_condor_on_unseen_user_files(tmp_path):
+def test_cli_trains_multi_condor_on_unseen_user_files(tmp_path, capsys):
     """Demonstrations never seen by the project, as a user would bring them: .npy files and --goals N."""
     from mamp_jax.data import load_spec
+    from mamp_jax.data.crossings import crossing_pairs
 
-    demos, _ = load_spec(f"mix:files:{LAIR / 'two'}+files:{LAIR / 'Lag'}")
+    demos, _ = load_spec(f"mix:files:{LAIR / 'mountain'}+files:{LAIR / 'G_angle'}")  # shapes drawn over each other
     folder = tmp_path / "my_demos"
     folder.mkdir()
     for i, d in enumerate(demos):
@@ -172,6 +173,14 @@ def test_cli_trains_multi_condor_on_unseen_user_files(tmp_path):
     for key in ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance"):
         assert np.isfinite(metrics[key]["mean"])
     assert (out / "plots" / "vector_field.png").stat().st_size > 0
+    # The data check: demo pairs of different goals, and those whose paths cross (counted on the raw files,
+    # one goal per shape), reported in metrics.json and, when there are any, on stderr.
+    n_first = len(load_spec(f"files:{LAIR / 'mountain'}")[0])
+    shape_of = [0] * n_first + [1] * (len(demos) - n_first)
+    crossing = len(crossing_pairs(demos, shape_of))
+    assert metrics["data"] == {"crossing_pairs": crossing, "pairs_of_different_goals": n_first * (len(demos) - n_first)}
+    assert crossing > 0
+    assert f"note: {crossing} of {n_first * (len(demos) - n_first)} pairs" in capsys.readouterr().err
 
 
 def test_partitioned_system_trains_with_its_prior(two_goal_data):

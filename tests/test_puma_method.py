@@ -91,7 +91,7 @@ def test_loss_and_gradient_are_finite_for_every_selection_and_metric(selection, 
     data = jax.tree.map(jnp.asarray, _pose_data())
     method = make_method(config, 7)
     params = method.model.init(jax.random.key(0), stats_from_dataset(data))
-    (loss, logs), grads = jax.value_and_grad(method.loss, has_aux=True)(params.net, params.stats,
+    (loss, logs), grads = jax.jit(jax.value_and_grad(method.loss, has_aux=True))(params.net, params.stats,
                                                                          jax.random.key(2), data, 0)
     assert np.isfinite(float(loss)) and set(logs) == {"loss", "imitation", "stability", "boundary"}
     assert float(logs["stability"]) > 0  # an untrained encoder breaks the triplet margins

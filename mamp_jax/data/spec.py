@@ -113,9 +113,12 @@ def load_spec(spec: str) -> tuple[list[np.ndarray], str]:
     raise ValueError(f"bad dataset spec {spec!r}; valid forms: {'; '.join(SPEC_FORMS)}")
 
 
+DEFAULT_SPACING = 0.6  # of the common shape size: start regions overlap, goals stay apart
+
+
 def _load_mix(rest: str, spec: str) -> tuple[list[np.ndarray], str]:
     body, _, options = rest.partition("#")
-    spacing = 0.6
+    spacing = DEFAULT_SPACING
     for item in filter(None, options.split("&")):
         key, sep, value = item.partition("=")
         if key != "spacing" or not sep:
@@ -134,4 +137,5 @@ def _load_mix(rest: str, spec: str) -> tuple[list[np.ndarray], str]:
         demos = place_side_by_side([d for d, _ in loaded], spacing, names=parts)
     except ValueError as error:
         raise ValueError(f"{spec!r}: {error}") from None
-    return demos, "+".join(name for _, name in loaded)
+    name = "+".join(name for _, name in loaded)
+    return demos, name if spacing == DEFAULT_SPACING else f"{name}_spacing{spacing:g}"
