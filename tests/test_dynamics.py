@@ -37,7 +37,7 @@ def newton_equilibrium(f, y, iterations=8):
 
 @pytest.mark.parametrize("name", ["single", "gaussian", "gaussian_normalized", "partitioned", "additive_gaussian",
                                   "additive_gravitational"])
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=8, deadline=None)  # x 5 fields; each example compiles anew (~2 s on 2 cores)
 @given(seed=st.integers(0, 10_000), dim=st.integers(2, 12), n_goals=st.integers(1, 4),
        gain=st.floats(0.02, 1.0), sigma=st.floats(0.3, 3.0))
 def test_goals_are_stable_equilibria(name, seed, dim, n_goals, gain, sigma):

@@ -82,9 +82,16 @@ def test_the_step_moves_quaternions_on_the_sphere_and_positions_in_the_box():
     assert np.abs(np.linalg.norm(drifted[:, 3:], axis=-1) - 1.0).max() > 1e-4
 
 
-@pytest.mark.parametrize("selection", ["task", "latent", "demo"])
-@pytest.mark.parametrize("metric", ["euclidean", "spherical"])
-@pytest.mark.parametrize("selection_distance", ["metric", pytest.param("euclidean", marks=pytest.mark.slow)])
+_SLOW = pytest.mark.slow
+
+
+# Every selection and both metrics in the default suite; the other three pairs (about 17 s each on 2 cores,
+# compilation mostly) with `pytest -m slow`.
+@pytest.mark.parametrize("selection, metric", [("task", "euclidean"), ("latent", "spherical"), ("demo", "euclidean"),
+                                               pytest.param("task", "spherical", marks=_SLOW),
+                                               pytest.param("latent", "euclidean", marks=_SLOW),
+                                               pytest.param("demo", "spherical", marks=_SLOW)])
+@pytest.mark.parametrize("selection_distance", ["metric", pytest.param("euclidean", marks=_SLOW)])
 def test_loss_and_gradient_are_finite_for_every_selection_and_metric(selection, metric, selection_distance):
     config = preset("tiny", "multi_puma").replace(space="R3xS3", goal_selection=selection, distance_metric=metric,
                                                   boundary_weight=1.0, selection_distance=selection_distance)

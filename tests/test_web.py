@@ -254,7 +254,8 @@ def test_mamp_view_serves_until_ctrl_c(trained):
         with urllib.request.urlopen(url + "api/info", timeout=30) as response:
             assert json.loads(response.read())["run_dir"] == str(out / "run")
         process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=30) == 0
+        # Generous: on 2 loaded cores the exit (JAX's teardown included) once took over 30 s.
+        assert process.wait(timeout=120) == 0
         assert "mamp view: stopped" in process.stderr.read()
     finally:
         if process.poll() is None:
