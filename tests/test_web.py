@@ -245,8 +245,11 @@ def test_mamp_view_serves_until_ctrl_c(trained):
     import sys
 
     _, out = trained
+    # A pytest-xdist worker ignores SIGINT, and an ignored signal stays ignored in its children: give the
+    # child the default a shell gives, so that its Python turns Ctrl-C into KeyboardInterrupt.
     process = subprocess.Popen([sys.executable, "-m", "mamp_jax.cli", "view", "--run", str(out / "run"), "--port", "0",
-                                "--no-browser"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                                "--no-browser"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         line = process.stdout.readline()  # printed once the server listens
         assert line.startswith(f"mamp view: viewing {out / 'run'}; open http://127.0.0.1:"), line
@@ -254,8 +257,7 @@ def test_mamp_view_serves_until_ctrl_c(trained):
         with urllib.request.urlopen(url + "api/info", timeout=30) as response:
             assert json.loads(response.read())["run_dir"] == str(out / "run")
         process.send_signal(signal.SIGINT)
-        # Generous: on 2 loaded cores the exit (JAX's teardown included) once took over 30 s.
-        assert process.wait(timeout=120) == 0
+        assert process.wait(timeout=60) == 0
         assert "mamp view: stopped" in process.stderr.read()
     finally:
         if process.poll() is None:
