@@ -37,10 +37,10 @@ def count_crossings(a: np.ndarray, b: np.ndarray) -> int:
     if np.any(a.max(0) < b.min(0)) or np.any(b.max(0) < a.min(0)):  # bounding boxes apart
         return 0
     q0, q1 = b[None, :-1], b[None, 1:]
+    starts, ends = a[:-1, None], a[1:, None]  # the segments of a, (n - 1, 1, 2)
     total = 0
-    for start in range(0, len(a) - 1, _ROWS):
-        p0, p1 = a[start:start + _ROWS][:, None], a[start + 1:start + 1 + _ROWS][:, None]
-        p0 = p0[:len(p1)]
+    for block in range(0, len(starts), _ROWS):
+        p0, p1 = starts[block:block + _ROWS], ends[block:block + _ROWS]
         sides_of_p = _orientation(q0, q1, p0) * _orientation(q0, q1, p1)
         sides_of_q = _orientation(p0, p1, q0) * _orientation(p0, p1, q1)
         total += int(np.sum((sides_of_p < 0) & (sides_of_q < 0)))
