@@ -1,8 +1,10 @@
 # Issue #2: training speed of the condor preset (1 seed) with the 2-4-wide tapped layers as elementwise
 # sums (--narrow 1, the default) and as matmuls (--narrow 0), each at the default precision (TF32) and at
 # bfloat16, one after another on the same machine. Then (unless SKIP_TABLE=1) the multi_condor rows of
-# Table 1 at I= iterations for groups G= (as table1_long.sh) under a T= second limit. SKIP_SPEED=1: table only.
+# Table 1 at I= iterations for groups G= (as table1_long.sh) under a T= second limit. SKIP_SPEED=1: table only;
+# SPEED_GPU=H100: the speed part only where the GPU's name contains that (issue #2's target is an H100's).
 source benchmarks/device/_setup.sh
+[ -n "$SPEED_GPU" ] && ! nvidia-smi --query-gpu=name --format=csv,noheader | grep -q "$SPEED_GPU" && SKIP_SPEED=1
 [ -z "$SKIP_SPEED" ] && for narrow in 1 0; do
   for opts in "" "matmul_precision=bfloat16"; do
     python3 benchmarks/train_step.py --narrow $narrow --set $opts | tr -d '\n' | sed 's/  */ /g'; echo
