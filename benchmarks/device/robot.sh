@@ -5,7 +5,8 @@
 #   static | perturbed | moving_target | contacts | pose
 #                mamp simulate with A= arms (default 1024; NAME:N for N arms) of RUN= (default $OUT/robot_pos; "pose": $OUT/robot_pose)
 #   bench        benchmarks/mjx_arms.py, BA= arm counts (default 1,16,128,1024,4096,8192), BC=1 with contacts
-# Needs .whl (mujoco, mujoco-mjx, mujoco-menagerie and their wheels) and .gl/{menagerie,robot_demos} carried.
+# Needs .whl, .whl_robot (mujoco, mujoco-mjx, mujoco-menagerie and their wheels) and .gl/{menagerie,robot_demos}
+# carried: carry [".whl", ".whl_robot", ".gl"].
 source benchmarks/device/_setup.sh
 export MENAGERIE_ROOT=$PWD/.gl/menagerie MUJOCO_GL=egl
 A0=${A:-1024}
