@@ -12,5 +12,18 @@ for narrow in 1 0; do
     python3 benchmarks/train_step.py --narrow $narrow --set $opts | tr -d '\n' | sed 's/  */ /g'; echo
   done
 done 2>&1 | grep -E "iterations_per_second|Error" | tee $OUT/speed.txt
+# Then XLA options that could merge the step's kernels (narrow layers, default precision), each alone:
+# concurrent CUDA-graph regions over the whole scan (the imitation and stability passes are independent),
+# Triton block-level fusions of LayerNorm, cuDNN GEMM fusions, the generic Triton GEMM emitter, cuDNN
+# LayerNorm. A flag this XLA does not know ends its run at once ("Unknown flag"), which the log shows.
+# FLAGS=0 skips this part.
+CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1"
+[ "${FLAGS:-1}" = 0 ] || for flags in "$CB --xla_gpu_graph_enable_concurrent_region=true" \
+    "--xla_gpu_experimental_enable_fusion_block_level_rewriter=true" "--xla_gpu_cudnn_gemm_fusion_level=2" \
+    "--xla_gpu_unsupported_enable_generic_triton_emitter_for_gemms=true" "--xla_gpu_enable_cudnn_layer_norm=true"; do
+  echo "== XLA_FLAGS=$flags"
+  XLA_FLAGS="$flags" timeout 75 python3 benchmarks/train_step.py --repeats 2 2>&1 | tr -d '\n' | sed 's/  */ /g' \
+    | grep -oE '"iterations_per_second": [0-9.]+|[A-Za-z]*(Error|rror|nknown)[^"]{0,160}' | head -2
+done 2>&1 | tee -a $OUT/speed.txt
 cp benchmarks/results.jsonl $OUT/results.jsonl
 echo "speed done at $SECONDS s"
