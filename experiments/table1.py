@@ -118,6 +118,8 @@ def run_method(method: str, n_goals: int, runs, n_seeds: int, args, overrides: d
                "spurious_pct_relative": 100.0 * relative.mean(axis=1),
                "spurious_moving_pct": np.asarray(ev.grid.still_moving_pct),
                "own_goal_pct": 100.0 * mean_real(ev.reached_own_goal),
+               "held_own_goal_pct": 100.0 * mean_real(ev.held_own_goal),
+               "min_basin_pct": np.asarray(ev.grid.basin_pct(n_goals)).min(axis=-1),
                "goal_distance": np.asarray(ev.grid.mean_goal_distance)}
     return config, model, result, ev, per_run, time.perf_counter() - start
 
@@ -277,7 +279,10 @@ def markdown(table: dict) -> str:
              f"spurious if it ends farther than {s['threshold']} data units from every goal (data units: mm for "
              f"synthetic and LASA sets, pixels for LAIR)"
              + "; 'of which still moving': spurious starts that one more step still moves by more than "
-               "1/1000 of the threshold (late, not trapped)"
+               "1/1000 of the threshold (late, not trapped); 'held there': demonstrations whose reproduction, "
+               "continued for the grid's number of steps, still ends within the threshold of its own goal; "
+               "'smallest basin': the share of the grid ending at the goal that fewest starts reach (near 0 "
+               "when the field flows past a goal, which no spurious start shows)"
              + (f"; the '% spurious (rel.)' column uses {100 * s['relative_threshold']:g} % of the workspace "
                 "diagonal instead (scale-free)" if "relative_threshold" in s else "")
              + f". Overrides: {s['overrides'] or 'none'}. {s['date']}."
@@ -288,8 +293,9 @@ def markdown(table: dict) -> str:
         title = f"{n_goals} goals" if n_goals.isdigit() else f"{n_goals.split('-')[0]} goals, looping demonstrations"
         lines += [f"## {title}", "", "Datasets: " + ", ".join(f"`{d}`" for d in group["datasets"]), "",
                   "| method | RMSE | DTWD | FD | % spurious | of which still moving | runs with spurious | "
-                  "% spurious (rel.) | goal dist. | demos to own goal % | train s | stable by construction |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+                  "% spurious (rel.) | goal dist. | demos to own goal % | held there % | smallest basin % | train s | "
+                  "stable by construction |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
         for method, row in group.items():
             if method == "datasets":
                 continue
@@ -298,6 +304,7 @@ def markdown(table: dict) -> str:
                          f"{fmt(row['spurious_pct'])} | {fmt_if(row, 'spurious_moving_pct')} | "
                          f"{row['runs_with_spurious']}/{n_runs} | {fmt_if(row, 'spurious_pct_relative')} | "
                          f"{fmt(row['goal_distance'])} | {fmt_if(row, 'own_goal_pct')} | "
+                         f"{fmt_if(row, 'held_own_goal_pct')} | {fmt_if(row, 'min_basin_pct')} | "
                          f"{row['train_seconds']:.0f} | {row['by_construction']} |")
         lines.append("")
     if "scaling" in table:

@@ -48,6 +48,11 @@ class Evaluation(NamedTuple):
     # the demo's last point) than to any other: a model that sends two goals' demos to one goal has a low
     # score even when its RMSE is small (overlapping demos) and no grid start is spurious.
     reached_own_goal: jnp.ndarray
+    # (n_demos,) True where the reproduction, continued for the grid's number of steps, still ends within
+    # the threshold of its own goal: the goal holds it. A goal the field only slows down at, and then flows
+    # past to a neighbouring goal, is reached within the demonstration's duration but not held (its grid
+    # basin, GridResult.basin_pct, is then near 0 % while no start is spurious).
+    held_own_goal: jnp.ndarray
 
 
 def reproduce(model: Model, params: Params, starts, n_steps: int):
@@ -77,7 +82,11 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
                                radius=GOAL_RADIUS)
     own = _nearest(demos[:, -1], goal_points)  # edge-padded: the last row is each demo's last point
     reached = _nearest(reproductions[:, -1], goal_points) == own
-    return Evaluation(reproductions, curves["rmse"], curves["dtw"], curves["frechet"], result, goals, reached)
+    later = denormalize(end_states(step, normalize(reproductions[:, -1], s.x_min, s.x_max), grid_steps),
+                        s.x_min, s.x_max)
+    held = jnp.linalg.norm(later - goal_points[own], axis=-1) <= threshold
+    return Evaluation(reproductions, curves["rmse"], curves["dtw"], curves["frechet"], result, goals, reached,
+                      held)
 
 
 def _nearest(points, goals):
@@ -124,8 +133,11 @@ def summarize(evaluation: Evaluation) -> dict:
     percentage of grid starts ending farther than the threshold from every goal, and ``spurious_moving_pct``
     the part of it still moving at the end (late rather than trapped, see
     :func:`mamp_jax.metrics.grid.classify_ends`); ``own_goal_pct`` the percentage of demonstrations whose
-    reproduction ends at their own goal (nearest to it of all goals); ``goal_distance`` is
-    the mean distance of the grid end states to their nearest goal.
+    reproduction ends at their own goal (nearest to it of all goals), and ``held_own_goal_pct`` of those
+    still within the threshold of it after the grid's number of steps more; ``goal_distance`` is
+    the mean distance of the grid end states to their nearest goal. ``basin_pct`` holds, per run, the
+    percentage of grid starts ending at each goal, and ``min_basin_pct`` the smallest of them: near 0 % when
+    a goal is reached by no start (the field flows past it), which no spurious start reveals.
 
     The goals' stability (see :func:`goal_report`): ``goals_stable`` is one boolean, True when every goal of
     every run is a stable equilibrium. ``goal_stability`` holds ``per_seed`` (that verdict per run), the
@@ -142,12 +154,16 @@ def summarize(evaluation: Evaluation) -> dict:
         "spurious_pct": np.asarray(evaluation.grid.spurious_pct),
         "spurious_moving_pct": np.asarray(evaluation.grid.still_moving_pct),
         "own_goal_pct": 100.0 * np.asarray(evaluation.reached_own_goal).mean(axis=-1),
+        "held_own_goal_pct": 100.0 * np.asarray(evaluation.held_own_goal).mean(axis=-1),
         "goal_distance": np.asarray(evaluation.grid.mean_goal_distance),
     }
-    out = {name: _mean_std(values) for name, values in per_run.items()}
-
     report = goal_report(evaluation)
     n_goals = report.stable.shape[-1]
+    basins = np.asarray(evaluation.grid.basin_pct(n_goals)).reshape(-1, n_goals)
+    per_run["min_basin_pct"] = basins.min(axis=-1)
+    out = {name: _mean_std(values) for name, values in per_run.items()}
+    out["basin_pct"] = {"per_seed": [[float(v) for v in run] for run in basins]}
+
     flat = jax.tree.map(lambda a: a.reshape((-1,) + a.shape[report.stable.ndim - 1:]), report)
     stable_runs = np.all(flat.stable, axis=-1)
     out["goals_stable"] = bool(np.all(stable_runs))

@@ -6,6 +6,7 @@ first two axes.
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -37,7 +38,8 @@ def _draw_goals(ax, goals):
 
 
 def _finish(fig, ax, path, title, bounds=None):
-    ax.set_title(title)
+    # Wrapped: a mix's name plus the figures in the title outgrow a 6-inch figure.
+    ax.set_title(textwrap.fill(title, 60), fontsize=10)
     ax.set_aspect("equal", adjustable="box")
     if bounds is not None:
         ax.set_xlim(bounds[0][0], bounds[1][0])
@@ -127,6 +129,12 @@ def basins(path, starts, ends, nearest_goal, spurious, goals, bounds=None, title
         ax.legend(loc="best", fontsize=8)
     ax.scatter(ends[ok, 0], ends[ok, 1], c="k", s=4)
     _draw_goals(ax, goals)
+    # Each goal's share of the grid: a goal that no start reaches (the field flows past it) shows 0 % in
+    # red, which the spurious count alone never reveals.
+    for g, goal in enumerate(np.asarray(goals)):
+        share = 100.0 * np.mean(ok & (nearest_goal == g))
+        ax.annotate(f"{share:.1f}%", goal[:2], xytext=(6, 8), textcoords="offset points", fontsize=8,
+                    color="red" if share < 0.5 else "k", fontweight="bold" if share < 0.5 else "normal")
     pct = 100.0 * spurious.mean()
     late = f", {100.0 * moving.mean():.2f}% still moving" if moving.any() else ""
     return _finish(fig, ax, path, f"{title} ({pct:.2f}% spurious{late})", bounds)

@@ -1,11 +1,16 @@
-"""own_goal_pct: does each demonstration's reproduction end at that demonstration's goal?"""
+"""own_goal_pct: does each demonstration's reproduction end at that demonstration's goal? held_own_goal_pct
+and basin_pct: does that goal keep it, and does any grid start end there?"""
+
+from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from mamp_jax.evaluate import evaluate, summarize
+from mamp_jax.evaluate import evaluate, evaluate_one, summarize
 from mamp_jax.methods import build_model
-from mamp_jax.model import goals_data_units, stats_from_dataset
+from mamp_jax.metrics.grid import classify_ends
+from mamp_jax.model import Params, Stats, goals_data_units, stats_from_dataset
 from mamp_jax.pipeline import prepare_spec
 
 
@@ -36,3 +41,42 @@ def test_reproductions_are_scored_against_their_own_demos_goal(tiny_config):
     ev_wrong = evaluate(model, first, wrong, two_goal_data.lengths, **settings)
     assert goals.shape == (2, 2) and not np.any(np.asarray(ev_wrong.reached_own_goal))
     assert summarize(ev_wrong)["own_goal_pct"]["mean"] == 0.0
+
+
+class _DriftModel(NamedTuple):
+    """A field that slows down near goal A = (-0.5, 0) but flows on to goal B = (0.5, 0): every start ends
+    at B, so nothing is spurious while A holds nothing (normalised units = data units here)."""
+
+    dim: int = 2
+
+    def step_normalized(self, params, z):
+        return z + 0.01 * (jnp.array([0.5, 0.0]) - z)
+
+
+def test_a_goal_the_field_flows_past_is_reached_but_not_held_and_has_no_basin():
+    goals = jnp.array([[-0.5, 0.0], [0.5, 0.0]])
+    box = jnp.array([-1.0, -1.0]), jnp.array([1.0, 1.0])
+    stats = Stats(x_min=box[0], x_max=box[1], vel_min=-jnp.ones(2), vel_max=jnp.ones(2), goals=goals)
+    # Two 5-point demonstrations ending at A and at B; their reproductions move 0.01 per step at most.
+    demos = jnp.stack([jnp.linspace(jnp.array([-0.52, 0.0]), goals[0], 5),
+                       jnp.linspace(jnp.array([0.52, 0.0]), goals[1], 5)])
+    ev = evaluate_one(_DriftModel(), Params(net=None, stats=stats), demos, jnp.array([5, 5]), grid=10,
+                      grid_steps=600, threshold=0.1)
+    np.testing.assert_array_equal(np.asarray(ev.reached_own_goal), [True, True])
+    np.testing.assert_array_equal(np.asarray(ev.held_own_goal), [False, True])
+    assert float(ev.grid.spurious_pct) == 0.0
+    np.testing.assert_allclose(np.asarray(ev.grid.basin_pct(2)), [0.0, 100.0])
+
+    metrics = summarize(jax.tree.map(lambda a: a[None], ev))
+    assert metrics["own_goal_pct"]["mean"] == 100.0 and metrics["held_own_goal_pct"]["mean"] == 50.0
+    assert metrics["min_basin_pct"]["per_seed"] == [0.0]
+    assert metrics["basin_pct"]["per_seed"] == [[0.0, 100.0]]
+
+
+def test_basin_shares_count_only_starts_that_end_at_a_goal():
+    starts = jnp.zeros((4, 2))
+    ends = jnp.array([[0.0, 0.0], [1.0, 0.0], [1.0, 0.05], [3.0, 3.0]])  # the last one is spurious
+    result = classify_ends(starts, ends, jnp.array([[0.0, 0.0], [1.0, 0.0], [-1.0, 0.0]]), threshold=0.1)
+    np.testing.assert_allclose(np.asarray(result.basin_pct(3)), [25.0, 50.0, 0.0])
+    batched = jax.tree.map(lambda a: jnp.stack([a, a]), result)  # run axes in front
+    assert batched.basin_pct(3).shape == (2, 3)

@@ -47,6 +47,16 @@ class GridResult(NamedTuple):
     def mean_goal_distance(self):
         return jnp.mean(self.goal_distance, axis=-1)
 
+    def basin_pct(self, n_goals: int):
+        """``(..., n_goals)`` percentage of all starts ending within the threshold of each goal.
+
+        The spurious percentage says whether starts end *at some goal*; this says whether every goal is
+        reached at all: a goal that the field flows past (to a neighbouring goal) has a basin near 0 % while
+        nothing is spurious.
+        """
+        at_goal = jax.nn.one_hot(self.nearest_goal, n_goals, dtype=jnp.float32) * ~self.spurious[..., None]
+        return 100.0 * jnp.mean(at_goal, axis=-2)
+
 
 def grid_points(n_per_axis: int, dim: int, low=-1.0, high=1.0):
     """``(n_per_axis ** dim, dim)`` points of a uniform grid over the box ``[low, high]^dim``."""
