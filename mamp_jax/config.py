@@ -156,6 +156,9 @@ class Config:
     select_grid: int = 16
     select_steps: int = 2000
     select_points: int = 100
+    # With several goals, selection also counts the demonstrations whose reproduction is not held at its own
+    # goal select_steps steps later (mamp_jax.selection); False: the grid and the errors only.
+    select_held: bool = True
     # Data preprocessing.
     n_goals: int = 1
     workspace_margin: float = 0.3

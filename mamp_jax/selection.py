@@ -2,9 +2,12 @@
 
 Every ``config.select_every`` iterations the current model is scored on a coarse grid
 (``select_grid`` points per axis, ``select_steps`` Euler steps) and on its reproductions of the
-training demonstrations; the best model so far is kept. Fewer spurious grid starts win; ties are
-broken by RMSE + DTWD + FD (data units) on the demonstrations, subsampled to about
-``select_points`` points each for speed. Everything is a pure function of arrays.
+training demonstrations; the best model so far is kept. Fewer failures win: spurious grid starts and,
+with several goals and ``select_held``, demonstrations whose reproduction, continued for ``select_steps``
+more steps, no longer ends within the threshold of its own goal (a goal the field flows past to a
+neighbouring goal leaves no grid start spurious, so the grid alone cannot see it). Ties are broken by
+RMSE + DTWD + FD (data units) on the demonstrations, subsampled to about ``select_points`` points each
+for speed. Everything is a pure function of arrays.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from .rollout import rollout
 
 
 class Score(NamedTuple):
-    spurious: jax.Array  # number of spurious grid starts (float32 scalar)
+    failures: jax.Array  # spurious grid starts plus demonstrations not held at their goal (float32 scalar)
     error: jax.Array  # mean RMSE + DTWD + FD over the demonstrations (data units)
 
 
@@ -43,7 +46,8 @@ def score(model: Model, params: Params, data, config: Config) -> Score:
         return Score(spurious, jnp.mean(grid.goal_distance))
     T = data.demos.shape[1]
     stride = max(1, T // config.select_points)
-    reproduced = jnp.swapaxes(rollout(step, data.demos[:, 0], T - 1), 0, 1)[:, ::stride]
+    full = jnp.swapaxes(rollout(step, data.demos[:, 0], T - 1), 0, 1)
+    reproduced = full[:, ::stride]
     demos = data.demos[:, ::stride]
     lengths = (data.lengths + stride - 1) // stride
     curves = curve_metrics(denormalize(reproduced, s.x_min, s.x_max), denormalize(demos, s.x_min, s.x_max),
@@ -52,7 +56,20 @@ def score(model: Model, params: Params, data, config: Config) -> Score:
     real = data.lengths > 0
     per_demo = jnp.where(real, curves["rmse"] + curves["dtw"] + curves["frechet"], 0.0)
     error = jnp.sum(per_demo) / jnp.maximum(jnp.sum(real), 1)
-    return Score(spurious, error)
+    failures = spurious
+    if config.select_held and s.goals.shape[0] > 1:
+        failures = failures + jnp.sum(real & ~_held(step, full[:, -1], data.demos[:, -1], s, config))
+    return Score(failures, error)
+
+
+def _held(step, reproduction_ends, demo_ends, stats, config: Config):
+    """``(n_demos,)`` True where a reproduction's end (normalised), continued for ``select_steps`` steps, is
+    within the threshold (data units) of its demonstration's goal: the goal nearest the demo's last point."""
+    goals = goals_data_units(stats)
+    own = jnp.argmin(jnp.linalg.norm(denormalize(demo_ends, stats.x_min, stats.x_max)[:, None] - goals[None], axis=-1),
+                     axis=-1)
+    later = denormalize(end_states(step, reproduction_ends, config.select_steps), stats.x_min, stats.x_max)
+    return jnp.linalg.norm(later - goals[own], axis=-1) <= config.threshold
 
 
 def _curved_spurious(model: Model, params: Params, config: Config):
@@ -65,8 +82,8 @@ def _curved_spurious(model: Model, params: Params, config: Config):
 
 
 def better(new: Score, best: Score) -> jax.Array:
-    """True where ``new`` beats ``best``: fewer spurious starts, or as many and a lower error."""
-    return (new.spurious < best.spurious) | ((new.spurious == best.spurious) & (new.error < best.error))
+    """True where ``new`` beats ``best``: fewer failures, or as many and a lower error."""
+    return (new.failures < best.failures) | ((new.failures == best.failures) & (new.error < best.error))
 
 
 def worst() -> Score:

@@ -80,3 +80,24 @@ def test_basin_shares_count_only_starts_that_end_at_a_goal():
     np.testing.assert_allclose(np.asarray(result.basin_pct(3)), [25.0, 50.0, 0.0])
     batched = jax.tree.map(lambda a: jnp.stack([a, a]), result)  # run axes in front
     assert batched.basin_pct(3).shape == (2, 3)
+
+
+def test_checkpoint_selection_counts_demonstrations_a_goal_does_not_hold(tiny_config):
+    from mamp_jax.selection import score
+
+    goals = jnp.array([[-0.5, 0.0], [0.5, 0.0]])
+    stats = Stats(x_min=-jnp.ones(2), x_max=jnp.ones(2), vel_min=-jnp.ones(2), vel_max=jnp.ones(2), goals=goals)
+    demos = jnp.stack([jnp.linspace(jnp.array([-0.52, 0.0]), goals[0], 5),
+                       jnp.linspace(jnp.array([0.52, 0.0]), goals[1], 5)])
+
+    class Data(NamedTuple):
+        demos: jnp.ndarray
+        lengths: jnp.ndarray
+
+    config = tiny_config.replace(select_grid=4, select_steps=600, select_points=5, threshold=0.1)
+    params, data = Params(net=None, stats=stats), Data(demos, jnp.array([5, 5]))
+    grid_only = score(_DriftModel(), params, data, config.replace(select_held=False))
+    with_held = score(_DriftModel(), params, data, config)
+    assert float(grid_only.failures) == 0.0  # every grid start ends at goal B: the grid sees nothing wrong
+    assert float(with_held.failures) == 1.0  # the demo of goal A is not held there
+    assert float(with_held.error) == float(grid_only.error)

@@ -78,8 +78,8 @@ def test_selection_keeps_the_best_scoring_checkpoint(tiny_config, two_goal_data)
         state, _ = jax.jit(lambda s, d: trainer.run(s, d, 30))(state, data)
         nets.append(state.net)
         scores.append(score(trainer.method.model, trainer.params(state, data)._replace(net=state.net), data, config))
-    # The kept model is the lexicographic minimum of (spurious, error) over the three checkpoints.
-    order = sorted(range(3), key=lambda i: (float(scores[i].spurious), float(scores[i].error)))
+    # The kept model is the lexicographic minimum of (failures, error) over the three checkpoints.
+    order = sorted(range(3), key=lambda i: (float(scores[i].failures), float(scores[i].error)))
     best = order[0]
     assert int(state.best_step) == 30 * (best + 1)
     for a, b in zip(jax.tree.leaves(state.best_net), jax.tree.leaves(nets[best])):
