@@ -82,11 +82,20 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
                                radius=GOAL_RADIUS)
     own = _nearest(demos[:, -1], goal_points)  # edge-padded: the last row is each demo's last point
     reached = _nearest(reproductions[:, -1], goal_points) == own
-    later = denormalize(end_states(step, normalize(reproductions[:, -1], s.x_min, s.x_max), grid_steps),
-                        s.x_min, s.x_max)
-    held = jnp.linalg.norm(later - goal_points[own], axis=-1) <= threshold
+    held = held_at_own_goal(step, normalize(reproductions[:, -1], s.x_min, s.x_max), demos[:, -1], s, grid_steps,
+                            threshold)
     return Evaluation(reproductions, curves["rmse"], curves["dtw"], curves["frechet"], result, goals, reached,
                       held)
+
+
+def held_at_own_goal(step, reproduction_ends, demo_ends, stats, n_steps: int, threshold: float):
+    """``(n_demos,)`` True where a reproduction's end ``(n_demos, dim)`` (normalised), continued for
+    ``n_steps`` steps of ``step``, is within ``threshold`` (data units) of its own goal: the goal nearest its
+    demonstration's last point ``demo_ends`` ``(n_demos, dim)`` (data units)."""
+    goal_points = goals_data_units(stats)
+    own = _nearest(demo_ends, goal_points)
+    later = denormalize(end_states(step, reproduction_ends, n_steps), stats.x_min, stats.x_max)
+    return jnp.linalg.norm(later - goal_points[own], axis=-1) <= threshold
 
 
 def _nearest(points, goals):

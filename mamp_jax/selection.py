@@ -19,6 +19,7 @@ import jax.numpy as jnp
 
 from .config import Config
 from .data.types import denormalize
+from .evaluate import held_at_own_goal
 from .metrics.curves import curve_metrics
 from .metrics.grid import classify_ends, end_states, grid_points
 from .model import Model, Params, goals_data_units
@@ -58,18 +59,10 @@ def score(model: Model, params: Params, data, config: Config) -> Score:
     error = jnp.sum(per_demo) / jnp.maximum(jnp.sum(real), 1)
     failures = spurious
     if config.select_held and s.goals.shape[0] > 1:
-        failures = failures + jnp.sum(real & ~_held(step, full[:, -1], data.demos[:, -1], s, config))
+        held = held_at_own_goal(step, full[:, -1], denormalize(data.demos[:, -1], s.x_min, s.x_max), s,
+                                config.select_steps, config.threshold)
+        failures = failures + jnp.sum(real & ~held)
     return Score(failures, error)
-
-
-def _held(step, reproduction_ends, demo_ends, stats, config: Config):
-    """``(n_demos,)`` True where a reproduction's end (normalised), continued for ``select_steps`` steps, is
-    within the threshold (data units) of its demonstration's goal: the goal nearest the demo's last point."""
-    goals = goals_data_units(stats)
-    own = jnp.argmin(jnp.linalg.norm(denormalize(demo_ends, stats.x_min, stats.x_max)[:, None] - goals[None], axis=-1),
-                     axis=-1)
-    later = denormalize(end_states(step, reproduction_ends, config.select_steps), stats.x_min, stats.x_max)
-    return jnp.linalg.norm(later - goals[own], axis=-1) <= config.threshold
 
 
 def _curved_spurious(model: Model, params: Params, config: Config):
