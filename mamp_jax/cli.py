@@ -72,6 +72,10 @@ def _parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser("plot", help="redraw the figures of a saved run")
     pl.add_argument("--run", required=True, help="run folder written by 'mamp train'")
+    pl.add_argument("--seed", type=int, default=None,
+                    help="which seed of a --seeds N run to draw (default: the first); writes RUN/plots/seed<K>/")
+    pl.add_argument("--steps", type=int, default=None,
+                    help="Euler steps of the grid rollout (default: the run's grid_steps)")
 
     s = sub.add_parser("simulate", help="drive many simulated iiwa arms (MuJoCo MJX) with a trained position or pose "
                                         "model")
@@ -145,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "plot":
             from .pipeline import plot_job
 
-            for path in plot_job(args.run):
+            for path in plot_job(args.run, seed=args.seed, steps=args.steps):
                 print(path)
             return 0
     except ValueError as err:

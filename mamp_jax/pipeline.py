@@ -271,13 +271,13 @@ def summarize_any(evaluation) -> dict:
 
 
 def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evaluation: Evaluation,
-                logs: dict | None = None, run: int = 0) -> list[Path]:
-    """Writes the standard figures of run ``run`` (seed index) under ``out_dir/plots``."""
+                logs: dict | None = None, run: int = 0, subdir: str | None = None) -> list[Path]:
+    """Writes the standard figures of run ``run`` (seed index) under ``out_dir/plots`` (``/subdir`` if given)."""
+    plots_dir = Path(out_dir) / "plots" / (subdir or "")
     if prepared.contour is not None:
-        return _write_contour_plots(out_dir, model, params, prepared, evaluation, logs, run)
+        return _write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, run)
     if model.config.space != "euclidean":
-        return _write_pose_plots(out_dir, model, params, prepared, evaluation, logs, run)
-    plots_dir = Path(out_dir) / "plots"
+        return _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run)
     p = first_run(params, run)
     ev = jax.device_get(first_run(evaluation, run))
     goals = np.asarray(goals_data_units(p.stats))
@@ -302,10 +302,9 @@ def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evalu
     return written
 
 
-def _write_contour_plots(out_dir, model, params, prepared, evaluation, logs, run) -> list[Path]:
+def _write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, run) -> list[Path]:
     from .data.types import denormalize as to_data
 
-    plots_dir = Path(out_dir) / "plots"
     p = first_run(params, run)
     ev = jax.device_get(first_run(evaluation, run))
     s = p.stats
@@ -348,8 +347,7 @@ def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n
                            np.asarray(ev.errors.converged[:n_paths]), goals, angles, title=prepared.name)
 
 
-def _write_pose_plots(out_dir, model, params, prepared, evaluation, logs, run) -> list[Path]:
-    plots_dir = Path(out_dir) / "plots"
+def _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run) -> list[Path]:
     ev = jax.device_get(first_run(evaluation, run))
     config = model.config
     written = [
@@ -389,16 +387,32 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
     return metrics
 
 
-def plot_job(run_dir) -> list[Path]:
-    """Redraws the figures of a saved run from its checkpoint and data."""
+def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None) -> list[Path]:
+    """Redraws the figures of a saved run from its checkpoint and data.
+
+    A run trained with ``--seeds N`` holds N models (seeds ``seed .. seed + N - 1`` of its config.json); the
+    figures of ``train`` show the first. ``seed`` picks another, ``steps`` re-rolls the grid (or the random
+    starts) with that many Euler steps instead of the config's ``grid_steps``. Either writes the figures under
+    ``RUN/plots/seed<K>[_steps<S>]/`` and leaves the training figures as they are.
+    """
     params, config, meta = load_run(run_dir)
+    first_seed = int(meta.get("seed", 0))
+    n_seeds = int(np.asarray(params.stats.x_min).shape[0]) if np.ndim(params.stats.x_min) > 1 else 1
+    if seed is not None and not first_seed <= seed < first_seed + n_seeds:
+        raise ValueError(f"--seed {seed}: run {run_dir} holds seeds {first_seed}..{first_seed + n_seeds - 1}")
+    if steps is not None and steps < 0:
+        raise ValueError(f"--steps {steps}: must be >= 0")
     prepared = prepare_spec(meta["data"], config)
     model = build_model(config, prepared.dataset.dim)
     params = jax.tree.map(jnp.asarray, params)
-    evaluation = evaluate_run(model, params, prepared, config)
-    logs = None
-    losses_path = Path(run_dir) / "losses.npz"
-    if losses_path.is_file():
-        with np.load(losses_path) as f:
-            logs = {k: f[k] for k in f.files}
-    return write_plots(run_dir, model, params, prepared, evaluation, logs)
+    evaluation = evaluate_run(model, params, prepared, config, grid_steps=steps)
+    index = 0 if seed is None else seed - first_seed
+    if seed is None and steps is None:
+        logs = None
+        losses_path = Path(run_dir) / "losses.npz"
+        if losses_path.is_file():
+            with np.load(losses_path) as f:
+                logs = {k: f[k] for k in f.files}
+        return write_plots(run_dir, model, params, prepared, evaluation, logs)
+    subdir = f"seed{first_seed + index}" + ("" if steps is None else f"_steps{steps}")
+    return write_plots(run_dir, model, params, prepared, evaluation, None, run=index, subdir=subdir)

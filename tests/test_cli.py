@@ -1,6 +1,7 @@
 """The `mamp` command end to end on a tiny run."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -57,6 +58,30 @@ def test_plot_redraws_figures(run_dir):
     (run_dir / "plots" / "vector_field.png").unlink()
     assert main(["plot", "--run", str(run_dir)]) == 0
     assert (run_dir / "plots" / "vector_field.png").is_file()
+
+
+def test_plot_draws_another_seed_and_step_budget(run_dir, monkeypatch, capsys):
+    from mamp_jax import plot
+
+    drawn = {}
+    original = plot.basins
+
+    def recording(path, starts, ends, *args, **kwargs):
+        drawn[Path(path).parent.name] = (np.asarray(starts), np.asarray(ends))
+        return original(path, starts, ends, *args, **kwargs)
+
+    monkeypatch.setattr(plot, "basins", recording)
+    assert main(["plot", "--run", str(run_dir)]) == 0
+    assert main(["plot", "--run", str(run_dir), "--seed", "1"]) == 0
+    assert main(["plot", "--run", str(run_dir), "--seed", "0", "--steps", "0"]) == 0
+    for name in ("demonstrations", "reproductions", "vector_field", "grid_basins"):
+        assert (run_dir / "plots" / "seed1" / f"{name}.png").is_file(), name
+    # Seed 1 is the second model of the run, not the first redrawn; 0 steps leave every start where it is.
+    assert not np.allclose(drawn["seed1"][1], drawn["plots"][1])
+    np.testing.assert_allclose(drawn["seed0_steps0"][1], drawn["seed0_steps0"][0], atol=1e-4)
+    assert not np.allclose(drawn["plots"][1], drawn["plots"][0], atol=1e-4)
+    assert main(["plot", "--run", str(run_dir), "--seed", "2"]) == 2
+    assert "holds seeds 0..1" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("argv, message", [
