@@ -361,13 +361,17 @@ def _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run)
     return written
 
 
+def _check_steps(steps: int | None) -> None:
+    if steps is not None and steps < 0:
+        raise ValueError(f"--steps {steps}: must be >= 0")
+
+
 def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, steps: int | None = None,
                  out_file=None) -> dict:
     """Re-evaluates a saved run (optionally on other data) and writes the metrics JSON."""
     if grid is not None and grid < 2:
         raise ValueError(f"--grid {grid}: need at least 2 points per axis")
-    if steps is not None and steps < 0:
-        raise ValueError(f"--steps {steps}: must be >= 0")
+    _check_steps(steps)
     params, config, meta = load_run(run_dir)
     spec = spec or meta.get("data")
     if not spec:
@@ -397,16 +401,14 @@ def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None) -> l
     """
     params, config, meta = load_run(run_dir)
     first_seed = int(meta.get("seed", 0))
-    n_seeds = int(np.asarray(params.stats.x_min).shape[0]) if np.ndim(params.stats.x_min) > 1 else 1
+    n_seeds = np.shape(params.stats.x_min)[0]  # saved params always carry the leading run axis
     if seed is not None and not first_seed <= seed < first_seed + n_seeds:
         raise ValueError(f"--seed {seed}: run {run_dir} holds seeds {first_seed}..{first_seed + n_seeds - 1}")
-    if steps is not None and steps < 0:
-        raise ValueError(f"--steps {steps}: must be >= 0")
+    _check_steps(steps)
     prepared = prepare_spec(meta["data"], config)
     model = build_model(config, prepared.dataset.dim)
     params = jax.tree.map(jnp.asarray, params)
     evaluation = evaluate_run(model, params, prepared, config, grid_steps=steps)
-    index = 0 if seed is None else seed - first_seed
     if seed is None and steps is None:
         logs = None
         losses_path = Path(run_dir) / "losses.npz"
@@ -414,5 +416,6 @@ def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None) -> l
             with np.load(losses_path) as f:
                 logs = {k: f[k] for k in f.files}
         return write_plots(run_dir, model, params, prepared, evaluation, logs)
-    subdir = f"seed{first_seed + index}" + ("" if steps is None else f"_steps{steps}")
-    return write_plots(run_dir, model, params, prepared, evaluation, None, run=index, subdir=subdir)
+    seed = first_seed if seed is None else seed
+    subdir = f"seed{seed}" + ("" if steps is None else f"_steps{steps}")
+    return write_plots(run_dir, model, params, prepared, evaluation, None, run=seed - first_seed, subdir=subdir)
