@@ -271,13 +271,17 @@ def summarize_any(evaluation) -> dict:
 
 
 def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evaluation: Evaluation,
-                logs: dict | None = None, run: int = 0, subdir: str | None = None) -> list[Path]:
-    """Writes the standard figures of run ``run`` (seed index) under ``out_dir/plots`` (``/subdir`` if given)."""
+                logs: dict | None = None, run: int = 0, subdir: str | None = None,
+                steps: int | None = None) -> list[Path]:
+    """Writes the standard figures of run ``run`` (seed index) under ``out_dir/plots`` (``/subdir`` if given).
+
+    ``steps``: the Euler steps the evaluation was rolled for, when not the config's ``grid_steps`` (the pose
+    figure rolls its paths again and must match)."""
     plots_dir = Path(out_dir) / "plots" / (subdir or "")
     if prepared.contour is not None:
         return _write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, run)
     if model.config.space != "euclidean":
-        return _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run)
+        return _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps)
     p = first_run(params, run)
     ev = jax.device_get(first_run(evaluation, run))
     goals = np.asarray(goals_data_units(p.stats))
@@ -323,9 +327,11 @@ def _write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, r
     return written
 
 
-def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n_paths: int = 60) -> Path:
+def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n_paths: int = 60,
+                      steps: int | None = None) -> Path:
     """``plot.pose_paths`` of run ``run``: its demonstrations and reproductions, the paths from the first
-    ``n_paths`` of the evaluation's random starts, and their angle to the goal they reached over time."""
+    ``n_paths`` of the evaluation's random starts (``steps`` Euler steps, default the config's ``grid_steps``),
+    and their angle to the goal they reached over time."""
     from .data.types import denormalize as to_data
     from .data.types import normalize as to_norm
     from .manifolds import space_for
@@ -337,7 +343,8 @@ def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n
     s, config = p.stats, model.config
     goals = np.asarray(goals_data_units(s))
     z0 = to_norm(jnp.asarray(ev.starts[:n_paths]), s.x_min, s.x_max)
-    paths = to_data(jax.jit(lambda q, z: rollout(lambda x: model.step_normalized(q, x), z, config.grid_steps))(p, z0),
+    n_steps = config.grid_steps if steps is None else steps
+    paths = to_data(jax.jit(lambda q, z: rollout(lambda x: model.step_normalized(q, x), z, n_steps))(p, z0),
                     s.x_min, s.x_max)
     paths = np.asarray(jnp.swapaxes(paths, 0, 1))
     reached = np.asarray(ev.errors.nearest[:n_paths])
@@ -347,11 +354,11 @@ def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n
                            np.asarray(ev.errors.converged[:n_paths]), goals, angles, title=prepared.name)
 
 
-def _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run) -> list[Path]:
+def _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps=None) -> list[Path]:
     ev = jax.device_get(first_run(evaluation, run))
     config = model.config
     written = [
-        pose_paths_figure(plots_dir / "pose_paths.png", model, params, prepared, evaluation, run),
+        pose_paths_figure(plots_dir / "pose_paths.png", model, params, prepared, evaluation, run, steps=steps),
         plot.pose_errors(plots_dir / "pose_errors.png", np.asarray(ev.errors.position_error),
                          np.asarray(ev.errors.angle_error), config.threshold, config.angle_threshold,
                          title=f"{prepared.name}: {len(ev.starts)} random start poses"),
@@ -418,4 +425,5 @@ def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None) -> l
         return write_plots(run_dir, model, params, prepared, evaluation, logs)
     seed = first_seed if seed is None else seed
     subdir = f"seed{seed}" + ("" if steps is None else f"_steps{steps}")
-    return write_plots(run_dir, model, params, prepared, evaluation, None, run=seed - first_seed, subdir=subdir)
+    return write_plots(run_dir, model, params, prepared, evaluation, None, run=seed - first_seed, subdir=subdir,
+                       steps=steps)

@@ -150,7 +150,8 @@ def test_space_errors_and_orientation_curves_on_other_spheres():
                                [[0.0, 0.0, np.degrees(0.5)]], atol=1e-4)
 
 
-def test_cli_trains_multi_puma_on_poses_and_writes_pose_figures(tmp_path):
+def test_cli_trains_multi_puma_on_poses_and_writes_pose_figures(tmp_path, monkeypatch):
+    from mamp_jax import plot
     from mamp_jax.cli import main
 
     out = tmp_path / "run"
@@ -163,6 +164,13 @@ def test_cli_trains_multi_puma_on_poses_and_writes_pose_figures(tmp_path):
     assert json.loads((out / "config.json").read_text())["config"]["space"] == "R3xS3"
     for name in ("pose_paths.png", "pose_errors.png", "losses.png"):
         assert (out / "plots" / name).stat().st_size > 10_000
+    # `mamp plot --steps` rolls the drawn paths for that many steps too, not the config's grid_steps.
+    drawn = []
+    original = plot.pose_paths
+    monkeypatch.setattr(plot, "pose_paths", lambda path, demos, lengths, reps, paths, *a, **k:
+                        drawn.append(np.shape(paths)) or original(path, demos, lengths, reps, paths, *a, **k))
+    assert main(["plot", "--run", str(out), "--steps", "7"]) == 0
+    assert drawn[-1][1] == 8 and (out / "plots" / "seed0_steps7" / "pose_paths.png").is_file()
 
 
 def test_single_goal_puma_on_2d_lasa_uses_the_grid_evaluation(tmp_path):
