@@ -167,8 +167,12 @@ def test_cli_trains_multi_puma_on_poses_and_writes_pose_figures(tmp_path, monkey
     # `mamp plot --steps` rolls the drawn paths for that many steps too, not the config's grid_steps.
     drawn = []
     original = plot.pose_paths
-    monkeypatch.setattr(plot, "pose_paths", lambda path, demos, lengths, reps, paths, *a, **k:
-                        drawn.append(np.shape(paths)) or original(path, demos, lengths, reps, paths, *a, **k))
+
+    def recording(path, demos, lengths, reproductions, paths, *args, **kwargs):
+        drawn.append(np.shape(paths))
+        return original(path, demos, lengths, reproductions, paths, *args, **kwargs)
+
+    monkeypatch.setattr(plot, "pose_paths", recording)
     assert main(["plot", "--run", str(out), "--steps", "7"]) == 0
     assert drawn[-1][1] == 8 and (out / "plots" / "seed0_steps7" / "pose_paths.png").is_file()
 
