@@ -73,6 +73,14 @@ BY_CONSTRUCTION = {"stacked_condor": "no", "multi_condor_bc": "no", "multi_condo
                    "multi_condor_no_tf": "latent only", "multi_condor": "latent only", "stable_node": "yes (Lyapunov)"}
 METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "spurious_pct_relative", "goal_distance")
 RELATIVE_THRESHOLD = 0.01  # of the workspace diagonal, for the scale-free spurious column
+# Keys of a group's row that are not methods.
+GROUP_INFO = ("datasets", "units")
+
+
+def data_unit(spec: str) -> str:
+    """The unit of a dataset spec's coordinates: pixels where any part is read from files (the LAIR
+    drawings), else mm (synthetic sets and LASA). A mix keeps its inputs' units (mamp_jax.data.mix)."""
+    return "px" if "files:" in spec else "mm"
 
 # The table's size preset: CONDOR's networks and losses, fewer iterations (every method, dataset and seed
 # of the table has to fit the GPU budget), and demonstrations of at most about 250 points: the grid's 500
@@ -113,7 +121,11 @@ def run_method(method: str, n_goals: int, runs, n_seeds: int, args, overrides: d
     # number of data units is 10x stricter, relative to the workspace, on a LAIR set than on a LASA one.
     diagonal = np.linalg.norm(np.asarray(runs.x_max) - np.asarray(runs.x_min), axis=-1)
     relative = ~(np.asarray(ev.grid.goal_distance) <= RELATIVE_THRESHOLD * diagonal[:, None])  # NaN: spurious
+    # Scale-free imitation errors too (% of the diagonal): a mean over mm and px sets in one column means
+    # little, and the LAIR drawings have no physical scale to convert their pixels to mm with.
     per_run = {"rmse": mean_real(ev.rmse), "dtwd": mean_real(ev.dtw), "frechet": mean_real(ev.frechet),
+               "rmse_relative": 100.0 * mean_real(ev.rmse) / diagonal,
+               "frechet_relative": 100.0 * mean_real(ev.frechet) / diagonal,
                "spurious_pct": np.asarray(ev.grid.spurious_pct),
                "spurious_pct_relative": 100.0 * relative.mean(axis=1),
                "spurious_moving_pct": np.asarray(ev.grid.still_moving_pct),
@@ -211,10 +223,10 @@ def merge_tables(tables: list[dict]) -> dict:
         merged["summary"]["parts"] = len(tables)
     for t in tables:
         for group, rows in t["rows"].items():
-            target = merged["rows"].setdefault(group, {"datasets": rows["datasets"]})
+            target = merged["rows"].setdefault(group, {k: rows[k] for k in GROUP_INFO if k in rows})
             if target["datasets"] != rows["datasets"]:
                 raise SystemExit(f"--merge: group {group} has different datasets")
-            target.update({m: r for m, r in rows.items() if m != "datasets"})
+            target.update({m: r for m, r in rows.items() if m not in GROUP_INFO})
         if "scaling" in t:
             merged.setdefault("scaling", {}).update(t["scaling"])
     return merged
@@ -229,7 +241,7 @@ def run_groups(args, overrides, methods, out: Path, table: dict, fields: dict):
         base = preset(args.preset, "multi_condor").replace(n_goals=n_goals, **overrides)
         prepared, runs = group_runs(specs, base, args.seeds, Path(args.lair))
         names = [p.name for p in prepared]
-        table["rows"][group] = {"datasets": names}
+        table["rows"][group] = {"datasets": names, "units": [data_unit(spec) for spec in specs]}
         for method in methods:
             config, model, result, ev, per_run, eval_s = run_method(method, n_goals, runs, args.seeds, args, overrides)
             row = summarize(per_run, args.seeds, names)
@@ -267,6 +279,24 @@ def fmt_if(row: dict, key: str) -> str:
     return fmt(row[key]) if key in row else "-"
 
 
+def per_dataset_table(datasets: list[str], units: list[str] | None, methods: dict) -> list[str]:
+    """Markdown lines: each dataset's means ± std over its seeds, in its own unit (no mm and px averaged)."""
+    columns = [("rmse", "RMSE"), ("rmse_relative", "RMSE (rel.) %"), ("frechet", "FD"),
+               ("spurious_pct", "% spurious"), ("held_own_goal_pct", "held there %"),
+               ("goal_distance", "goal dist.")]
+    lines = ["Per dataset (means ± std over its seeds, distances in the dataset's unit):", "",
+             "| dataset | unit | method | " + " | ".join(name for _, name in columns) + " |",
+             "|---|---|---|" + "---:|" * len(columns)]
+    for i, name in enumerate(datasets):
+        unit = units[i] if units else "-"
+        for method, row in methods.items():
+            per = row["per_dataset"].get(name, {})
+            cells = [fmt({"mean": float(np.mean(per[k])), "std": float(np.std(per[k]))}) if k in per else "-"
+                     for k, _ in columns]
+            lines.append(f"| `{name}` | {unit} | {method} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def markdown(table: dict) -> str:
     s = table["summary"]
     lines = ["# Table 1: multi-goal methods (means ± std over seeds and datasets)", "",
@@ -285,6 +315,8 @@ def markdown(table: dict) -> str:
                "when the field flows past a goal, which no spurious start shows)"
              + (f"; the '% spurious (rel.)' column uses {100 * s['relative_threshold']:g} % of the workspace "
                 "diagonal instead (scale-free)" if "relative_threshold" in s else "")
+             + "; 'RMSE (rel.)': the RMSE as a percentage of the workspace diagonal, which a mean over mm and "
+               "px sets can be taken of (the LAIR drawings have no physical scale to give their pixels in mm)"
              + f". Overrides: {s['overrides'] or 'none'}. {s['date']}."
              + (f" Total wall time {s['wall_seconds']:.0f} s" + (f" over {s['parts']} calls" if s.get("parts", 1) > 1
                                                                  else "") + " (compiles included)."
@@ -292,21 +324,22 @@ def markdown(table: dict) -> str:
     for n_goals, group in table["rows"].items():
         title = f"{n_goals} goals" if n_goals.isdigit() else f"{n_goals.split('-')[0]} goals, looping demonstrations"
         lines += [f"## {title}", "", "Datasets: " + ", ".join(f"`{d}`" for d in group["datasets"]), "",
-                  "| method | RMSE | DTWD | FD | % spurious | of which still moving | runs with spurious | "
-                  "% spurious (rel.) | goal dist. | demos to own goal % | held there % | smallest basin % | train s | "
-                  "stable by construction |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
-        for method, row in group.items():
-            if method == "datasets":
-                continue
+                  "| method | RMSE | RMSE (rel.) % | DTWD | FD | % spurious | of which still moving | "
+                  "runs with spurious | % spurious (rel.) | goal dist. | demos to own goal % | held there % | "
+                  "smallest basin % | train s | stable by construction |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+        methods = {m: r for m, r in group.items() if m not in GROUP_INFO}
+        for method, row in methods.items():
             n_runs = len(next(iter(row["per_dataset"].values()))["rmse"]) * len(row["per_dataset"])
-            lines.append(f"| {method} | {fmt(row['rmse'])} | {fmt(row['dtwd'])} | {fmt(row['frechet'])} | "
+            lines.append(f"| {method} | {fmt(row['rmse'])} | {fmt_if(row, 'rmse_relative')} | {fmt(row['dtwd'])} | "
+                         f"{fmt(row['frechet'])} | "
                          f"{fmt(row['spurious_pct'])} | {fmt_if(row, 'spurious_moving_pct')} | "
                          f"{row['runs_with_spurious']}/{n_runs} | {fmt_if(row, 'spurious_pct_relative')} | "
                          f"{fmt(row['goal_distance'])} | {fmt_if(row, 'own_goal_pct')} | "
                          f"{fmt_if(row, 'held_own_goal_pct')} | {fmt_if(row, 'min_basin_pct')} | "
                          f"{row['train_seconds']:.0f} | {row['by_construction']} |")
         lines.append("")
+        lines += per_dataset_table(group["datasets"], group.get("units"), methods)
     if "scaling" in table:
         lines += ["## Many goals (multi_condor)", "", "| goals | RMSE | % spurious | % spurious (rel.) | goal dist. | "
                   "train s |", "|---:|---:|---:|---:|---:|---:|"]

@@ -41,6 +41,15 @@ def test_table1_writes_rows_per_method_with_one_value_per_dataset_and_seed(tmp_p
     trained = sum(group[m]["train_seconds"] for m in ("stacked_condor", "multi_condor"))
     assert table["summary"]["wall_seconds"] >= trained
     assert "Total wall time" in md
+    # Scale-free RMSE: one workspace per dataset, so RMSE (rel.) / RMSE is the same for all its seeds; and a
+    # per-dataset table in each dataset's own unit (both synthetic sets: mm).
+    assert group["units"] == ["mm", "mm"]
+    for d in ("two_goals", "close_goals"):
+        per = group["multi_condor"]["per_dataset"][d]
+        ratio = np.asarray(per["rmse_relative"]) / np.asarray(per["rmse"])
+        assert np.all(ratio > 0) and np.allclose(ratio, ratio[0], rtol=1e-5)
+        assert f"| `{d}` | mm | multi_condor |" in md and f"| `{d}` | mm | stacked_condor |" in md
+    assert "RMSE (rel.) %" in md
 
 
 def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
@@ -65,10 +74,12 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
     assert set(merged["rows"]) == {"2", "3"}
     assert set(merged["rows"]["2"]) == {"datasets", "multi_condor", "stable_node"}
     md = (tmp_path / "m.md").read_text()
-    assert md.count("| multi_condor |") == 2 and "with 5000 iterations" in md
+    assert md.count("\n| multi_condor |") == 2 and "with 5000 iterations" in md
     # The sweep's total time is the sum of its parts' (one per device call).
     assert merged["summary"]["wall_seconds"] == 3 * 100.0 + 2 * len("multi_condor") + len("stable_node")
     assert merged["summary"]["parts"] == 3 and "over 3 calls" in md
+    # Tables of older runs have no units and no relative RMSE: shown as '-', not an error.
+    assert "| `a` | - | multi_condor | 1.00 ± 0.00 | - |" in md
 
     (tmp_path / "bad.json").write_text(json.dumps(table("3", "stable_node", seeds=3)))
     bad = subprocess.run([sys.executable, script, "--merge", str(paths[0]), str(tmp_path / "bad.json"), "--out",
