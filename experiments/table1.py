@@ -78,9 +78,12 @@ GROUP_INFO = ("datasets", "units")
 
 
 def data_unit(spec: str) -> str:
-    """The unit of a dataset spec's coordinates: pixels where any part is read from files (the LAIR
-    drawings), else mm (synthetic sets and LASA). A mix keeps its inputs' units (mamp_jax.data.mix)."""
-    return "px" if "files:" in spec else "mm"
+    """The unit of a dataset spec's coordinates: px for files (the LAIR drawings), mm for synthetic sets
+    and LASA. A mix scales its parts to their mean size (mamp_jax.data.mix): a mix of LASA and LAIR shapes
+    is in neither unit ("mixed")."""
+    parts = spec.removeprefix("mix:").split("#")[0].split("+")
+    units = {"px" if part.startswith("files:") else "mm" for part in parts}
+    return units.pop() if len(units) == 1 else "mixed"
 
 # The table's size preset: CONDOR's networks and losses, fewer iterations (every method, dataset and seed
 # of the table has to fit the GPU budget), and demonstrations of at most about 250 points: the grid's 500
@@ -307,7 +310,7 @@ def markdown(table: dict) -> str:
              + "Grid "
              f"{s['grid']}x{s['grid']} over each dataset's workspace, {s['grid_steps']} Euler steps; a start is "
              f"spurious if it ends farther than {s['threshold']} data units from every goal (data units: mm for "
-             f"synthetic and LASA sets, pixels for LAIR)"
+             f"synthetic and LASA sets, pixels for LAIR, neither for a mix of both, scaled to its parts' mean size)"
              + "; 'of which still moving': spurious starts that one more step still moves by more than "
                "1/1000 of the threshold (late, not trapped); 'held there': demonstrations whose reproduction, "
                "continued for the grid's number of steps, still ends within the threshold of its own goal; "

@@ -120,6 +120,18 @@ def data_crossings(prepared: Prepared) -> dict | None:
             "pairs_of_different_goals": int((len(goal_ids) ** 2 - np.sum(n_ids ** 2)) // 2)}
 
 
+def workspace_scale(dataset: Dataset, metrics: dict) -> dict:
+    """The data's scale, so distances compare across datasets of different units and sizes: ``workspace``
+    (``x_min``/``x_max``, the normalisation box in data units, and its ``diagonal``) and ``rmse_relative``,
+    the RMSE as a percentage of that diagonal (mean/std/per_seed like ``rmse``)."""
+    x_min, x_max = np.asarray(dataset.x_min, dtype=float), np.asarray(dataset.x_max, dtype=float)
+    diagonal = float(np.linalg.norm(x_max - x_min))
+    per_seed = [100.0 * v / diagonal for v in metrics["rmse"]["per_seed"]]
+    return {"workspace": {"x_min": x_min.tolist(), "x_max": x_max.tolist(), "diagonal": diagonal},
+            "rmse_relative": {"mean": float(np.mean(per_seed)), "std": float(np.std(per_seed)),
+                              "per_seed": per_seed}}
+
+
 def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int = 0,
               progress: bool = True, resume: Progress | None = None, devices=None,
               on_progress: Callable[[int, int], None] | None = None) -> dict:
@@ -204,6 +216,8 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     }
     if crossings is not None:
         metrics["data"] = crossings
+    if isinstance(evaluation, Evaluation):
+        metrics.update(workspace_scale(prepared.dataset, metrics))
     if not main:
         return metrics
     save_run(out_dir, result.params, config, {**run_info, "status": "writing results"})
@@ -391,6 +405,8 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
     params = jax.tree.map(jnp.asarray, params)
     evaluation = evaluate_run(model, params, prepared, config, grid=grid, grid_steps=steps)
     metrics = summarize_any(evaluation)
+    if isinstance(evaluation, Evaluation):
+        metrics.update(workspace_scale(prepared.dataset, metrics))
     metrics["run"] = {"run_dir": str(run_dir), "data": spec, "grid": grid or config.grid,
                       "grid_steps": config.grid_steps if steps is None else steps, "threshold": config.threshold}
     out_file = Path(out_file) if out_file else Path(run_dir) / "evaluation.json"

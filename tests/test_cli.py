@@ -33,6 +33,17 @@ def test_train_writes_config_metrics_checkpoint_and_plots(run_dir):
     config = json.loads((run_dir / "config.json").read_text())
     assert config["config"]["iterations"] == 40 and config["config"]["grid"] == 8
     assert config["data"] == "synthetic:two_goals?n_points=60"
+    # The data's scale: the normalisation box holds every demonstration point, and the relative RMSE is the
+    # RMSE as a percentage of its diagonal.
+    from mamp_jax.data import load_spec
+
+    box = metrics["workspace"]
+    lo, hi = np.asarray(box["x_min"]), np.asarray(box["x_max"])
+    points = np.concatenate(load_spec("synthetic:two_goals?n_points=60")[0])
+    assert np.all(points >= lo) and np.all(points <= hi)
+    assert box["diagonal"] == pytest.approx(np.linalg.norm(hi - lo))
+    np.testing.assert_allclose(metrics["rmse_relative"]["per_seed"],
+                               100.0 * np.asarray(metrics["rmse"]["per_seed"]) / box["diagonal"], rtol=1e-9)
 
 
 def test_evaluate_reproduces_the_training_metrics(run_dir, tmp_path, capsys):
@@ -40,8 +51,9 @@ def test_evaluate_reproduces_the_training_metrics(run_dir, tmp_path, capsys):
     assert main(["evaluate", "--run", str(run_dir), "--out", str(out)]) == 0
     again = json.loads(out.read_text())
     first = json.loads((run_dir / "metrics.json").read_text())
-    for key in METRICS:
+    for key in (*METRICS, "rmse_relative"):
         np.testing.assert_allclose(again[key]["per_seed"], first[key]["per_seed"], rtol=1e-4, atol=1e-4)
+    assert again["workspace"] == first["workspace"]
     assert json.loads(capsys.readouterr().out)["rmse"] == again["rmse"]
 
 

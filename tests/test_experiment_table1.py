@@ -85,3 +85,16 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
     bad = subprocess.run([sys.executable, script, "--merge", str(paths[0]), str(tmp_path / "bad.json"), "--out",
                           str(tmp_path / "x")], capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode != 0 and "seeds" in bad.stderr and not (tmp_path / "x.json").exists()
+
+
+def test_data_unit_names_the_unit_of_each_part_and_flags_mixes_of_units():
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        from table1 import DATASETS, data_unit
+    finally:
+        sys.path.remove(str(ROOT / "experiments"))
+    assert data_unit("synthetic:two_goals") == "mm" and data_unit("mix:lasa:JShape+lasa:Sshape#spacing=0.8") == "mm"
+    assert data_unit("mix:files:/x/mountain+files:/x/G_angle#spacing=0.8") == "px"
+    # A mix scales its parts to their mean size: LASA (mm) with LAIR (px) is in neither unit.
+    assert data_unit("mix:lasa:LShape+files:/x/mountain+lasa:JShape#spacing=0.7") == "mixed"
+    assert [data_unit(s) for s in DATASETS["3"][1]] == ["mm", "mm", "mm", "mixed"]
