@@ -283,7 +283,8 @@ def _tune(args) -> int:
 
 
 def _print_summary(out, metrics: dict) -> None:
-    keys = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance", "held_own_goal_pct", "min_basin_pct",
+    keys = ("rmse", "rmse_relative", "dtwd", "frechet", "spurious_pct", "goal_distance", "held_own_goal_pct",
+            "min_basin_pct",
             "chamfer_mean", "chamfer_fraction",
             "orientation_error", "converged_pct", "orientation_rmse_deg")
     summary = {k: metrics[k]["mean"] for k in keys if k in metrics}
