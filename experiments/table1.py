@@ -9,6 +9,10 @@ grid after 500 steps, mean end distance to the nearest goal.
 Usage::
 
     python experiments/table1.py [--preset table] [--seeds 5] [--goals 2,3] [--methods A,B] [--scaling 5,8]
+    python experiments/table1.py --from-runs runs/* --out experiments/results/table1_cpu
+
+The second form builds the table from ``mamp train`` run folders instead of training (e.g. seeds trained
+one call at a time on a CPU): rows group by number of goals and method, one value per seed of each folder.
 
 Writes ``experiments/results/table1.{md,json}``, the vector fields side by side
 (``table1_fields.png``, like the thesis' Fig. 26) and, with ``--scaling``, the many-goal runs
@@ -27,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mamp_jax.checkpoint import atomic_write
+from mamp_jax.checkpoint import atomic_write, load_run
 from mamp_jax.config import PRESETS, Config, parse_overrides, preset
 from mamp_jax.data import denormalize
 from mamp_jax.data.preprocess import stack_datasets
@@ -166,7 +170,16 @@ def main():
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="combine tables written by earlier runs (e.g. one per device call) into --out")
+    ap.add_argument("--from-runs", nargs="+", default=None, metavar="RUN_DIR",
+                    help="build the table from 'mamp train' run folders (one value per seed) into --out")
     args = ap.parse_args()
+    if args.from_runs:
+        table = table_from_runs(args.from_runs)
+        out = Path(args.out)
+        atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+        atomic_write(out.with_suffix(".md"), markdown(table))
+        print(markdown(table))
+        return
     if args.merge:
         merged = merge_tables([json.loads(Path(p).read_text()) for p in args.merge])
         out = Path(args.out)
@@ -233,6 +246,97 @@ def merge_tables(tables: list[dict]) -> dict:
         if "scaling" in t:
             merged.setdefault("scaling", {}).update(t["scaling"])
     return merged
+
+
+# Per-seed values a run folder's metrics.json holds, as table columns (frechet_relative is derived).
+RUN_COLUMNS = ("rmse", "dtwd", "frechet", "rmse_relative", "spurious_pct", "spurious_moving_pct", "own_goal_pct",
+               "held_own_goal_pct", "min_basin_pct", "goal_distance")
+# Config fields that may differ between the runs of one row: what the row is over, and bookkeeping.
+FREE_FIELDS = {"n_goals", "checkpoint_every", "chunk", "grid_batch"}
+
+
+def read_run(run_dir) -> dict:
+    """``{"config", "metrics", "name", "unit"}`` of a finished ``mamp train`` folder; ValueError otherwise."""
+    run_dir = Path(run_dir)
+    _, config, meta = load_run(run_dir)
+    if meta.get("status") != "complete" or not (run_dir / "metrics.json").is_file():
+        raise ValueError(f"run {run_dir}: not finished (status {meta.get('status')!r}, needs metrics.json)")
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    missing = [k for k in (*RUN_COLUMNS, "run", "workspace") if k not in metrics]
+    if missing:
+        raise ValueError(f"run {run_dir}: metrics.json lacks {', '.join(missing)} (written by an older version; "
+                         f"re-run 'mamp evaluate --run {run_dir} --out {run_dir}/metrics.json' first)")
+    spec = metrics["run"]["data"]
+    # Folders written before the dataset's name was recorded: prepare the data to learn it.
+    name = metrics["run"].get("name") or prepare_spec(spec, config).name
+    return {"config": config, "metrics": metrics, "name": name, "unit": data_unit(spec), "dir": str(run_dir)}
+
+
+def table_from_runs(run_dirs) -> dict:
+    """The table (same layout as a training sweep's) from finished run folders: groups by number of goals,
+    rows by method, each folder's seeds as that dataset's values. All runs must share the evaluation
+    protocol (grid, steps, threshold, iterations), and the runs of one row the same config but for
+    :data:`FREE_FIELDS`; a seed given twice for one dataset and method is an error."""
+    runs = [read_run(d) for d in run_dirs]
+    protocol = {}
+    for r in runs:
+        info = r["metrics"]["run"]
+        values = {k: info[k] for k in ("grid", "grid_steps", "threshold", "iterations")}
+        for k, v in values.items():
+            if protocol.setdefault(k, (v, r["dir"]))[0] != v:
+                raise ValueError(f"run {r['dir']}: {k} {v} differs from run {protocol[k][1]}'s {protocol[k][0]} "
+                                 "(one table, one protocol)")
+    table = {"summary": {"device": "; ".join(dict.fromkeys(r["metrics"]["run"]["device"] for r in runs)),
+                         "preset": "condor", "seeds": None, "iterations": protocol["iterations"][0],
+                         "grid": protocol["grid"][0], "grid_steps": protocol["grid_steps"][0],
+                         "threshold": protocol["threshold"][0], "max_points": None, "overrides": [],
+                         "date": time.strftime("%Y-%m-%d"), "from_runs": len(runs)}, "rows": {}}
+    cells: dict = {}  # (group, method) -> dataset name -> seed -> values
+    reference: dict = {}  # (group, method) -> (config dict, run dir)
+    train_seconds: dict = {}
+    for r in runs:
+        config, metrics = r["config"], r["metrics"]
+        group, method = str(config.n_goals), config.method
+        fixed = {k: v for k, v in config.to_dict().items() if k not in FREE_FIELDS}
+        ref = reference.setdefault((group, method), (fixed, r["dir"]))
+        differ = sorted(k for k in fixed if fixed[k] != ref[0][k])
+        if differ:
+            raise ValueError(f"run {r['dir']}: {method} config differs from run {ref[1]} in "
+                             f"{', '.join(f'{k}={fixed[k]!r}' for k in differ)} (tabulate those runs apart)")
+        rows = table["rows"].setdefault(group, {"datasets": [], "units": []})
+        if r["name"] not in rows["datasets"]:
+            rows["datasets"].append(r["name"])
+            rows["units"].append(r["unit"])
+        diagonal = metrics["workspace"]["diagonal"]
+        per_seed = {k: metrics[k]["per_seed"] for k in RUN_COLUMNS}
+        per_seed["frechet_relative"] = [100.0 * v / diagonal for v in per_seed["frechet"]]
+        for i, seed in enumerate(metrics["run"]["seeds"]):
+            by_seed = cells.setdefault((group, method), {}).setdefault(r["name"], {})
+            if seed in by_seed:
+                raise ValueError(f"run {r['dir']}: seed {seed} of {method} on {r['name']} is also in another run")
+            by_seed[seed] = {k: v[i] for k, v in per_seed.items()}
+        train_seconds[(group, method)] = train_seconds.get((group, method), 0.0) + metrics["run"]["train_seconds"]
+    for (group, method), datasets in cells.items():
+        names = [n for n in table["rows"][group]["datasets"] if n in datasets]
+        per_dataset = {n: {k: [datasets[n][s][k] for s in sorted(datasets[n])] for k in datasets[n][min(datasets[n])]}
+                       for n in names}
+        flat = {k: np.concatenate([per_dataset[n][k] for n in names]) for k in per_dataset[names[0]]}
+        row = {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in flat.items()}
+        row.update(runs_with_spurious=int(np.sum(flat["spurious_pct"] > 0)), per_dataset=per_dataset,
+                   seeds={n: sorted(datasets[n]) for n in names}, train_seconds=train_seconds[(group, method)],
+                   iterations=protocol["iterations"][0], by_construction=BY_CONSTRUCTION.get(method, "?"))
+        table["rows"][group][method] = row
+        fixed = reference[(group, method)][0]
+        base = preset("condor", method).to_dict()
+        table["summary"]["overrides"] = sorted(set(table["summary"]["overrides"]) | {
+            f"{k}={v}" for k, v in fixed.items()
+            if k not in ("iterations", "grid", "grid_steps", "threshold", "max_points") and base.get(k) != v})
+    max_points = {r["config"].max_points for r in runs}
+    table["summary"]["max_points"] = max_points.pop() if len(max_points) == 1 else None
+    counts = {len(s) for g in table["rows"].values() for m, r in g.items() if m not in GROUP_INFO
+              for s in r["seeds"].values()}
+    table["summary"]["seeds"] = counts.pop() if len(counts) == 1 else f"{min(counts)}-{max(counts)}"
+    return table
 
 
 def run_groups(args, overrides, methods, out: Path, table: dict, fields: dict):
@@ -321,6 +425,8 @@ def markdown(table: dict) -> str:
              + "; 'RMSE (rel.)': the RMSE as a percentage of the workspace diagonal, which a mean over mm and "
                "px sets can be taken of (the LAIR drawings have no physical scale to give their pixels in mm)"
              + f". Overrides: {s['overrides'] or 'none'}. {s['date']}."
+             + (f" Built from {s['from_runs']} `mamp train` run folders (train s: their training times summed)."
+                if "from_runs" in s else "")
              + (f" Total wall time {s['wall_seconds']:.0f} s" + (f" over {s['parts']} calls" if s.get("parts", 1) > 1
                                                                  else "") + " (compiles included)."
                 if "wall_seconds" in s else ""), ""]
@@ -333,7 +439,7 @@ def markdown(table: dict) -> str:
                   "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
         methods = {m: r for m, r in group.items() if m not in GROUP_INFO}
         for method, row in methods.items():
-            n_runs = len(next(iter(row["per_dataset"].values()))["rmse"]) * len(row["per_dataset"])
+            n_runs = sum(len(per["rmse"]) for per in row["per_dataset"].values())
             lines.append(f"| {method} | {fmt(row['rmse'])} | {fmt_if(row, 'rmse_relative')} | {fmt(row['dtwd'])} | "
                          f"{fmt(row['frechet'])} | "
                          f"{fmt(row['spurious_pct'])} | {fmt_if(row, 'spurious_moving_pct')} | "

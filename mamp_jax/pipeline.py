@@ -207,7 +207,7 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
 
     metrics = summarize_any(evaluation)
     metrics["run"] = {
-        "method": config.method, "data": spec, "seeds": list(range(seed, seed + n_seeds)),
+        "method": config.method, "data": spec, "name": prepared.name, "seeds": list(range(seed, seed + n_seeds)),
         "iterations": config.iterations, "train_seconds": result.seconds, "eval_seconds": eval_seconds,
         "iterations_per_second": config.iterations / max(result.seconds, 1e-9), "device": device_description(),
         "grid": config.grid, "grid_steps": config.grid_steps, "threshold": config.threshold,
@@ -407,7 +407,7 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
     metrics = summarize_any(evaluation)
     if isinstance(evaluation, Evaluation):
         metrics.update(workspace_scale(prepared.dataset, metrics))
-    metrics["run"] = {"run_dir": str(run_dir), "data": spec, "grid": grid or config.grid,
+    metrics["run"] = {"run_dir": str(run_dir), "data": spec, "name": prepared.name, "grid": grid or config.grid,
                       "grid_steps": config.grid_steps if steps is None else steps, "threshold": config.threshold}
     out_file = Path(out_file) if out_file else Path(run_dir) / "evaluation.json"
     atomic_write(out_file, json.dumps(metrics, indent=2))

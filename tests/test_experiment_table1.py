@@ -98,3 +98,67 @@ def test_data_unit_names_the_unit_of_each_part_and_flags_mixes_of_units():
     # A mix scales its parts to their mean size: LASA (mm) with LAIR (px) is in neither unit.
     assert data_unit("mix:lasa:LShape+files:/x/mountain+lasa:JShape#spacing=0.7") == "mixed"
     assert [data_unit(s) for s in DATASETS["3"][1]] == ["mm", "mm", "mm", "mixed"]
+
+
+def _table1_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("table1_from_runs", ROOT / "experiments" / "table1.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_protocols(tmp_path):
+    """Seeds trained in separate `mamp train` calls (as on a CPU) make one table; a seed given twice, or
+    runs of one row trained with different settings, are errors naming the folder."""
+    import shutil
+
+    import pytest
+
+    from mamp_jax.cli import main
+
+    common = ["--preset", "tiny", "--method", "multi_condor", "--iterations", "20", "--no-progress", "--set",
+              "chunk=10", "grid=5", "grid_steps=10"]
+    runs = {"a": ("synthetic:two_goals?n_points=60", "2", 0, 2), "b": ("synthetic:two_goals?n_points=60", "2", 2, 1),
+            "c": ("synthetic:three_goals?n_points=60", "3", 0, 1)}
+    for name, (data, goals, seed, seeds) in runs.items():
+        assert main(["train", "--data", data, "--goals", goals, "--seed", str(seed), "--seeds", str(seeds),
+                     "--out", str(tmp_path / name), *common]) == 0
+    table1 = _table1_module()
+    table = table1.table_from_runs([tmp_path / n for n in ("a", "b", "c")])
+    assert set(table["rows"]) == {"2", "3"}
+    row = table["rows"]["2"]["multi_condor"]
+    assert table["rows"]["2"]["datasets"] == ["two_goals_npoints60"] and table["rows"]["2"]["units"] == ["mm"]
+    assert row["seeds"] == {"two_goals_npoints60": [0, 1, 2]}
+    metrics = [json.loads((tmp_path / n / "metrics.json").read_text()) for n in ("a", "b")]
+    pooled = metrics[0]["rmse"]["per_seed"] + metrics[1]["rmse"]["per_seed"]
+    assert row["per_dataset"]["two_goals_npoints60"]["rmse"] == pooled
+    assert np.isclose(row["rmse"]["mean"], np.mean(pooled)) and np.isclose(row["rmse"]["std"], np.std(pooled))
+    assert row["train_seconds"] == metrics[0]["run"]["train_seconds"] + metrics[1]["run"]["train_seconds"]
+    assert table["summary"]["seeds"] == "1-3" and table["summary"]["iterations"] == 20
+    md = table1.markdown(table)
+    assert "Built from 3 `mamp train` run folders" in md and "| multi_condor |" in md
+    assert f"| {row['runs_with_spurious']}/3 |" in md  # three runs pooled in the 2-goal row
+
+    # A folder written before metrics.json named its dataset: the name comes from preparing the data.
+    shutil.copytree(tmp_path / "a", tmp_path / "old")
+    old = json.loads((tmp_path / "old" / "metrics.json").read_text())
+    del old["run"]["name"]
+    (tmp_path / "old" / "metrics.json").write_text(json.dumps(old))
+    assert table1.table_from_runs([tmp_path / "old"])["rows"]["2"]["datasets"] == ["two_goals_npoints60"]
+    with pytest.raises(ValueError, match=r"seed 0 of multi_condor on two_goals_npoints60"):
+        table1.table_from_runs([tmp_path / "a", tmp_path / "a"])
+    # Same seeds as b but another learning rate: not one row.
+    shutil.copytree(tmp_path / "b", tmp_path / "d")
+    meta = json.loads((tmp_path / "d" / "config.json").read_text())
+    meta["config"]["learning_rate"] *= 2
+    meta["seed"] = 5
+    (tmp_path / "d" / "config.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"run .*d: multi_condor config differs .* in learning_rate="):
+        table1.table_from_runs([tmp_path / "a", tmp_path / "d"])
+    # An unfinished folder is named, not half-read.
+    meta["status"] = "training"
+    (tmp_path / "d" / "config.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match=r"run .*d: not finished"):
+        table1.table_from_runs([tmp_path / "d"])
