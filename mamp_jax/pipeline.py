@@ -32,8 +32,12 @@ from .data.crossings import crossing_pairs
 from .distributed import is_main_process
 from .evaluate import Evaluation, evaluate, summarize
 from .methods import build_model
+from .metrics.latent import model_latent_attractors, summarize_latent
 from .model import Model, Params, goals_data_units
 from .train import FitResult, NumericalFault, Progress, fit_method, seed_keys
+
+# Methods whose latent system is a designed field with one attractor per goal (the Multi-Condor family).
+MULTI_LATENT = ("multi_condor", "multi_condor_no_tf", "multi_condor_stability_tf", "multi_condor_bc")
 
 
 class Prepared(NamedTuple):
@@ -118,6 +122,14 @@ def data_crossings(prepared: Prepared) -> dict | None:
     n_ids = np.bincount(goal_ids)
     return {"crossing_pairs": len(crossing_pairs(demos, goal_ids)),
             "pairs_of_different_goals": int((len(goal_ids) ** 2 - np.sum(n_ids ** 2)) // 2)}
+
+
+def latent_entry(model: Model, params: Params, config: Config) -> dict:
+    """``{"latent_attractors": ...}`` for a Multi-Condor model's designed multi-goal latent field (whether
+    each latent goal keeps its own attractor, :mod:`mamp_jax.metrics.latent`); empty for other methods."""
+    if config.method not in MULTI_LATENT or config.n_goals < 2 or config.latent_dynamics == "single":
+        return {}
+    return {"latent_attractors": summarize_latent(model_latent_attractors(model, params))}
 
 
 def workspace_scale(dataset: Dataset, metrics: dict) -> dict:
@@ -218,6 +230,7 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
         metrics["data"] = crossings
     if isinstance(evaluation, Evaluation):
         metrics.update(workspace_scale(prepared.dataset, metrics))
+    metrics.update(latent_entry(model, result.params, config))
     if not main:
         return metrics
     save_run(out_dir, result.params, config, {**run_info, "status": "writing results"})
@@ -407,6 +420,7 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
     metrics = summarize_any(evaluation)
     if isinstance(evaluation, Evaluation):
         metrics.update(workspace_scale(prepared.dataset, metrics))
+    metrics.update(latent_entry(model, params, config))
     metrics["run"] = {"run_dir": str(run_dir), "data": spec, "name": prepared.name, "grid": grid or config.grid,
                       "grid_steps": config.grid_steps if steps is None else steps, "threshold": config.threshold}
     out_file = Path(out_file) if out_file else Path(run_dir) / "evaluation.json"

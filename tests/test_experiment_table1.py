@@ -133,6 +133,9 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
     assert row["seeds"] == {"two_goals_npoints60": [0, 1, 2]}
     metrics = [json.loads((tmp_path / n / "metrics.json").read_text()) for n in ("a", "b")]
     pooled = metrics[0]["rmse"]["per_seed"] + metrics[1]["rmse"]["per_seed"]
+    # Multi-Condor runs also report whether each latent goal keeps its own latent attractor, per seed.
+    latent = metrics[0]["latent_attractors"]
+    assert len(latent["distinct"]) == len(latent["separation"]) == 2 and min(latent["separation"]) > 0
     assert row["per_dataset"]["two_goals_npoints60"]["rmse"] == pooled
     assert np.isclose(row["rmse"]["mean"], np.mean(pooled)) and np.isclose(row["rmse"]["std"], np.std(pooled))
     assert row["train_seconds"] == metrics[0]["run"]["train_seconds"] + metrics[1]["run"]["train_seconds"]

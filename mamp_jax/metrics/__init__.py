@@ -11,6 +11,9 @@ from .curves import frechet as frechet
 from .curves import frechet_batch as frechet_batch
 from .curves import rmse as rmse
 from .curves import rmse_batch as rmse_batch
+from .latent import LatentAttractors as LatentAttractors
+from .latent import latent_attractors as latent_attractors
+from .latent import model_latent_attractors as model_latent_attractors
 from .stability import GoalLinearization as GoalLinearization
 from .stability import GoalStability as GoalStability
 from .stability import classify as classify_goals
@@ -20,6 +23,7 @@ from .stability import goal_stability as goal_stability
 __all__ = [
     "GoalLinearization",
     "GoalStability",
+    "LatentAttractors",
     "chamfer",
     "chamfer_mean",
     "chamfer_squared",
@@ -31,6 +35,8 @@ __all__ = [
     "frechet_batch",
     "goal_linearization",
     "goal_stability",
+    "latent_attractors",
+    "model_latent_attractors",
     "nearest_distances",
     "rmse",
     "rmse_batch",
