@@ -143,9 +143,15 @@ def run_method(method: str, n_goals: int, runs, n_seeds: int, args, overrides: d
     return config, model, result, ev, per_run, time.perf_counter() - start
 
 
-def summarize(per_run: dict, n_seeds: int, names: list[str]) -> dict:
+def pooled(per_run: dict) -> dict:
+    """Mean and std of each metric over all runs (seeds and datasets), and how many runs left starts off a goal."""
     row = {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in per_run.items()}
-    row["runs_with_spurious"] = int(np.sum(per_run["spurious_pct"] > 0))
+    row["runs_with_spurious"] = int(np.sum(np.asarray(per_run["spurious_pct"]) > 0))
+    return row
+
+
+def summarize(per_run: dict, n_seeds: int, names: list[str]) -> dict:
+    row = pooled(per_run)
     row["per_dataset"] = {name: {k: [float(x) for x in v[i * n_seeds:(i + 1) * n_seeds]] for k, v in per_run.items()}
                           for i, name in enumerate(names)}
     return row
@@ -321,8 +327,8 @@ def table_from_runs(run_dirs) -> dict:
         per_dataset = {n: {k: [datasets[n][s][k] for s in sorted(datasets[n])] for k in datasets[n][min(datasets[n])]}
                        for n in names}
         flat = {k: np.concatenate([per_dataset[n][k] for n in names]) for k in per_dataset[names[0]]}
-        row = {k: {"mean": float(np.mean(v)), "std": float(np.std(v))} for k, v in flat.items()}
-        row.update(runs_with_spurious=int(np.sum(flat["spurious_pct"] > 0)), per_dataset=per_dataset,
+        row = pooled(flat)
+        row.update(per_dataset=per_dataset,
                    seeds={n: sorted(datasets[n]) for n in names}, train_seconds=train_seconds[(group, method)],
                    iterations=protocol["iterations"][0], by_construction=BY_CONSTRUCTION.get(method, "?"))
         table["rows"][group][method] = row

@@ -100,15 +100,6 @@ def test_data_unit_names_the_unit_of_each_part_and_flags_mixes_of_units():
     assert [data_unit(s) for s in DATASETS["3"][1]] == ["mm", "mm", "mm", "mixed"]
 
 
-def _table1_module():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("table1_from_runs", ROOT / "experiments" / "table1.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_protocols(tmp_path):
     """Seeds trained in separate `mamp train` calls (as on a CPU) make one table; a seed given twice, or
     runs of one row trained with different settings, are errors naming the folder."""
@@ -125,7 +116,11 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
     for name, (data, goals, seed, seeds) in runs.items():
         assert main(["train", "--data", data, "--goals", goals, "--seed", str(seed), "--seeds", str(seeds),
                      "--out", str(tmp_path / name), *common]) == 0
-    table1 = _table1_module()
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        import table1
+    finally:
+        sys.path.remove(str(ROOT / "experiments"))
     table = table1.table_from_runs([tmp_path / n for n in ("a", "b", "c")])
     assert set(table["rows"]) == {"2", "3"}
     row = table["rows"]["2"]["multi_condor"]

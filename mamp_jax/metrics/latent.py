@@ -12,6 +12,7 @@ against the smallest distance between two latent goals.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -75,26 +76,28 @@ def model_latent_attractors(model, params, *, steps: int = 5000) -> LatentAttrac
     """:func:`latent_attractors` of a trained model's own latent field and goals; ``params`` may carry
     leading run axes (seeds, datasets), which the result keeps."""
     run_shape = params.stats.goals.shape[:-2]
-    flat = jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[len(run_shape):]), params) \
-        if run_shape else jax.tree_util.tree_map(lambda a: a[None], params)
-
-    @jax.jit
-    def one(p):
-        goals = model.latent_goals(p)
-        return goals, _flow_ends(lambda y, g: model.latent_field(p, y, g), goals, steps)
-
-    goals, ends = jax.vmap(one)(flat)
+    flat = jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[len(run_shape):]), params)
+    goals, ends = _model_flow_ends(model, flat, steps)
     result = _classify(goals, ends)
     return LatentAttractors(*(np.reshape(a, run_shape + a.shape[1:]) for a in result))
 
 
+@functools.partial(jax.jit, static_argnums=(0, 2))
+def _model_flow_ends(model, flat_params, steps):
+    # Compiled once per (model, steps, run count): a re-evaluation of the same model reuses it.
+    def one(p):
+        goals = model.latent_goals(p)
+        return goals, _flow_ends(lambda y, g: model.latent_field(p, y, g), goals, steps)
+
+    return jax.vmap(one)(flat_params)
+
+
 def summarize_latent(result: LatentAttractors) -> dict:
     """The ``latent_attractors`` entry of ``metrics.json``: per-run lists, flattened over run axes."""
-    runs = int(np.prod(result.separation.shape))
-    drift_ratio = result.drift / result.separation[..., None]
+    drift_ratio = np.max(result.drift / result.separation[..., None], axis=-1)
     return {
-        "distinct": [bool(v) for v in np.reshape(result.distinct, (runs,))],
-        "separation": [float(v) for v in np.reshape(result.separation, (runs,))],
-        "max_drift_ratio": [float(v) for v in np.reshape(np.max(drift_ratio, axis=-1), (runs,))],
+        "distinct": [bool(v) for v in np.ravel(result.distinct)],
+        "separation": [float(v) for v in np.ravel(result.separation)],
+        "max_drift_ratio": [float(v) for v in np.ravel(drift_ratio)],
         "tolerance": DRIFT_TOLERANCE,
     }
