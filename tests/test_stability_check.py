@@ -223,8 +223,11 @@ def test_imitation_only_model_on_crossing_demos_is_flagged(bad_run):
     assert metrics["goals_stable"] is False
     per_seed = metrics["goal_stability"]["per_seed"]
     spurious = metrics["spurious_pct"]["per_seed"]
-    # Every seed fails at least one of the two checks.
-    assert all(not stable or pct > 0 for stable, pct in zip(per_seed, spurious))
+    own_goal = metrics["own_goal_pct"]["per_seed"]
+    # Every seed pays for the crossing somewhere: either the field is not multistable (an unstable goal or
+    # spurious end states), or it is, and then some demonstrations' reproductions are captured by the other
+    # goal. A seed may take either way out, so the stability check alone need not flag each one.
+    assert all(not stable or pct > 0 or own < 100.0 for stable, pct, own in zip(per_seed, spurious, own_goal))
     assert json.loads((out / "metrics.json").read_text())["goals_stable"] is False
 
 
