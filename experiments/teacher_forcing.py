@@ -4,10 +4,12 @@
 Usage::
 
     python experiments/teacher_forcing.py [--preset quick] [--method multi_condor] [--data synthetic:two_goals]
-        [--snapshots 100,500,1500,4000] [--decays 1.0,0.99]
+        [--goals N] [--snapshots 100,500,1500,4000] [--decays 1.0,0.99] [--set KEY=VALUE ...]
 
 Writes ``experiments/results/teacher_forcing.png`` (rows: decays, columns: snapshots) and
-``teacher_forcing.json`` (% spurious and goal distance at every snapshot).
+``teacher_forcing.json``: at every snapshot the mapping-loss weight, % spurious, goal distance, RMSE and
+whether each latent goal still has its own attractor of the designed latent field
+(:mod:`mamp_jax.metrics.latent`), with the latent goals' smallest separation.
 """
 
 from __future__ import annotations
@@ -23,9 +25,10 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from mamp_jax.checkpoint import atomic_write
-from mamp_jax.config import preset
+from mamp_jax.config import parse_overrides, preset
 from mamp_jax.data import synthetic_n_goals
 from mamp_jax.evaluate import evaluate
+from mamp_jax.metrics.latent import model_latent_attractors
 from mamp_jax.model import Params, goals_data_units, make_model, stats_from_dataset
 from mamp_jax.pipeline import device_description, field_on_grid, prepare_spec
 from mamp_jax.plot import field_panel, save_figure
@@ -34,40 +37,55 @@ from mamp_jax.train import make_trainer
 RESULTS = Path(__file__).with_name("results")
 
 
-def snapshots(config, prepared, checkpoints, desc):
-    """Params after each iteration count in ``checkpoints`` (one training run, no selection)."""
+def snapshots(config, prepared, checkpoints, desc, *, seed=0, chunk=500):
+    """Params after each iteration count in ``checkpoints`` (one training run, no selection), trained in
+    compiled chunks of at most ``chunk`` iterations so the bar moves."""
     data = jax.tree.map(jnp.asarray, prepared.dataset)
     trainer = make_trainer(config, data.demos.shape[-1])
-    state = jax.jit(trainer.init)(jax.random.key(0), data)
+    state = jax.jit(trainer.init)(jax.random.key(seed), data)
     runs = {}
     out, done = [], 0
-    for target in tqdm(checkpoints, desc=desc):
-        n = target - done
-        if n not in runs:
-            runs[n] = jax.jit(lambda s, d, n=n: trainer.run(s, d, n)[0])
-        state = runs[n](state, data)
-        done = target
-        out.append(Params(state.net, stats_from_dataset(data)))
+    with tqdm(total=max(checkpoints), desc=desc, unit="it") as bar:
+        for target in checkpoints:
+            while done < target:
+                n = min(chunk, target - done)
+                if n not in runs:
+                    runs[n] = jax.jit(lambda s, d, n=n: trainer.run(s, d, n)[0])
+                state = runs[n](state, data)
+                done += n
+                bar.update(n)
+            out.append(Params(state.net, stats_from_dataset(data)))
     return out
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--preset", default="quick")
     ap.add_argument("--method", default="multi_condor")
     ap.add_argument("--data", default="synthetic:two_goals")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--goals", type=int, default=None, help="number of goals (default: the synthetic set's, else 2)")
     ap.add_argument("--snapshots", default="100,500,1500,4000")
     ap.add_argument("--decays", default="1.0,0.99")
     ap.add_argument("--grid", type=int, default=40)
     ap.add_argument("--grid-steps", type=int, default=500)
     ap.add_argument("--threshold", type=float, default=2.0)
+    ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
     ap.add_argument("--out", default=str(RESULTS / "teacher_forcing"))
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     checkpoints = [int(s) for s in args.snapshots.split(",")]
     decays = [float(d) for d in args.decays.split(",")]
-    n_goals = synthetic_n_goals(args.data.split(":", 1)[1]) if args.data.startswith("synthetic:") else 2
+    if checkpoints[0] < 1 or any(b <= a for a, b in zip(checkpoints, checkpoints[1:])):
+        raise ValueError(f"--snapshots: expected increasing iteration counts >= 1, got {args.snapshots}")
+    if any(not 0.0 < d <= 1.0 for d in decays):
+        raise ValueError(f"--decays: each decay must lie in (0, 1], got {args.decays}")
+    if args.goals is not None:
+        n_goals = args.goals
+    else:
+        n_goals = synthetic_n_goals(args.data.split(":", 1)[1]) if args.data.startswith("synthetic:") else 2
     # Selection off: the figure shows the iterate itself at each snapshot.
-    base = preset(args.preset, args.method).replace(n_goals=n_goals, select_every=0, iterations=max(checkpoints))
+    base = preset(args.preset, args.method).replace(**parse_overrides(args.set)).replace(
+        n_goals=n_goals, select_every=0, iterations=max(checkpoints))
     prepared = prepare_spec(args.data, base)
     model = make_model(base, prepared.dataset.dim)
 
@@ -79,30 +97,37 @@ def main():
     fig, axes = plt.subplots(len(decays), len(checkpoints), figsize=(3.2 * len(checkpoints), 3.1 * len(decays)),
                              squeeze=False)
     record = {"device": device_description(), "preset": args.preset, "method": args.method, "data": args.data,
-              "date": time.strftime("%Y-%m-%d"), "runs": {}}
+              "seed": args.seed, "iterations": max(checkpoints),
+              "overrides": args.set, "date": time.strftime("%Y-%m-%d"), "runs": {}}
     for r, decay in enumerate(decays):
         config = base.replace(mapping_decay=decay)
-        params_list = snapshots(config, prepared, checkpoints, f"decay {decay}")
+        params_list = snapshots(config, prepared, checkpoints, f"decay {decay}", seed=args.seed)
         record["runs"][str(decay)] = []
         for c, (iteration, params) in enumerate(zip(checkpoints, params_list)):
-            ev = evaluate(model, jax.tree.map(lambda a: a[None], params), prepared.demos, prepared.lengths,
+            batched = jax.tree.map(lambda a: a[None], params)
+            ev = evaluate(model, batched, prepared.demos, prepared.lengths,
                           grid=args.grid, grid_steps=args.grid_steps, threshold=args.threshold, run_axes=1)
+            latent = model_latent_attractors(model, batched)
             spurious = float(ev.grid.spurious_pct[0])
             weight = config.mapping_weight * decay**iteration
             record["runs"][str(decay)].append({"iteration": iteration, "spurious_pct": spurious,
                                                "goal_distance": float(ev.grid.mean_goal_distance[0]),
-                                               "rmse": float(np.mean(ev.rmse[0])), "mapping_weight": weight})
+                                               "rmse": float(np.mean(ev.rmse[0])), "mapping_weight": weight,
+                                               "latent_separation": float(latent.separation[0]),
+                                               "latent_distinct": bool(latent.distinct[0])})
+            sep = f"latent sep. {latent.separation[0]:.2f}" + ("" if latent.distinct[0] else " (merged)")
             bounds = (np.asarray(params.stats.x_min), np.asarray(params.stats.x_max))
             xs, ys, vel = field_on_grid(model, params, bounds, n=40)
             field_panel(axes[r, c], xs, ys, vel, prepared.demos, prepared.lengths,
                         np.asarray(goals_data_units(params.stats)), bounds,
-                        f"gamma={decay}, it {iteration}\nlambda={weight:.2g}, {spurious:.1f}% spurious")
+                        f"gamma={decay}, it {iteration}, lambda={weight:.2g}\n{spurious:.1f}% spurious, {sep}")
     fig.suptitle(f"{args.method} on {prepared.name}: teacher-forcing decay (rows) during training (columns)")
     fig.tight_layout()
     out = Path(args.out)
     save_figure(fig, out.with_suffix(".png"), dpi=100)
     atomic_write(out.with_suffix(".json"), json.dumps(record, indent=2))
     print(json.dumps(record, indent=2))
+    return record
 
 
 if __name__ == "__main__":
