@@ -51,7 +51,7 @@ def snapshots(config, prepared, checkpoints, desc, *, seed=0, chunk=500):
                 n = min(chunk, target - done)
                 if n not in runs:
                     runs[n] = jax.jit(lambda s, d, n=n: trainer.run(s, d, n)[0])
-                state = runs[n](state, data)
+                state = jax.block_until_ready(runs[n](state, data))  # the bar then shows work done
                 done += n
                 bar.update(n)
             out.append(Params(state.net, stats_from_dataset(data)))
