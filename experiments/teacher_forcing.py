@@ -8,8 +8,8 @@ Usage::
 
 Writes ``experiments/results/teacher_forcing.png`` (rows: decays, columns: snapshots) and
 ``teacher_forcing.json``: at every snapshot the mapping-loss weight, % spurious, goal distance, RMSE and
-whether each latent goal still has its own attractor of the designed latent field
-(:mod:`mamp_jax.metrics.latent`), with the latent goals' smallest separation.
+for the Multi-Condor family whether each latent goal still has its own attractor of the designed latent
+field (:mod:`mamp_jax.metrics.latent`), with the latent goals' smallest separation.
 """
 
 from __future__ import annotations
@@ -28,9 +28,8 @@ from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import parse_overrides, preset
 from mamp_jax.data import synthetic_n_goals
 from mamp_jax.evaluate import evaluate
-from mamp_jax.metrics.latent import model_latent_attractors
 from mamp_jax.model import Params, goals_data_units, make_model, stats_from_dataset
-from mamp_jax.pipeline import device_description, field_on_grid, prepare_spec
+from mamp_jax.pipeline import device_description, field_on_grid, latent_entry, prepare_spec
 from mamp_jax.plot import field_panel, save_figure
 from mamp_jax.train import make_trainer
 
@@ -79,10 +78,8 @@ def main(argv=None):
         raise ValueError(f"--snapshots: expected increasing iteration counts >= 1, got {args.snapshots}")
     if any(not 0.0 < d <= 1.0 for d in decays):
         raise ValueError(f"--decays: each decay must lie in (0, 1], got {args.decays}")
-    if args.goals is not None:
-        n_goals = args.goals
-    else:
-        n_goals = synthetic_n_goals(args.data.split(":", 1)[1]) if args.data.startswith("synthetic:") else 2
+    n_goals = args.goals if args.goals is not None else (
+        synthetic_n_goals(args.data.split(":", 1)[1]) if args.data.startswith("synthetic:") else 2)
     # Selection off: the figure shows the iterate itself at each snapshot.
     base = preset(args.preset, args.method).replace(**parse_overrides(args.set)).replace(
         n_goals=n_goals, select_every=0, iterations=max(checkpoints))
@@ -102,25 +99,27 @@ def main(argv=None):
     for r, decay in enumerate(decays):
         config = base.replace(mapping_decay=decay)
         params_list = snapshots(config, prepared, checkpoints, f"decay {decay}", seed=args.seed)
+        # All snapshots of one decay as one batch of runs: one evaluation and one latent check.
+        stacked = jax.tree.map(lambda *a: jnp.stack(a), *params_list)
+        ev = evaluate(model, stacked, prepared.demos, prepared.lengths,
+                      grid=args.grid, grid_steps=args.grid_steps, threshold=args.threshold, run_axes=1)
+        latent = latent_entry(model, stacked, config).get("latent_attractors")
         record["runs"][str(decay)] = []
         for c, (iteration, params) in enumerate(zip(checkpoints, params_list)):
-            batched = jax.tree.map(lambda a: a[None], params)
-            ev = evaluate(model, batched, prepared.demos, prepared.lengths,
-                          grid=args.grid, grid_steps=args.grid_steps, threshold=args.threshold, run_axes=1)
-            latent = model_latent_attractors(model, batched)
-            spurious = float(ev.grid.spurious_pct[0])
+            spurious = float(ev.grid.spurious_pct[c])
             weight = config.mapping_weight * decay**iteration
-            record["runs"][str(decay)].append({"iteration": iteration, "spurious_pct": spurious,
-                                               "goal_distance": float(ev.grid.mean_goal_distance[0]),
-                                               "rmse": float(np.mean(ev.rmse[0])), "mapping_weight": weight,
-                                               "latent_separation": float(latent.separation[0]),
-                                               "latent_distinct": bool(latent.distinct[0])})
-            sep = f"latent sep. {latent.separation[0]:.2f}" + ("" if latent.distinct[0] else " (merged)")
+            row = {"iteration": iteration, "spurious_pct": spurious,
+                   "goal_distance": float(ev.grid.mean_goal_distance[c]), "rmse": float(np.mean(ev.rmse[c])),
+                   "mapping_weight": weight}
+            title = f"gamma={decay}, it {iteration}, lambda={weight:.2g}\n{spurious:.1f}% spurious"
+            if latent is not None:
+                row.update(latent_separation=latent["separation"][c], latent_distinct=latent["distinct"][c])
+                title += f", latent sep. {latent['separation'][c]:.2f}" + ("" if latent["distinct"][c] else " (merged)")
+            record["runs"][str(decay)].append(row)
             bounds = (np.asarray(params.stats.x_min), np.asarray(params.stats.x_max))
             xs, ys, vel = field_on_grid(model, params, bounds, n=40)
             field_panel(axes[r, c], xs, ys, vel, prepared.demos, prepared.lengths,
-                        np.asarray(goals_data_units(params.stats)), bounds,
-                        f"gamma={decay}, it {iteration}, lambda={weight:.2g}\n{spurious:.1f}% spurious, {sep}")
+                        np.asarray(goals_data_units(params.stats)), bounds, title)
     fig.suptitle(f"{args.method} on {prepared.name}: teacher-forcing decay (rows) during training (columns)")
     fig.tight_layout()
     out = Path(args.out)
