@@ -74,14 +74,13 @@ def append_table(title: str, rows: list[dict], columns: list[str], note: str = "
     """Appends ``rows`` as a Markdown table to ``RESULTS.md`` under a heading that names the machine, the
     device, the versions and the date (skipped under ``MAMP_BENCH_NO_RECORD``, as the tests run it)."""
     import os
-    import platform
 
-    from mamp_jax.pipeline import device_description
+    from mamp_jax.pipeline import cpu_model, device_description
 
     if os.environ.get("MAMP_BENCH_NO_RECORD") or not rows:
         return
     cores = os.cpu_count()
-    lines = [f"\n### {title}\n", f"{device_description()}, {cores} CPU cores ({platform.processor() or 'cpu'}), "
+    lines = [f"\n### {title}\n", f"{device_description()}, {cores} CPU cores ({cpu_model()}), "
              f"{versions(commit)}, {time.strftime('%Y-%m-%d')}.{' ' + note if note else ''}\n",
              "| " + " | ".join(columns) + " |", "|" + "---:|" * len(columns)]
     for row in rows:
