@@ -16,7 +16,8 @@ one call at a time on a CPU): rows group by number of goals and method, one valu
 
 Writes ``experiments/results/table1.{md,json}``, the vector fields side by side
 (``table1_fields.png``, like the thesis' Fig. 26) and, with ``--scaling``, the many-goal runs
-(``table1_scaling.{md,png}``).
+(``table1_scaling.{md,png}``). ``--merge A.json B.json ... --out X`` joins tables of several calls into
+``X.{md,json}`` and their ``*_fields.png`` into ``X_fields.png`` (blank where no part drew a panel).
 """
 
 from __future__ import annotations
@@ -189,6 +190,8 @@ def main():
     if args.merge:
         merged = merge_tables([json.loads(Path(p).read_text()) for p in args.merge])
         out = Path(args.out)
+        # The figure first: a part figure that does not fit its table stops the merge before any file is written.
+        merge_fields([Path(p) for p in args.merge], merged, out.with_name(f"{out.name}_fields.png"))
         atomic_write(out.with_suffix(".json"), json.dumps(merged, indent=2))
         atomic_write(out.with_suffix(".md"), markdown(merged))
         print(markdown(merged))
@@ -252,6 +255,45 @@ def merge_tables(tables: list[dict]) -> dict:
         if "scaling" in t:
             merged.setdefault("scaling", {}).update(t["scaling"])
     return merged
+
+
+def table_layout(table: dict) -> tuple[list[tuple[str, str]], list[str]]:
+    """The rows ``(group, dataset)`` and the method columns of a table's fields figure, in figure order."""
+    rows = [(g, d) for g, r in table["rows"].items() for d in r["datasets"]]
+    methods = list(dict.fromkeys(m for r in table["rows"].values() for m in r if m not in GROUP_INFO))
+    return rows, methods
+
+
+def merge_fields(parts: list[Path], merged: dict, path: Path):
+    """The merged table's fields figure from its parts' ``*_fields.png`` (one panel per dataset and method):
+    each part's panels are cut out by its own layout and placed at their row and column; panels no part
+    drew stay blank. Parts without a figure are skipped; nothing is written when none has one."""
+    import matplotlib.image as mpimg
+
+    rows, methods = table_layout(merged)
+    canvas, size = None, None
+    for part in parts:
+        png = part.with_name(f"{part.stem}_fields.png")
+        if not png.is_file():
+            continue
+        image = mpimg.imread(png)[..., :3]
+        part_rows, part_methods = table_layout(json.loads(part.read_text()))
+        h, w = image.shape[0] // len(part_rows), image.shape[1] // len(part_methods)
+        if (h * len(part_rows), w * len(part_methods)) != image.shape[:2] or size not in (None, (h, w)):
+            raise SystemExit(f"--merge: {png} is not a grid of {len(part_rows)} x {len(part_methods)} panels"
+                             + (f" of {size[0]} x {size[1]} px" if size else ""))
+        if canvas is None:
+            size = (h, w)
+            canvas = np.ones((h * len(rows), w * len(methods), 3), image.dtype)
+        for i, row in enumerate(part_rows):
+            for j, method in enumerate(part_methods):
+                r, c = rows.index(row), methods.index(method)
+                canvas[r * h:(r + 1) * h, c * w:(c + 1) * w] = image[i * h:(i + 1) * h, j * w:(j + 1) * w]
+    if canvas is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp.png")
+        mpimg.imsave(tmp, canvas)
+        tmp.replace(path)
 
 
 # Per-seed values a run folder's metrics.json holds, as table columns (frechet_relative is derived).

@@ -67,9 +67,22 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
     for i, (group, method) in enumerate([("2", "multi_condor"), ("2", "stable_node"), ("3", "multi_condor")]):
         paths.append(tmp_path / f"p{i}.json")
         paths[-1].write_text(json.dumps(table(group, method)))
+    # Each part's fields figure: one 30 x 32 px panel (1 dataset x 1 method) in its own colour.
+    import matplotlib.image as mpimg
+
+    colours = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)]
+    for path, colour in zip(paths, colours):
+        mpimg.imsave(path.with_name(f"{path.stem}_fields.png"), np.broadcast_to(colour, (30, 32, 3)).copy())
     script = str(ROOT / "experiments" / "table1.py")
     subprocess.run([sys.executable, script, "--merge", *map(str, paths), "--out", str(tmp_path / "m")], check=True,
                    capture_output=True, cwd=ROOT)
+    # The merged figure: rows (group 2, a), (group 3, a); columns multi_condor, stable_node; the panel no
+    # part drew (group 3, stable_node) stays white.
+    fields = mpimg.imread(tmp_path / "m_fields.png")[..., :3]
+    assert fields.shape == (60, 64, 3)
+    expected = {(0, 0): colours[0], (0, 1): colours[1], (1, 0): colours[2], (1, 1): (1.0, 1.0, 1.0)}
+    for (r, c), colour in expected.items():
+        assert np.allclose(fields[r * 30:(r + 1) * 30, c * 32:(c + 1) * 32], colour), (r, c)
     merged = json.loads((tmp_path / "m.json").read_text())
     assert set(merged["rows"]) == {"2", "3"}
     assert set(merged["rows"]["2"]) == {"datasets", "multi_condor", "stable_node"}
@@ -85,6 +98,13 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
     bad = subprocess.run([sys.executable, script, "--merge", str(paths[0]), str(tmp_path / "bad.json"), "--out",
                           str(tmp_path / "x")], capture_output=True, text=True, cwd=ROOT)
     assert bad.returncode != 0 and "seeds" in bad.stderr and not (tmp_path / "x.json").exists()
+
+    # A part figure whose size is not a whole grid of its table's panels is refused by name.
+    mpimg.imsave(tmp_path / "p1_fields.png", np.ones((31, 32, 3)))
+    odd = subprocess.run([sys.executable, script, "--merge", *map(str, paths), "--out", str(tmp_path / "y")],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert odd.returncode != 0 and "p1_fields.png" in odd.stderr
+    assert not any((tmp_path / f"y{suffix}").exists() for suffix in (".json", ".md", "_fields.png"))
 
 
 def test_data_unit_names_the_unit_of_each_part_and_flags_mixes_of_units():
