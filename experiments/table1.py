@@ -23,6 +23,7 @@ Writes ``experiments/results/table1.{md,json}``, the vector fields side by side
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import signal
 import time
@@ -290,10 +291,9 @@ def merge_fields(parts: list[Path], merged: dict, path: Path):
                 r, c = rows.index(row), methods.index(method)
                 canvas[r * h:(r + 1) * h, c * w:(c + 1) * w] = image[i * h:(i + 1) * h, j * w:(j + 1) * w]
     if canvas is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp.png")
-        mpimg.imsave(tmp, canvas)
-        tmp.replace(path)
+        png_bytes = io.BytesIO()
+        mpimg.imsave(png_bytes, canvas, format="png")
+        atomic_write(path, png_bytes.getvalue())
 
 
 # Per-seed values a run folder's metrics.json holds, as table columns (frechet_relative is derived).
