@@ -102,6 +102,17 @@ def data_unit(spec: str) -> str:
 PRESETS.setdefault("table", PRESETS["condor"].replace(iterations=10_000, select_every=1000, max_points=250))
 
 
+def dataset_slice(text: str) -> slice:
+    """``--datasets``: ``"N"`` (the first N) or ``"START:STOP"`` (either end may be left out)."""
+    try:
+        if ":" not in text:
+            return slice(int(text))
+        start, stop = text.split(":")
+        return slice(int(start) if start else None, int(stop) if stop else None)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected N or START:STOP, got {text!r}") from None
+
+
 def group_runs(specs: list[str], config: Config, n_seeds: int, lair: Path):
     """Prepared datasets of ``specs``, stacked and repeated per seed: ``(n_specs * n_seeds, ...)``."""
     prepared = [prepare_spec(s.format(lair=lair), config) for s in specs]
@@ -166,7 +177,9 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--goals", default="2,3", help=f"groups of the table, comma-separated: {', '.join(DATASETS)}")
     ap.add_argument("--methods", default=",".join(METHODS))
-    ap.add_argument("--datasets", type=int, default=4, help="use the first N datasets of each half")
+    ap.add_argument("--datasets", type=dataset_slice, default=dataset_slice("4"),
+                    help="N: the first N datasets of each group; START:STOP: that slice of them (0-based, e.g. "
+                         "3: for the fourth on), to finish a group in another call and --merge the parts")
     ap.add_argument("--iterations", type=int, default=None)
     ap.add_argument("--grid", type=int, default=100)
     ap.add_argument("--grid-steps", type=int, default=500)
@@ -249,13 +262,45 @@ def merge_tables(tables: list[dict]) -> dict:
         merged["summary"]["parts"] = len(tables)
     for t in tables:
         for group, rows in t["rows"].items():
-            target = merged["rows"].setdefault(group, {k: rows[k] for k in GROUP_INFO if k in rows})
-            if target["datasets"] != rows["datasets"]:
-                raise SystemExit(f"--merge: group {group} has different datasets")
-            target.update({m: r for m, r in rows.items() if m not in GROUP_INFO})
+            target = merged["rows"].setdefault(group, {"datasets": [], **({"units": []} if "units" in rows else {})})
+            for i, name in enumerate(rows["datasets"]):  # the group's datasets: the union, in the parts' order
+                if name not in target["datasets"]:
+                    target["datasets"].append(name)
+                    if "units" in target and "units" in rows:
+                        target["units"].append(rows["units"][i])
+                    else:  # a part of older tables without units: no units for the group
+                        target.pop("units", None)
+            for method, row in ((m, r) for m, r in rows.items() if m not in GROUP_INFO):
+                target[method] = join_rows(target[method], row, group, method) if method in target else row
         if "scaling" in t:
             merged.setdefault("scaling", {}).update(t["scaling"])
+    for group, rows in merged["rows"].items():  # every row over all of its group's datasets, in their order
+        for method in [m for m in rows if m not in GROUP_INFO]:
+            missing = [d for d in rows["datasets"] if d not in rows[method]["per_dataset"]]
+            if missing:
+                raise SystemExit(f"--merge: group {group}: {method} has no runs on {', '.join(missing)} "
+                                 "(merge a part with them, e.g. table1.py --datasets START:STOP)")
+            rows[method]["per_dataset"] = {d: rows[method]["per_dataset"][d] for d in rows["datasets"]}
     return merged
+
+
+def join_rows(a: dict, b: dict, group: str, method: str) -> dict:
+    """One method's row from two parts over different datasets of a group: per-dataset values side by side,
+    the pooled means and stds recomputed over all their runs, training and evaluation times summed."""
+    both = set(a["per_dataset"]) & set(b["per_dataset"])
+    if both:
+        raise SystemExit(f"--merge: group {group}: {method} on {', '.join(sorted(both))} is in two parts")
+    for key in ("iterations", "by_construction"):
+        if a.get(key) != b.get(key):
+            raise SystemExit(f"--merge: group {group}: {method}'s parts differ in {key} ({a.get(key)} / {b.get(key)})")
+    per_dataset = {**a["per_dataset"], **b["per_dataset"]}
+    metrics = [k for k in next(iter(per_dataset.values())) if all(k in v for v in per_dataset.values())]
+    row = pooled({k: np.concatenate([v[k] for v in per_dataset.values()]) for k in metrics})
+    row.update({k: a[k] for k in ("iterations", "by_construction") if k in a}, per_dataset=per_dataset)
+    for key in ("train_seconds", "eval_seconds"):
+        if key in a and key in b:
+            row[key] = a[key] + b[key]
+    return row
 
 
 def table_layout(table: dict) -> tuple[list[tuple[str, str]], list[str]]:
@@ -392,7 +437,9 @@ def run_groups(args, overrides, methods, out: Path, table: dict, fields: dict):
         if group not in DATASETS:
             raise SystemExit(f"--goals: unknown group {group!r} (valid: {', '.join(DATASETS)})")
         n_goals, specs = DATASETS[group]
-        specs = specs[: args.datasets]
+        specs = specs[args.datasets]
+        if not specs:
+            raise SystemExit(f"--datasets: no dataset of group {group} in that range")
         base = preset(args.preset, "multi_condor").replace(n_goals=n_goals, **overrides)
         prepared, runs = group_runs(specs, base, args.seeds, Path(args.lair))
         names = [p.name for p in prepared]

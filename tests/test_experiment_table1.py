@@ -107,6 +107,57 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
     assert not any((tmp_path / f"y{suffix}").exists() for suffix in (".json", ".md", "_fields.png"))
 
 
+def test_merge_finishes_a_group_from_parts_over_different_datasets(tmp_path):
+    """A group's datasets run in two calls (``--datasets 2`` then ``--datasets 2:``) make one row: values side
+    by side in the group's order, pooled over all runs again; a dataset missing or given twice is an error."""
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        from table1 import dataset_slice
+    finally:
+        sys.path.remove(str(ROOT / "experiments"))
+    assert ["a", "b", "c", "d"][dataset_slice("2")] == ["a", "b"]
+    assert ["a", "b", "c", "d"][dataset_slice("3:")] == ["d"] and ["a", "b", "c"][dataset_slice("1:2")] == ["b"]
+
+    rng = np.random.default_rng(0)
+    values = {d: {"rmse": rng.uniform(1, 5, 2).tolist(), "dtwd": [1.0, 2.0], "frechet": [3.0, 4.0],
+                  "spurious_pct": [0.0, float(i)], "goal_distance": [0.1, 0.2]} for i, d in enumerate("abc")}
+
+    def part(method, names, train_seconds):
+        per = {d: values[d] for d in names}
+        row = {k: {"mean": -1.0, "std": -1.0} for k in ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")}
+        row.update(runs_with_spurious=-1, train_seconds=train_seconds, iterations=50, by_construction="no",
+                   per_dataset=per)
+        return {"summary": {"device": "gpu", "preset": "table", "seeds": 2, "grid": 100, "grid_steps": 500,
+                            "threshold": 2.0, "overrides": [], "iterations": 50, "date": "2026-12-20"},
+                "rows": {"3": {"datasets": names, "units": ["mm"] * len(names), method: row}}}
+
+    paths = {}
+    for name, table in {"all": part("multi_condor", ["a", "b", "c"], 9.0), "first": part("stacked", ["a", "b"], 4.0),
+                        "rest": part("stacked", ["c"], 3.0)}.items():
+        paths[name] = tmp_path / f"{name}.json"
+        paths[name].write_text(json.dumps(table))
+    script = str(ROOT / "experiments" / "table1.py")
+
+    def merge(*names, out="m"):
+        return subprocess.run([sys.executable, script, "--merge", *(str(paths[n]) for n in names), "--out",
+                               str(tmp_path / out)], capture_output=True, text=True, cwd=ROOT)
+
+    assert merge("all", "rest", "first").returncode == 0
+    group = json.loads((tmp_path / "m.json").read_text())["rows"]["3"]
+    assert group["datasets"] == ["a", "b", "c"] and group["units"] == ["mm"] * 3
+    stacked = group["stacked"]
+    assert list(stacked["per_dataset"]) == ["a", "b", "c"]  # the group's order, not the parts'
+    rmse = np.concatenate([values[d]["rmse"] for d in "abc"])
+    assert np.isclose(stacked["rmse"]["mean"], rmse.mean()) and np.isclose(stacked["rmse"]["std"], rmse.std())
+    assert stacked["runs_with_spurious"] == 2 and stacked["train_seconds"] == 7.0
+    assert group["multi_condor"]["rmse"]["mean"] == -1.0  # a row from one part is kept as it was
+    missing = merge("all", "first", out="x")
+    assert missing.returncode != 0 and "stacked has no runs on c" in missing.stderr
+    twice = merge("all", "first", "first", out="y")
+    assert twice.returncode != 0 and "on a, b is in two parts" in twice.stderr
+    assert not list(tmp_path.glob("[xy].*"))
+
+
 def test_data_unit_names_the_unit_of_each_part_and_flags_mixes_of_units():
     sys.path.insert(0, str(ROOT / "experiments"))
     try:
