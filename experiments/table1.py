@@ -14,10 +14,13 @@ Usage::
 The second form builds the table from ``mamp train`` run folders instead of training (e.g. seeds trained
 one call at a time on a CPU): rows group by number of goals and method, one value per seed of each folder.
 
-Writes ``experiments/results/table1.{md,json}``, the vector fields side by side
-(``table1_fields.png``, like the thesis' Fig. 26) and, with ``--scaling``, the many-goal runs
+Writes ``experiments/results/table1.{md,json}``, the vector fields of every method side by side
+(``table1_fields.png``), those of stacked CONDOR, StableNODE and Multi-Condor alone where all three ran
+(``table1_fig26.png``, the thesis' Fig. 26) and, with ``--scaling``, the many-goal runs
 (``table1_scaling.{md,png}``). ``--merge A.json B.json ... --out X`` joins tables of several calls into
-``X.{md,json}`` and their ``*_fields.png`` into ``X_fields.png`` (blank where no part drew a panel).
+``X.{md,json}`` and their ``*_fields.png`` into ``X_fields.png`` and ``X_fig26.png`` (blank where no part
+drew a panel); ``--datasets START:STOP`` runs a slice of each group, so a group can be finished in
+another call and merged.
 """
 
 from __future__ import annotations
@@ -77,6 +80,8 @@ METHODS = ["stacked_condor", "stable_node", "multi_condor_bc", "multi_condor_sta
 # stability loss succeeded; stacked CONDOR has unstable boundaries between its regions.
 BY_CONSTRUCTION = {"stacked_condor": "no", "multi_condor_bc": "no", "multi_condor_stability_tf": "latent only",
                    "multi_condor_no_tf": "latent only", "multi_condor": "latent only", "stable_node": "yes (Lyapunov)"}
+# The thesis' Figure 26: the two baselines and Multi-Condor side by side (OUT_fig26.png).
+FIGURE26 = ("stacked_condor", "stable_node", "multi_condor")
 METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "spurious_pct_relative", "goal_distance")
 RELATIVE_THRESHOLD = 0.01  # of the workspace diagonal, for the scale-free spurious column
 # Keys of a group's row that are not methods.
@@ -206,6 +211,7 @@ def main():
         out = Path(args.out)
         # The figure first: a part figure that does not fit its table stops the merge before any file is written.
         merge_fields([Path(p) for p in args.merge], merged, out.with_name(f"{out.name}_fields.png"))
+        write_figure26([Path(p) for p in args.merge], merged, out)
         atomic_write(out.with_suffix(".json"), json.dumps(merged, indent=2))
         atomic_write(out.with_suffix(".md"), markdown(merged))
         print(markdown(merged))
@@ -232,6 +238,7 @@ def main():
     atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
     atomic_write(out.with_suffix(".md"), markdown(table))
     figure_fields(out.with_name(out.name + "_fields.png"), fields, args.seeds)
+    write_figure26([out.with_suffix(".json")], table, out)
     print(markdown(table))
 
 
@@ -310,13 +317,15 @@ def table_layout(table: dict) -> tuple[list[tuple[str, str]], list[str]]:
     return rows, methods
 
 
-def merge_fields(parts: list[Path], merged: dict, path: Path):
+def merge_fields(parts: list[Path], merged: dict, path: Path, columns: list[str] | None = None):
     """The merged table's fields figure from its parts' ``*_fields.png`` (one panel per dataset and method):
     each part's panels are cut out by its own layout and placed at their row and column; panels no part
-    drew stay blank. Parts without a figure are skipped; nothing is written when none has one."""
+    drew stay blank. ``columns``: only these methods, in this order (default: all of the table's). Parts
+    without a figure are skipped; nothing is written when none has one."""
     import matplotlib.image as mpimg
 
     rows, methods = table_layout(merged)
+    methods = methods if columns is None else list(columns)
     canvas, size = None, None
     for part in parts:
         png = part.with_name(f"{part.stem}_fields.png")
@@ -333,12 +342,21 @@ def merge_fields(parts: list[Path], merged: dict, path: Path):
             canvas = np.ones((h * len(rows), w * len(methods), 3), image.dtype)
         for i, row in enumerate(part_rows):
             for j, method in enumerate(part_methods):
+                if method not in methods:  # a column left out of this figure
+                    continue
                 r, c = rows.index(row), methods.index(method)
                 canvas[r * h:(r + 1) * h, c * w:(c + 1) * w] = image[i * h:(i + 1) * h, j * w:(j + 1) * w]
     if canvas is not None:
         png_bytes = io.BytesIO()
         mpimg.imsave(png_bytes, canvas, format="png")
         atomic_write(path, png_bytes.getvalue())
+
+
+def write_figure26(parts: list[Path], table: dict, out: Path):
+    """``OUT_fig26.png``: the fields figure's stacked CONDOR, StableNODE and Multi-Condor columns, where the
+    table has all three (the thesis' Figure 26); blank where no part drew a panel."""
+    if set(FIGURE26) <= set(table_layout(table)[1]):
+        merge_fields(parts, table, out.with_name(f"{out.name}_fig26.png"), columns=list(FIGURE26))
 
 
 # Per-seed values a run folder's metrics.json holds, as table columns (frechet_relative is derived).

@@ -83,6 +83,8 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
     expected = {(0, 0): colours[0], (0, 1): colours[1], (1, 0): colours[2], (1, 1): (1.0, 1.0, 1.0)}
     for (r, c), colour in expected.items():
         assert np.allclose(fields[r * 30:(r + 1) * 30, c * 32:(c + 1) * 32], colour), (r, c)
+    # No stacked CONDOR part: no Figure 26 (its three methods are not all in the table).
+    assert not (tmp_path / "m_fig26.png").exists()
     merged = json.loads((tmp_path / "m.json").read_text())
     assert set(merged["rows"]) == {"2", "3"}
     assert set(merged["rows"]["2"]) == {"datasets", "multi_condor", "stable_node"}
@@ -105,6 +107,21 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
                          capture_output=True, text=True, cwd=ROOT)
     assert odd.returncode != 0 and "p1_fields.png" in odd.stderr
     assert not any((tmp_path / f"y{suffix}").exists() for suffix in (".json", ".md", "_fields.png"))
+
+    # With stacked CONDOR too, Figure 26: its three methods' columns alone, in the thesis' order.
+    mpimg.imsave(tmp_path / "p1_fields.png", np.broadcast_to(colours[1], (30, 32, 3)).copy())
+    paths.append(tmp_path / "p3.json")
+    paths[-1].write_text(json.dumps(table("2", "stacked_condor")))
+    mpimg.imsave(tmp_path / "p3_fields.png", np.broadcast_to((1.0, 1.0, 0.0), (30, 32, 3)).copy())
+    subprocess.run([sys.executable, script, "--merge", *map(str, paths), "--out", str(tmp_path / "f")], check=True,
+                   capture_output=True, cwd=ROOT)
+    assert mpimg.imread(tmp_path / "f_fields.png").shape[:2] == (60, 96)  # multi_condor, stable_node, stacked
+    fig26 = mpimg.imread(tmp_path / "f_fig26.png")[..., :3]
+    assert fig26.shape == (60, 96, 3)
+    expected = {(0, 0): (1.0, 1.0, 0.0), (0, 1): colours[1], (0, 2): colours[0], (1, 2): colours[2],
+                (1, 0): (1.0, 1.0, 1.0)}  # columns stacked_condor, stable_node, multi_condor
+    for (r, c), colour in expected.items():
+        assert np.allclose(fig26[r * 30:(r + 1) * 30, c * 32:(c + 1) * 32], colour), (r, c)
 
 
 def test_merge_finishes_a_group_from_parts_over_different_datasets(tmp_path):
