@@ -207,11 +207,12 @@ def main():
         print(markdown(table))
         return
     if args.merge:
-        merged = merge_tables([json.loads(Path(p).read_text()) for p in args.merge])
+        parts = [Path(p) for p in args.merge]
+        merged = merge_tables([json.loads(p.read_text()) for p in parts])
         out = Path(args.out)
         # The figure first: a part figure that does not fit its table stops the merge before any file is written.
-        merge_fields([Path(p) for p in args.merge], merged, out.with_name(f"{out.name}_fields.png"))
-        write_figure26([Path(p) for p in args.merge], merged, out)
+        merge_fields(parts, merged, out.with_name(f"{out.name}_fields.png"))
+        write_figure26(parts, merged, out)
         atomic_write(out.with_suffix(".json"), json.dumps(merged, indent=2))
         atomic_write(out.with_suffix(".md"), markdown(merged))
         print(markdown(merged))
@@ -291,19 +292,23 @@ def merge_tables(tables: list[dict]) -> dict:
     return merged
 
 
+# What the parts of one method's row must share to be pooled into one.
+ROW_PROTOCOL = ("iterations", "by_construction")
+
+
 def join_rows(a: dict, b: dict, group: str, method: str) -> dict:
     """One method's row from two parts over different datasets of a group: per-dataset values side by side,
     the pooled means and stds recomputed over all their runs, training and evaluation times summed."""
     both = set(a["per_dataset"]) & set(b["per_dataset"])
     if both:
         raise SystemExit(f"--merge: group {group}: {method} on {', '.join(sorted(both))} is in two parts")
-    for key in ("iterations", "by_construction"):
+    for key in ROW_PROTOCOL:
         if a.get(key) != b.get(key):
             raise SystemExit(f"--merge: group {group}: {method}'s parts differ in {key} ({a.get(key)} / {b.get(key)})")
     per_dataset = {**a["per_dataset"], **b["per_dataset"]}
     metrics = [k for k in next(iter(per_dataset.values())) if all(k in v for v in per_dataset.values())]
     row = pooled({k: np.concatenate([v[k] for v in per_dataset.values()]) for k in metrics})
-    row.update({k: a[k] for k in ("iterations", "by_construction") if k in a}, per_dataset=per_dataset)
+    row.update({k: a[k] for k in ROW_PROTOCOL if k in a}, per_dataset=per_dataset)
     for key in ("train_seconds", "eval_seconds"):
         if key in a and key in b:
             row[key] = a[key] + b[key]
