@@ -20,7 +20,9 @@ Writes ``experiments/results/table1.{md,json}``, the vector fields of every meth
 (``table1_scaling.{md,png}``). ``--merge A.json B.json ... --out X`` joins tables of several calls into
 ``X.{md,json}`` and their ``*_fields.png`` into ``X_fields.png`` and ``X_fig26.png`` (blank where no part
 drew a panel); ``--datasets START:STOP`` runs a slice of each group, so a group can be finished in
-another call and merged.
+another call and merged. ``--seed S --seeds N`` runs seeds ``S .. S+N-1`` (seed ``s`` has the same key in
+any call), and ``--merge-seeds A.json B.json ... --out X`` joins calls that ran the same cells over
+different seed ranges (e.g. one seed per CPU session) into a table that reads as one call of all seeds.
 """
 
 from __future__ import annotations
@@ -196,6 +198,8 @@ def main():
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
     ap.add_argument("--merge", nargs="+", default=None, metavar="JSON",
                     help="combine tables written by earlier runs (e.g. one per device call) into --out")
+    ap.add_argument("--merge-seeds", nargs="+", default=None, metavar="JSON",
+                    help="join tables of the same cells run with different --seed ranges into --out")
     ap.add_argument("--from-runs", nargs="+", default=None, metavar="RUN_DIR",
                     help="build the table from 'mamp train' run folders (one value per seed) into --out")
     args = ap.parse_args()
@@ -205,6 +209,21 @@ def main():
         atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
         atomic_write(out.with_suffix(".md"), markdown(table))
         print(markdown(table))
+        return
+    if args.merge_seeds:
+        parts = [Path(p) for p in args.merge_seeds]
+        tables = [json.loads(p.read_text()) for p in parts]
+        merged = merge_seed_parts(tables)
+        out = Path(args.out)
+        # The fields figure draws each dataset's first seed: the lowest seed's part has it.
+        lowest = min(range(len(parts)), key=lambda i: tables[i]["summary"].get("seed", 0))
+        figure = parts[lowest].with_name(f"{parts[lowest].stem}_fields.png")
+        if figure.is_file():
+            atomic_write(out.with_name(f"{out.name}_fields.png"), figure.read_bytes())
+        write_figure26([parts[lowest]], merged, out)
+        atomic_write(out.with_suffix(".json"), json.dumps(merged, indent=2))
+        atomic_write(out.with_suffix(".md"), markdown(merged))
+        print(markdown(merged))
         return
     if args.merge:
         parts = [Path(p) for p in args.merge]
@@ -223,6 +242,7 @@ def main():
     methods = [m for m in args.methods.split(",") if m]
     out = Path(args.out)
     table: dict = {"summary": {"device": device_description(), "preset": args.preset, "seeds": args.seeds,
+                               "seed": args.seed,
                                "iterations": args.iterations, "grid": args.grid, "grid_steps": args.grid_steps,
                                "threshold": args.threshold, "relative_threshold": RELATIVE_THRESHOLD,
                                "max_points": preset(args.preset).replace(**overrides).max_points,
@@ -294,6 +314,58 @@ def merge_tables(tables: list[dict]) -> dict:
 
 # What the parts of one method's row must share to be pooled into one.
 ROW_PROTOCOL = ("iterations", "by_construction")
+
+
+def merge_seed_parts(tables: list[dict]) -> dict:
+    """One table from calls that ran the same cells with different seeds (``--seed S --seeds N``, e.g. one
+    seed per CPU session): each dataset's values in seed order, pooled again, times summed. The parts must
+    agree on the protocol, groups, datasets and methods, and their seed ranges must be disjoint and together
+    contiguous, so that the result reads as one ``--seed S --seeds N`` call and merges with other parts."""
+    keys = ("preset", "grid", "grid_steps", "threshold", "overrides", "iterations", "max_points")
+    ranges = [(t["summary"].get("seed", 0), t["summary"]["seeds"]) for t in tables]
+    order = sorted(range(len(tables)), key=lambda i: ranges[i][0])
+    tables, ranges = [tables[i] for i in order], [ranges[i] for i in order]
+    first = tables[0]["summary"]
+    for t in tables[1:]:
+        diff = {k: (first.get(k), t["summary"].get(k)) for k in keys if first.get(k) != t["summary"].get(k)}
+        if diff:
+            raise SystemExit(f"--merge-seeds: tables differ in {diff}")
+    for (a, n), (b, _) in zip(ranges, ranges[1:]):
+        if b != a + n:
+            raise SystemExit(f"--merge-seeds: seeds {a}-{a + n - 1} and {b}-... "
+                             + ("overlap" if b < a + n else f"leave {a + n}-{b - 1} out"))
+    layout = {g: [m for m in r if m not in GROUP_INFO] + r["datasets"] for g, r in tables[0]["rows"].items()}
+    for t, (start, _) in zip(tables[1:], ranges[1:]):
+        other = {g: [m for m in r if m not in GROUP_INFO] + r["datasets"] for g, r in t["rows"].items()}
+        if other != layout:
+            raise SystemExit(f"--merge-seeds: the part from seed {start} has groups, methods or datasets "
+                             f"{other}, the part from seed {ranges[0][0]} {layout}")
+    merged = {"summary": {**first, "seed": ranges[0][0], "seeds": sum(n for _, n in ranges),
+                          "device": "; ".join(dict.fromkeys(t["summary"]["device"] for t in tables)),
+                          "date": max(t["summary"]["date"] for t in tables),
+                          "seed_parts": [f"{a}-{a + n - 1}" for a, n in ranges]}, "rows": {}}
+    merged["summary"].pop("stopped_early", None)
+    walls = [t["summary"].get("wall_seconds") for t in tables]
+    if all(w is not None for w in walls):
+        merged["summary"]["wall_seconds"] = round(sum(walls), 1)
+        merged["summary"]["parts"] = len(tables)
+    for group, rows in tables[0]["rows"].items():
+        target = merged["rows"][group] = {k: v for k, v in rows.items() if k in GROUP_INFO}
+        for method in (m for m in rows if m not in GROUP_INFO):
+            parts = [t["rows"][group][method] for t in tables]
+            for key in ROW_PROTOCOL:
+                if len({str(p.get(key)) for p in parts}) > 1:
+                    raise SystemExit(f"--merge-seeds: group {group}: {method}'s parts differ in {key}")
+            per_dataset = {d: {k: [x for p in parts for x in p["per_dataset"][d][k]]
+                               for k in parts[0]["per_dataset"][d]} for d in rows["datasets"]}
+            metrics = list(next(iter(per_dataset.values())))
+            row = pooled({k: np.concatenate([v[k] for v in per_dataset.values()]) for k in metrics})
+            row.update({k: parts[0][k] for k in ROW_PROTOCOL if k in parts[0]}, per_dataset=per_dataset)
+            for key in ("train_seconds", "eval_seconds"):
+                if all(key in p for p in parts):
+                    row[key] = sum(p[key] for p in parts)
+            target[method] = row
+    return merged
 
 
 def join_rows(a: dict, b: dict, group: str, method: str) -> dict:
@@ -545,6 +617,7 @@ def markdown(table: dict) -> str:
              + f". Overrides: {s['overrides'] or 'none'}. {s['date']}."
              + (f" Built from {s['from_runs']} `mamp train` run folders (train s: their training times summed)."
                 if "from_runs" in s else "")
+             + (f" Seeds run in parts ({', '.join(s['seed_parts'])}), one call each." if "seed_parts" in s else "")
              + (f" Total wall time {s['wall_seconds']:.0f} s" + (f" over {s['parts']} calls" if s.get("parts", 1) > 1
                                                                  else "") + " (compiles included)."
                 if "wall_seconds" in s else ""), ""]

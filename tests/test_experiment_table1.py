@@ -175,6 +175,59 @@ def test_merge_finishes_a_group_from_parts_over_different_datasets(tmp_path):
     assert not list(tmp_path.glob("[xy].*"))
 
 
+def test_merge_seeds_joins_calls_over_seed_ranges_into_one_call_of_all_seeds(tmp_path):
+    """Seeds of one cell run in separate calls (``--seed 0 --seeds 1``, then ``--seed 1 --seeds 2``): one
+    table whose values are in seed order and pooled again, and which reads as one ``--seeds 3`` call, so it
+    merges with other parts; overlapping or gapped ranges and different cells are errors, nothing written."""
+    def part(seed, seeds, rmse, spurious, datasets=("a", "b")):
+        per = {d: {"rmse": [r + 10 * i for r in rmse], "spurious_pct": spurious, "dtwd": rmse, "frechet": rmse,
+                   "goal_distance": rmse} for i, d in enumerate(datasets)}
+        row = {k: {"mean": -1.0, "std": -1.0} for k in ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")}
+        row.update({"runs_with_spurious": -1, "train_seconds": 2.0 * seeds, "eval_seconds": 1.0, "iterations": 50,
+               "by_construction": "no", "per_dataset": per})
+        return {"summary": {"device": f"cpu{seed}", "preset": "table", "seeds": seeds, "seed": seed, "grid": 100,
+                            "grid_steps": 500, "threshold": 2.0, "overrides": [], "iterations": 50,
+                            "date": "2026-12-20", "wall_seconds": 5.0},
+                "rows": {"3": {"datasets": list(datasets), "units": ["mm"] * len(datasets), "stacked": row}}}
+
+    tables = {"s0": part(0, 1, [1.0], [0.0]), "s12": part(1, 2, [2.0, 3.0], [4.0, 0.0]),
+              "s3": part(3, 1, [4.0], [0.0]), "s2": part(2, 1, [9.0], [0.0]),
+              "other": part(3, 1, [4.0], [0.0], datasets=("a", "c")),
+              "dataset_part": part(0, 3, [7.0, 7.0, 7.0], [0.0] * 3, datasets=("c",))}
+    paths = {}
+    for name, table in tables.items():
+        paths[name] = tmp_path / f"{name}.json"
+        paths[name].write_text(json.dumps(table))
+    script = str(ROOT / "experiments" / "table1.py")
+
+    def merge(flag, *names, out):
+        return subprocess.run([sys.executable, script, flag, *(str(paths[n]) for n in names), "--out",
+                               str(tmp_path / out)], capture_output=True, text=True, cwd=ROOT)
+
+    assert merge("--merge-seeds", "s12", "s0", out="m").returncode == 0  # any order: seed order out
+    merged = json.loads((tmp_path / "m.json").read_text())
+    assert merged["summary"]["seeds"] == 3 and merged["summary"]["seed"] == 0
+    assert merged["summary"]["seed_parts"] == ["0-0", "1-2"] and merged["summary"]["wall_seconds"] == 10.0
+    row = merged["rows"]["3"]["stacked"]
+    assert row["per_dataset"]["a"]["rmse"] == [1.0, 2.0, 3.0] and row["per_dataset"]["b"]["rmse"] == [11.0, 12.0, 13.0]
+    assert np.isclose(row["rmse"]["mean"], np.mean([1, 2, 3, 11, 12, 13]))
+    assert row["runs_with_spurious"] == 2 and row["train_seconds"] == 6.0 and row["eval_seconds"] == 2.0
+    assert "Seeds run in parts (0-0, 1-2)" in (tmp_path / "m.md").read_text()
+    # The joined table has 3 seeds like a one-call part over another dataset, so the two merge into one row.
+    paths["m"] = tmp_path / "m.json"
+    assert merge("--merge", "m", "dataset_part", out="all").returncode == 0
+    stacked = json.loads((tmp_path / "all.json").read_text())["rows"]["3"]["stacked"]
+    assert list(stacked["per_dataset"]) == ["a", "b", "c"] and stacked["runs_with_spurious"] == 2
+
+    for names, message in [(("s0", "s12", "s12"), "overlap"), (("s0", "s2"), "leave 1-1 out"),
+                           (("s0", "s12", "other"), "methods or datasets")]:
+        bad = merge("--merge-seeds", *names, out="x")
+        assert bad.returncode != 0 and message in bad.stderr, (names, bad.stderr)
+    assert not list(tmp_path.glob("x*"))
+    assert merge("--merge-seeds", "s0", "s12", "s3", out="four").returncode == 0
+    assert json.loads((tmp_path / "four.json").read_text())["summary"]["seeds"] == 4
+
+
 def test_data_unit_names_the_unit_of_each_part_and_flags_mixes_of_units():
     sys.path.insert(0, str(ROOT / "experiments"))
     try:
