@@ -216,11 +216,11 @@ def main():
         merged = merge_seed_parts(tables)
         out = Path(args.out)
         # The fields figure draws each dataset's first seed: the lowest seed's part has it.
-        lowest = min(range(len(parts)), key=lambda i: tables[i]["summary"].get("seed", 0))
-        figure = parts[lowest].with_name(f"{parts[lowest].stem}_fields.png")
+        lowest = min(zip(tables, parts), key=lambda tp: tp[0]["summary"].get("seed", 0))[1]
+        figure = lowest.with_name(f"{lowest.stem}_fields.png")
         if figure.is_file():
             atomic_write(out.with_name(f"{out.name}_fields.png"), figure.read_bytes())
-        write_figure26([parts[lowest]], merged, out)
+        write_figure26([lowest], merged, out)
         atomic_write(out.with_suffix(".json"), json.dumps(merged, indent=2))
         atomic_write(out.with_suffix(".md"), markdown(merged))
         print(markdown(merged))
@@ -271,23 +271,33 @@ def _stop(signum, frame):
     raise Stopped
 
 
-def merge_tables(tables: list[dict]) -> dict:
-    """One table from several partial ones: rows group by group, later tables adding methods or groups.
+# What the summaries of merged parts must share (one protocol).
+PROTOCOL = ("preset", "grid", "grid_steps", "threshold", "overrides", "iterations", "max_points")
 
-    The summaries must agree on everything but device, date and early stops (same protocol)."""
-    keys = ("preset", "seeds", "grid", "grid_steps", "threshold", "overrides", "iterations", "max_points")
+
+def merged_summary(tables: list[dict], keys: tuple[str, ...], flag: str) -> dict:
+    """The summary of a table joined from ``tables``: the first's, with every device, the latest date and the
+    parts' wall times summed; the parts must agree on ``keys``."""
     first = tables[0]["summary"]
     for t in tables[1:]:
         diff = {k: (first.get(k), t["summary"].get(k)) for k in keys if first.get(k) != t["summary"].get(k)}
         if diff:
-            raise SystemExit(f"--merge: tables differ in {diff}")
-    merged = {"summary": {**first, "device": "; ".join(dict.fromkeys(t["summary"]["device"] for t in tables)),
-                          "date": max(t["summary"]["date"] for t in tables)}, "rows": {}}
-    merged["summary"].pop("stopped_early", None)
+            raise SystemExit(f"{flag}: tables differ in {diff}")
+    summary = {**first, "device": "; ".join(dict.fromkeys(t["summary"]["device"] for t in tables)),
+               "date": max(t["summary"]["date"] for t in tables)}
+    summary.pop("stopped_early", None)
     walls = [t["summary"].get("wall_seconds") for t in tables]
     if all(w is not None for w in walls):  # the sweep run in parts: its total is the parts' sum
-        merged["summary"]["wall_seconds"] = round(sum(walls), 1)
-        merged["summary"]["parts"] = len(tables)
+        summary["wall_seconds"] = round(sum(walls), 1)
+        summary["parts"] = len(tables)
+    return summary
+
+
+def merge_tables(tables: list[dict]) -> dict:
+    """One table from several partial ones: rows group by group, later tables adding methods or groups.
+
+    The summaries must agree on everything but device, date and early stops (same protocol)."""
+    merged = {"summary": merged_summary(tables, ("seeds", *PROTOCOL), "--merge"), "rows": {}}
     for t in tables:
         for group, rows in t["rows"].items():
             target = merged["rows"].setdefault(group, {"datasets": [], **({"units": []} if "units" in rows else {})})
@@ -321,50 +331,28 @@ def merge_seed_parts(tables: list[dict]) -> dict:
     seed per CPU session): each dataset's values in seed order, pooled again, times summed. The parts must
     agree on the protocol, groups, datasets and methods, and their seed ranges must be disjoint and together
     contiguous, so that the result reads as one ``--seed S --seeds N`` call and merges with other parts."""
-    keys = ("preset", "grid", "grid_steps", "threshold", "overrides", "iterations", "max_points")
+    tables = sorted(tables, key=lambda t: t["summary"].get("seed", 0))
     ranges = [(t["summary"].get("seed", 0), t["summary"]["seeds"]) for t in tables]
-    order = sorted(range(len(tables)), key=lambda i: ranges[i][0])
-    tables, ranges = [tables[i] for i in order], [ranges[i] for i in order]
-    first = tables[0]["summary"]
-    for t in tables[1:]:
-        diff = {k: (first.get(k), t["summary"].get(k)) for k in keys if first.get(k) != t["summary"].get(k)}
-        if diff:
-            raise SystemExit(f"--merge-seeds: tables differ in {diff}")
+    summary = merged_summary(tables, PROTOCOL, "--merge-seeds")
     for (a, n), (b, _) in zip(ranges, ranges[1:]):
         if b != a + n:
             raise SystemExit(f"--merge-seeds: seeds {a}-{a + n - 1} and {b}-... "
                              + ("overlap" if b < a + n else f"leave {a + n}-{b - 1} out"))
-    layout = {g: [m for m in r if m not in GROUP_INFO] + r["datasets"] for g, r in tables[0]["rows"].items()}
+    layout = lambda t: {g: [m for m in r if m not in GROUP_INFO] + r["datasets"] for g, r in t["rows"].items()}
     for t, (start, _) in zip(tables[1:], ranges[1:]):
-        other = {g: [m for m in r if m not in GROUP_INFO] + r["datasets"] for g, r in t["rows"].items()}
-        if other != layout:
+        if layout(t) != layout(tables[0]):
             raise SystemExit(f"--merge-seeds: the part from seed {start} has groups, methods or datasets "
-                             f"{other}, the part from seed {ranges[0][0]} {layout}")
-    merged = {"summary": {**first, "seed": ranges[0][0], "seeds": sum(n for _, n in ranges),
-                          "device": "; ".join(dict.fromkeys(t["summary"]["device"] for t in tables)),
-                          "date": max(t["summary"]["date"] for t in tables),
-                          "seed_parts": [f"{a}-{a + n - 1}" for a, n in ranges]}, "rows": {}}
-    merged["summary"].pop("stopped_early", None)
-    walls = [t["summary"].get("wall_seconds") for t in tables]
-    if all(w is not None for w in walls):
-        merged["summary"]["wall_seconds"] = round(sum(walls), 1)
-        merged["summary"]["parts"] = len(tables)
+                             f"{layout(t)}, the part from seed {ranges[0][0]} {layout(tables[0])}")
+    summary.update(seed=ranges[0][0], seeds=sum(n for _, n in ranges),
+                   seed_parts=[f"{a}-{a + n - 1}" for a, n in ranges])
+    merged = {"summary": summary, "rows": {}}
     for group, rows in tables[0]["rows"].items():
         target = merged["rows"][group] = {k: v for k, v in rows.items() if k in GROUP_INFO}
         for method in (m for m in rows if m not in GROUP_INFO):
             parts = [t["rows"][group][method] for t in tables]
-            for key in ROW_PROTOCOL:
-                if len({str(p.get(key)) for p in parts}) > 1:
-                    raise SystemExit(f"--merge-seeds: group {group}: {method}'s parts differ in {key}")
             per_dataset = {d: {k: [x for p in parts for x in p["per_dataset"][d][k]]
                                for k in parts[0]["per_dataset"][d]} for d in rows["datasets"]}
-            metrics = list(next(iter(per_dataset.values())))
-            row = pooled({k: np.concatenate([v[k] for v in per_dataset.values()]) for k in metrics})
-            row.update({k: parts[0][k] for k in ROW_PROTOCOL if k in parts[0]}, per_dataset=per_dataset)
-            for key in ("train_seconds", "eval_seconds"):
-                if all(key in p for p in parts):
-                    row[key] = sum(p[key] for p in parts)
-            target[method] = row
+            target[method] = pooled_row(parts, per_dataset, f"--merge-seeds: group {group}: {method}")
     return merged
 
 
@@ -374,16 +362,21 @@ def join_rows(a: dict, b: dict, group: str, method: str) -> dict:
     both = set(a["per_dataset"]) & set(b["per_dataset"])
     if both:
         raise SystemExit(f"--merge: group {group}: {method} on {', '.join(sorted(both))} is in two parts")
+    return pooled_row([a, b], {**a["per_dataset"], **b["per_dataset"]}, f"--merge: group {group}: {method}")
+
+
+def pooled_row(parts: list[dict], per_dataset: dict, where: str) -> dict:
+    """One method's row from its ``parts`` (which must share :data:`ROW_PROTOCOL`) and their joined
+    per-dataset values: means and stds pooled over every run, training and evaluation times summed."""
     for key in ROW_PROTOCOL:
-        if a.get(key) != b.get(key):
-            raise SystemExit(f"--merge: group {group}: {method}'s parts differ in {key} ({a.get(key)} / {b.get(key)})")
-    per_dataset = {**a["per_dataset"], **b["per_dataset"]}
+        if len({str(p.get(key)) for p in parts}) > 1:
+            raise SystemExit(f"{where}'s parts differ in {key} ({' / '.join(str(p.get(key)) for p in parts)})")
     metrics = [k for k in next(iter(per_dataset.values())) if all(k in v for v in per_dataset.values())]
     row = pooled({k: np.concatenate([v[k] for v in per_dataset.values()]) for k in metrics})
-    row.update({k: a[k] for k in ROW_PROTOCOL if k in a}, per_dataset=per_dataset)
+    row.update({k: parts[0][k] for k in ROW_PROTOCOL if k in parts[0]}, per_dataset=per_dataset)
     for key in ("train_seconds", "eval_seconds"):
-        if key in a and key in b:
-            row[key] = a[key] + b[key]
+        if all(key in p for p in parts):
+            row[key] = sum(p[key] for p in parts)
     return row
 
 
