@@ -338,11 +338,11 @@ def merge_seed_parts(tables: list[dict]) -> dict:
         if b != a + n:
             raise SystemExit(f"--merge-seeds: seeds {a}-{a + n - 1} and {b}-... "
                              + ("overlap" if b < a + n else f"leave {a + n}-{b - 1} out"))
-    layout = lambda t: {g: [m for m in r if m not in GROUP_INFO] + r["datasets"] for g, r in t["rows"].items()}
+    expected = _layout(tables[0])
     for t, (start, _) in zip(tables[1:], ranges[1:]):
-        if layout(t) != layout(tables[0]):
+        if _layout(t) != expected:
             raise SystemExit(f"--merge-seeds: the part from seed {start} has groups, methods or datasets "
-                             f"{layout(t)}, the part from seed {ranges[0][0]} {layout(tables[0])}")
+                             f"{_layout(t)}, the part from seed {ranges[0][0]} {expected}")
     summary.update(seed=ranges[0][0], seeds=sum(n for _, n in ranges),
                    seed_parts=[f"{a}-{a + n - 1}" for a, n in ranges])
     merged = {"summary": summary, "rows": {}}
@@ -354,6 +354,11 @@ def merge_seed_parts(tables: list[dict]) -> dict:
                                for k in parts[0]["per_dataset"][d]} for d in rows["datasets"]}
             target[method] = pooled_row(parts, per_dataset, f"--merge-seeds: group {group}: {method}")
     return merged
+
+
+def _layout(table: dict) -> dict:
+    """Each group's methods and datasets in ``table``: what parts over different seeds must share."""
+    return {g: [m for m in r if m not in GROUP_INFO] + r["datasets"] for g, r in table["rows"].items()}
 
 
 def join_rows(a: dict, b: dict, group: str, method: str) -> dict:
