@@ -23,6 +23,8 @@ drew a panel); ``--datasets START:STOP`` runs a slice of each group, so a group 
 another call and merged. ``--seed S --seeds N`` runs seeds ``S .. S+N-1`` (seed ``s`` has the same key in
 any call), and ``--merge-seeds A.json B.json ... --out X`` joins calls that ran the same cells over
 different seed ranges (e.g. one seed per CPU session) into a table that reads as one call of all seeds.
+A merged row keeps each machine's training seconds (``train_seconds_by_device``); where its parts ran on
+different machines, its train s cell is marked and a footnote names them.
 """
 
 from __future__ import annotations
@@ -309,6 +311,7 @@ def merge_tables(tables: list[dict]) -> dict:
                     else:  # a part of older tables without units: no units for the group
                         target.pop("units", None)
             for method, row in ((m, r) for m, r in rows.items() if m not in GROUP_INFO):
+                row = with_device(row, t["summary"]["device"])
                 target[method] = join_rows(target[method], row, group, method) if method in target else row
         if "scaling" in t:
             merged.setdefault("scaling", {}).update(t["scaling"])
@@ -319,7 +322,19 @@ def merge_tables(tables: list[dict]) -> dict:
                 raise SystemExit(f"--merge: group {group}: {method} has no runs on {', '.join(missing)} "
                                  "(merge a part with them, e.g. table1.py --datasets START:STOP)")
             rows[method]["per_dataset"] = {d: rows[method]["per_dataset"][d] for d in rows["datasets"]}
+    # Every group's methods in one order (that of their first appearance), whichever part brought them.
+    order = list(dict.fromkeys(m for rows in merged["rows"].values() for m in rows if m not in GROUP_INFO))
+    merged["rows"] = {g: {**{k: r[k] for k in GROUP_INFO if k in r}, **{m: r[m] for m in order if m in r}}
+                      for g, r in merged["rows"].items()}
     return merged
+
+
+def with_device(row: dict, device: str) -> dict:
+    """``row`` with its training time attributed to ``device`` (kept when a merge sums parts trained on
+    different machines, whose seconds do not compare), unless an earlier merge already attributed it."""
+    if "train_seconds" not in row or "train_seconds_by_device" in row:
+        return row
+    return {**row, "train_seconds_by_device": {device: row["train_seconds"]}}
 
 
 # What the parts of one method's row must share to be pooled into one.
@@ -349,7 +364,7 @@ def merge_seed_parts(tables: list[dict]) -> dict:
     for group, rows in tables[0]["rows"].items():
         target = merged["rows"][group] = {k: v for k, v in rows.items() if k in GROUP_INFO}
         for method in (m for m in rows if m not in GROUP_INFO):
-            parts = [t["rows"][group][method] for t in tables]
+            parts = [with_device(t["rows"][group][method], t["summary"]["device"]) for t in tables]
             per_dataset = {d: {k: [x for p in parts for x in p["per_dataset"][d][k]]
                                for k in parts[0]["per_dataset"][d]} for d in rows["datasets"]}
             target[method] = pooled_row(parts, per_dataset, f"--merge-seeds: group {group}: {method}")
@@ -382,6 +397,12 @@ def pooled_row(parts: list[dict], per_dataset: dict, where: str) -> dict:
     for key in ("train_seconds", "eval_seconds"):
         if all(key in p for p in parts):
             row[key] = sum(p[key] for p in parts)
+    if all("train_seconds_by_device" in p for p in parts):
+        by_device: dict = {}
+        for p in parts:
+            for device, seconds in p["train_seconds_by_device"].items():
+                by_device[device] = by_device.get(device, 0.0) + seconds
+        row["train_seconds_by_device"] = by_device
     return row
 
 
@@ -629,14 +650,21 @@ def markdown(table: dict) -> str:
         methods = {m: r for m, r in group.items() if m not in GROUP_INFO}
         for method, row in methods.items():
             n_runs = sum(len(per["rmse"]) for per in row["per_dataset"].values())
+            machines = "*" if len(row.get("train_seconds_by_device", {})) > 1 else ""  # see the footnote
             lines.append(f"| {method} | {fmt(row['rmse'])} | {fmt_if(row, 'rmse_relative')} | {fmt(row['dtwd'])} | "
                          f"{fmt(row['frechet'])} | "
                          f"{fmt(row['spurious_pct'])} | {fmt_if(row, 'spurious_moving_pct')} | "
                          f"{row['runs_with_spurious']}/{n_runs} | {fmt_if(row, 'spurious_pct_relative')} | "
                          f"{fmt(row['goal_distance'])} | {fmt_if(row, 'own_goal_pct')} | "
                          f"{fmt_if(row, 'held_own_goal_pct')} | {fmt_if(row, 'min_basin_pct')} | "
-                         f"{row['train_seconds']:.0f} | {row['by_construction']} |")
+                         f"{row['train_seconds']:.0f}{machines} | "
+                         f"{row['by_construction']} |")
         lines.append("")
+        for method, row in methods.items():  # seconds summed over machines that do not compare: say which
+            if len(row.get("train_seconds_by_device", {})) > 1:
+                lines += [f"\\* {method}: train s summed over parts trained on different machines: "
+                          + ", ".join(f"{seconds:.0f} s on {device}"
+                                      for device, seconds in row["train_seconds_by_device"].items()) + ".", ""]
         lines += per_dataset_table(group["datasets"], group.get("units"), methods)
     if "scaling" in table:
         lines += ["## Many goals (multi_condor)", "", "| goals | RMSE | % spurious | % spurious (rel.) | goal dist. | "

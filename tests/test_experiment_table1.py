@@ -175,6 +175,45 @@ def test_merge_finishes_a_group_from_parts_over_different_datasets(tmp_path):
     assert not list(tmp_path.glob("[xy].*"))
 
 
+def test_merge_orders_methods_alike_in_every_group_and_names_the_machines_of_summed_times(tmp_path):
+    """Parts bringing a group's methods in another order give every group the same order; a row trained
+    in parts on different machines has its seconds per machine in the JSON and a footnote in the markdown."""
+    metrics = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")
+
+    def part(device, seconds, rows):
+        row = {k: {"mean": 1.0, "std": 0.0} for k in metrics}
+        return {"summary": {"device": device, "preset": "table", "seeds": 1, "grid": 100, "grid_steps": 500,
+                            "threshold": 2.0, "overrides": [], "iterations": 50, "date": "2026-12-21"},
+                "rows": {g: {"datasets": [d], **{m: {**row, "runs_with_spurious": 0, "train_seconds": seconds,
+                                                      "by_construction": "no",
+                                                      "per_dataset": {d: {k: [0.0] for k in metrics}}}
+                                                  for m in methods}}
+                         for g, (d, methods) in rows.items()}}
+
+    parts = [part("gpu:H200", 160.0, {"2": ("a", ["multi", "stacked"]), "3": ("b", ["multi", "node"])}),
+             part("gpu:H200", 5.0, {"3": ("c", ["node", "multi"])}),
+             part("cpu:EPYC", 20000.0, {"3": ("b", ["stacked"])}),
+             part("gpu:H200", 4.0, {"3": ("c", ["stacked"])})]
+    paths = []
+    for i, table in enumerate(parts):
+        paths.append(tmp_path / f"p{i}.json")
+        paths[-1].write_text(json.dumps(table))
+    out = subprocess.run([sys.executable, str(ROOT / "experiments" / "table1.py"), "--merge", *map(str, paths),
+                          "--out", str(tmp_path / "m")], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    merged = json.loads((tmp_path / "m.json").read_text())
+    assert [m for m in merged["rows"]["3"] if m not in ("datasets", "units")] == ["multi", "stacked", "node"]
+    stacked = merged["rows"]["3"]["stacked"]
+    assert stacked["train_seconds"] == 20004.0
+    assert stacked["train_seconds_by_device"] == {"gpu:H200": 4.0, "cpu:EPYC": 20000.0}
+    assert merged["rows"]["3"]["node"]["train_seconds_by_device"] == {"gpu:H200": 165.0}
+    md = (tmp_path / "m.md").read_text()
+    assert "| 20004* |" in md and "| 165 |" in md
+    assert "\\* stacked: train s summed over parts trained on different machines: 20000 s on cpu:EPYC, " \
+           "4 s on gpu:H200." in md  # the parts' order
+    assert md.count("summed over parts trained on different machines") == 1
+
+
 def test_merge_seeds_joins_calls_over_seed_ranges_into_one_call_of_all_seeds(tmp_path):
     """Seeds of one cell run in separate calls (``--seed 0 --seeds 1``, then ``--seed 1 --seeds 2``): one
     table whose values are in seed order and pooled again, and which reads as one ``--seeds 3`` call, so it
