@@ -648,23 +648,23 @@ def markdown(table: dict) -> str:
                   "smallest basin % | train s | stable by construction |",
                   "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
         methods = {m: r for m, r in group.items() if m not in GROUP_INFO}
+        footnotes = []  # rows whose seconds were summed over machines that do not compare: say which
         for method, row in methods.items():
             n_runs = sum(len(per["rmse"]) for per in row["per_dataset"].values())
-            machines = "*" if len(row.get("train_seconds_by_device", {})) > 1 else ""  # see the footnote
+            by_device = row.get("train_seconds_by_device", {})
+            if len(by_device) > 1:
+                footnotes += [f"\\* {method}: train s summed over parts trained on different machines: "
+                              + ", ".join(f"{seconds:.0f} s on {device}" for device, seconds in by_device.items())
+                              + ".", ""]
             lines.append(f"| {method} | {fmt(row['rmse'])} | {fmt_if(row, 'rmse_relative')} | {fmt(row['dtwd'])} | "
                          f"{fmt(row['frechet'])} | "
                          f"{fmt(row['spurious_pct'])} | {fmt_if(row, 'spurious_moving_pct')} | "
                          f"{row['runs_with_spurious']}/{n_runs} | {fmt_if(row, 'spurious_pct_relative')} | "
                          f"{fmt(row['goal_distance'])} | {fmt_if(row, 'own_goal_pct')} | "
                          f"{fmt_if(row, 'held_own_goal_pct')} | {fmt_if(row, 'min_basin_pct')} | "
-                         f"{row['train_seconds']:.0f}{machines} | "
+                         f"{row['train_seconds']:.0f}{'*' if len(by_device) > 1 else ''} | "
                          f"{row['by_construction']} |")
-        lines.append("")
-        for method, row in methods.items():  # seconds summed over machines that do not compare: say which
-            if len(row.get("train_seconds_by_device", {})) > 1:
-                lines += [f"\\* {method}: train s summed over parts trained on different machines: "
-                          + ", ".join(f"{seconds:.0f} s on {device}"
-                                      for device, seconds in row["train_seconds_by_device"].items()) + ".", ""]
+        lines += ["", *footnotes]
         lines += per_dataset_table(group["datasets"], group.get("units"), methods)
     if "scaling" in table:
         lines += ["## Many goals (multi_condor)", "", "| goals | RMSE | % spurious | % spurious (rel.) | goal dist. | "
