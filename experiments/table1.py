@@ -40,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mamp_jax.checkpoint import atomic_write, load_run
+from mamp_jax.checkpoint import atomic_write, load_run, save_run
 from mamp_jax.config import PRESETS, Config, parse_overrides, preset
 from mamp_jax.data import denormalize
 from mamp_jax.data.preprocess import stack_datasets
@@ -202,6 +202,10 @@ def main():
                     help="combine tables written by earlier runs (e.g. one per device call) into --out")
     ap.add_argument("--merge-seeds", nargs="+", default=None, metavar="JSON",
                     help="join tables of the same cells run with different --seed ranges into --out")
+    ap.add_argument("--save-params", action="store_true",
+                    help="also keep every cell's trained models: OUT_params/GROUP_METHOD/ (a 'mamp train' run "
+                         "folder whose params have a leading run axis, dataset-major: run r is dataset "
+                         "r // seeds with seed SEED + r % seeds)")
     ap.add_argument("--from-runs", nargs="+", default=None, metavar="RUN_DIR",
                     help="build the table from 'mamp train' run folders (one value per seed) into --out")
     args = ap.parse_args()
@@ -546,6 +550,11 @@ def table_from_runs(run_dirs) -> dict:
     return table
 
 
+def params_dir(out: Path, group: str, method: str) -> Path:
+    """Where ``--save-params`` keeps the models of one cell of the table written to ``out``."""
+    return out.with_name(f"{out.name}_params") / f"{group}_{method}"
+
+
 def run_groups(args, overrides, methods, out: Path, table: dict, fields: dict):
     for group in [g for g in args.goals.split(",") if g]:
         if group not in DATASETS:
@@ -565,6 +574,11 @@ def run_groups(args, overrides, methods, out: Path, table: dict, fields: dict):
                        by_construction=BY_CONSTRUCTION.get(method, "?"))
             table["rows"][group][method] = row
             fields[(group, method)] = (model, result.params, runs, prepared)
+            if args.save_params:
+                save_run(params_dir(out, group, method), result.params, config,
+                         {"group": group, "datasets": names, "specs": list(specs), "seed": args.seed,
+                          "seeds": args.seeds, "run_order": "dataset-major: run r = dataset r // seeds, "
+                                                            "seed seed + r % seeds"})
             print(f"group {group} {method}: " + ", ".join(f"{k} {row[k]['mean']:.3g}" for k in METRICS), flush=True)
             atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))  # partial results survive
     if args.scaling:

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -340,3 +341,53 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
     (tmp_path / "d" / "config.json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match=r"run .*d: not finished"):
         table1.table_from_runs([tmp_path / "d"])
+
+
+def test_saved_cell_reevaluates_to_the_table_and_sorts_its_trapped_starts(tmp_path):
+    out = tmp_path / "t"
+    cmd = [sys.executable, str(ROOT / "experiments" / "table1.py"), "--preset", "tiny", "--seeds", "2", "--seed", "1",
+           "--goals", "3", "--datasets", "3:", "--methods", "stacked_condor", "--iterations", "20", "--grid", "8",
+           "--grid-steps", "10", "--out", str(out), "--set", "chunk=10", "--save-params"]
+    subprocess.run(cmd, capture_output=True, text=True, check=True, cwd=ROOT)
+    table = json.loads(out.with_suffix(".json").read_text())
+    (name, per), = table["rows"]["3"]["stacked_condor"]["per_dataset"].items()
+    cell = tmp_path / "t_params" / "3_stacked_condor"
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        import stacked_traps
+    finally:
+        sys.path.remove(str(ROOT / "experiments"))
+    for run in (0, 1):
+        report = stacked_traps.main([str(cell), "--run", str(run), "--out", str(tmp_path / f"r{run}")])
+        # The saved models and the rebuilt data give back the table's grid numbers for that run and seed.
+        assert report["dataset"] == name and report["seed"] == 1 + run
+        assert np.isclose(report["spurious_pct"], per["spurious_pct"][run])
+        assert np.isclose(report["still_moving_pct"], per["spurious_moving_pct"][run])
+        assert np.isclose(report["trapped_pct"], per["spurious_pct"][run] - per["spurious_moving_pct"][run])
+        kinds = ("trapped_head_on", "trapped_at_workspace_edge", "trapped_own_equilibrium", "trapped_other")
+        assert sum(report[k] for k in kinds) == report["trapped"]
+        assert (tmp_path / f"r{run}.png").stat().st_size > 10_000
+    with pytest.raises(SystemExit, match="runs 0..1"):
+        stacked_traps.main([str(cell), "--run", "2"])
+
+
+def test_boundary_geometry_finds_the_nearest_region_boundary():
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        from stacked_traps import boundary_geometry
+    finally:
+        sys.path.remove(str(ROOT / "experiments"))
+    goals = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 4.0]])
+    points = np.array([[0.9, 0.1], [0.1, 1.5], [1.5, 3.0]])
+    own, other, distance, normal = (np.asarray(a) for a in boundary_geometry(points, goals))
+    assert own.tolist() == [0, 0, 2] and other.tolist() == [1, 2, 1]
+    # (0.9, 0.1): 0.1 left of x = 1; (0.1, 1.5): 0.9 left of x = 1 but 0.5 below y = 2, so goal 2's side.
+    np.testing.assert_allclose(distance[:2], [0.1, 0.5], atol=1e-6)
+    np.testing.assert_allclose(normal[1], [0.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(normal[0], [1.0, 0.0], atol=1e-6)
+    # Goal 2's region at (1.5, 3): the bisector with goal 1 is nearer than the one with goal 0 (y = 2).
+    direction = goals[1] - goals[2]
+    d2 = np.sum((points[2] - goals) ** 2, axis=-1)
+    signed = (d2[1] - d2[2]) / (2 * np.linalg.norm(direction))
+    np.testing.assert_allclose(distance[2], signed, rtol=1e-6)
+    np.testing.assert_allclose(normal[2], direction / np.linalg.norm(direction), atol=1e-6)
