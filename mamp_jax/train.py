@@ -213,7 +213,10 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
         keys, data = _shard_runs(mesh, keys, data, data_axis)
     # A single run is traced without vmap: batched matmuls of batch 1 are slower on CPU.
     batch = _over_runs if keys.shape[0] > 1 or data_axis is not None else _single_run
-    state = jax.jit(batch(trainer.init, data_axis))(keys, data)
+    # Every state leaf has the run axis first: keep it split over the mesh from the start (left to XLA, the
+    # leaves that do not depend on the key, e.g. LayerNorm scales, come out replicated on every device).
+    init = jax.jit(batch(trainer.init, data_axis), out_shardings=None if mesh is None else run_sharding(mesh, 1))
+    state = init(keys, data)
     chunks = chunk_lengths(config)
     done, history = 0, {}
     if resume is not None:

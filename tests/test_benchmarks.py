@@ -81,3 +81,21 @@ def test_cost_growth_fits_the_loglog_slope(tmp_path):
     assert table["grid: start states (100 steps)"]["loglog_slope"] == pytest.approx(0.5)
     assert table["grid: steps (10000 starts)"]["loglog_slope"] == pytest.approx(0.5)
     assert (tmp_path / "growth.png").stat().st_size > 10_000
+
+
+def test_sharded_sweep_splits_the_seeds_and_matches_the_one_device_run():
+    env = {"JAX_NUM_CPU_DEVICES": "2"}
+    rows = _run("sharded_sweep.py", "--size", "tiny", "--seeds", "4", "--devices", "1,all", "--iterations", "20",
+                "--chunk", "10", env_extra=env)
+    assert [r["devices"] for r in rows] == [1, 2]
+    for r in rows:
+        assert r["seconds_per_chunk"] > 0 and r["compile_seconds"] > 0
+        assert r["speedup"] == pytest.approx(r["one_device_seconds_per_chunk"] / r["seconds_per_chunk"], rel=1e-2)
+        assert r["efficiency"] == pytest.approx(r["speedup"] / r["devices"], rel=1e-2)
+        # 20 iterations over 2 devices: the same models, to float rounding.
+        assert r["max_param_difference_relative"] < 1e-5 and r["max_loss_difference_relative"] < 1e-4
+    assert rows[0]["max_param_difference"] == 0.0  # a one-device mesh runs the very same arithmetic
+    bad = subprocess.run([sys.executable, str(BENCH / "sharded_sweep.py"), "--size", "tiny", "--seeds", "3",
+                          "--devices", "2", "--iterations", "10", "--chunk", "10"], cwd=BENCH, capture_output=True,
+                         text=True, env={**os.environ, "MAMP_BENCH_NO_RECORD": "1", **env})
+    assert bad.returncode != 0 and "3 seeds do not split evenly over 2 devices" in bad.stderr
