@@ -133,6 +133,17 @@ def analyse(config, model, params, runs, run: int, meta: dict) -> tuple[dict, di
     own_equilibrium = ~at_edge & ~head_on & (speed_own <= config.threshold / 1000.0)
     n_grid = int(np.asarray(g.spurious).size)
     n_trapped = int(trapped.sum())
+    # Trapped ends closer than the threshold are one trap: its place, region, kind and how many starts it holds.
+    points = []
+    if n_trapped:
+        cells, first, counts = np.unique(np.round(np.asarray(ends) / config.threshold), axis=0, return_index=True,
+                                         return_counts=True)
+        kind = np.where(np.asarray(at_edge), "workspace edge", np.where(head_on, "head-on",
+                        np.where(own_equilibrium, "own equilibrium", "other")))
+        for i in np.argsort(-counts):
+            j = first[i]
+            points.append({"point": np.asarray(ends[j]).round(2).tolist(), "starts": int(counts[i]),
+                           "goal_in_charge": int(own[j]), "kind": str(kind[j])})
     pairs = {}
     for a, b in zip(np.asarray(own)[head_on], np.asarray(other)[head_on]):
         key = f"{min(a, b)}-{max(a, b)}"
@@ -148,8 +159,8 @@ def analyse(config, model, params, runs, run: int, meta: dict) -> tuple[dict, di
         "trapped_at_workspace_edge": int(at_edge.sum()),
         "trapped_own_equilibrium": int(own_equilibrium.sum()),
         "trapped_other": int(n_trapped - head_on.sum() - at_edge.sum() - own_equilibrium.sum()),
-        "distinct_trap_points": int(len(np.unique(np.round(np.asarray(ends) / config.threshold), axis=0)))
-        if n_trapped else 0,
+        "distinct_trap_points": len(points),
+        "trap_points": points[:5],
         "median_boundary_distance": float(np.median(np.asarray(distance))) if n_trapped else None,
         "median_speed_in_charge": float(np.median(speed_own)) if n_trapped else None,
         "median_speed_combined": float(np.median(np.asarray(jnp.linalg.norm(combined, axis=-1))))
@@ -174,7 +185,8 @@ def figure(config, model, arrays, report, path: Path, n: int = 40):
     fine = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 300), np.linspace(lo[1], hi[1], 300)), -1)
     region = np.argmin(np.sum((fine[..., None, :] - goals) ** 2, axis=-1), axis=-1)
     k = len(goals)
-    fig, axes = plt.subplots(1, k + 1, figsize=(4.2 * (k + 1), 4.4), constrained_layout=True)
+    aspect = float((hi[1] - lo[1]) / (hi[0] - lo[0]))
+    fig, axes = plt.subplots(1, k + 1, figsize=(4.2 * (k + 1), 4.2 * aspect + 1.2), constrained_layout=True)
     colors = plt.cm.tab10(np.arange(k))
     panels = [(f"sub-model of goal {i}", subs[i]) for i in range(k)] + [("combined (nearest goal)", combined)]
     for ax, (title, v) in zip(axes, panels):
@@ -187,18 +199,24 @@ def figure(config, model, arrays, report, path: Path, n: int = 40):
                 ax.plot(d[:length, 0], d[:length, 1], lw=0.8, color="tab:blue", alpha=0.6)
         ends, head_on, edge = arrays["ends"], arrays["head_on"], arrays["at_edge"]
         rest = ~head_on & ~edge
+        if ax is axes[-1]:  # the starts each trap holds, on the combined field
+            starts = arrays["starts"]
+            ax.scatter(starts[:, 0], starts[:, 1], s=3, c="purple", alpha=0.25, lw=0, label="starts trapped")
         ax.scatter(ends[head_on, 0], ends[head_on, 1], s=14, c="red", marker="x", label="trapped, head-on")
-        ax.scatter(ends[edge, 0], ends[edge, 1], s=14, c="purple", marker="s", label="trapped, workspace edge")
+        ax.scatter(ends[edge, 0], ends[edge, 1], s=40, c="purple", marker="s", label="trapped, workspace edge",
+                   clip_on=False, zorder=6)
         ax.scatter(ends[rest, 0], ends[rest, 1], s=14, c="orange", marker="+", label="trapped, other")
         ax.scatter(goals[:, 0], goals[:, 1], s=60, c=colors, edgecolors="k", zorder=5)
         ax.set_title(title, fontsize=10)
         ax.set_xlim(lo[0], hi[0])
         ax.set_ylim(lo[1], hi[1])
         ax.set_aspect("equal")
-    axes[-1].legend(loc="lower left", fontsize=8)
+    axes[-1].legend(loc="lower left", fontsize=7, framealpha=0.9)
     fig.suptitle(f"stacked CONDOR, {report['dataset']}, seed {report['seed']}: {report['trapped_pct']:.2f} % of "
-                 f"the grid trapped, {report['trapped_head_on']} of {report['trapped']} head-on at a boundary "
-                 "(dashed: the nearest-goal regions)", fontsize=10)
+                 f"the grid trapped at {report['distinct_trap_points']} point(s): {report['trapped_head_on']} starts "
+                 f"head-on at a region boundary, {report['trapped_at_workspace_edge']} at the workspace edge, "
+                 f"{report['trapped_own_equilibrium']} at a sub-model's own equilibrium (dashed: the nearest-goal "
+                 "regions)", fontsize=9)
     save_figure(fig, path.with_suffix(".png"), dpi=100)
     plt.close(fig)
 
