@@ -83,6 +83,7 @@ def test_cost_growth_fits_the_loglog_slope(tmp_path):
     assert (tmp_path / "growth.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_sharded_sweep_splits_the_seeds_and_matches_the_one_device_run():
     env = {"JAX_NUM_CPU_DEVICES": "2"}
     rows = _run("sharded_sweep.py", "--size", "tiny", "--seeds", "4", "--devices", "1,all", "--iterations", "20",

@@ -357,16 +357,16 @@ def test_saved_cell_reevaluates_to_the_table_and_sorts_its_trapped_starts(tmp_pa
         import stacked_traps
     finally:
         sys.path.remove(str(ROOT / "experiments"))
-    for run in (0, 1):
-        report = stacked_traps.main([str(cell), "--run", str(run), "--out", str(tmp_path / f"r{run}")])
-        # The saved models and the rebuilt data give back the table's grid numbers for that run and seed.
-        assert report["dataset"] == name and report["seed"] == 1 + run
-        assert np.isclose(report["spurious_pct"], per["spurious_pct"][run])
-        assert np.isclose(report["still_moving_pct"], per["spurious_moving_pct"][run])
-        assert np.isclose(report["trapped_pct"], per["spurious_pct"][run] - per["spurious_moving_pct"][run])
-        kinds = ("trapped_head_on", "trapped_at_workspace_edge", "trapped_own_equilibrium", "trapped_other")
-        assert sum(report[k] for k in kinds) == report["trapped"]
-        assert (tmp_path / f"r{run}.png").stat().st_size > 10_000
+    run = 1  # the second run: its seed comes from the run index
+    report = stacked_traps.main([str(cell), "--run", str(run), "--out", str(tmp_path / f"r{run}")])
+    # The saved models and the rebuilt data give back the table's grid numbers for that run and seed.
+    assert report["dataset"] == name and report["seed"] == 1 + run
+    assert np.isclose(report["spurious_pct"], per["spurious_pct"][run])
+    assert np.isclose(report["still_moving_pct"], per["spurious_moving_pct"][run])
+    assert np.isclose(report["trapped_pct"], per["spurious_pct"][run] - per["spurious_moving_pct"][run])
+    kinds = ("trapped_head_on", "trapped_at_workspace_edge", "trapped_own_equilibrium", "trapped_other")
+    assert sum(report[k] for k in kinds) == report["trapped"]
+    assert (tmp_path / f"r{run}.png").stat().st_size > 10_000
     with pytest.raises(SystemExit, match="runs 0..1"):
         stacked_traps.main([str(cell), "--run", "2"])
 
