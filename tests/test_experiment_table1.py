@@ -343,6 +343,7 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
         table1.table_from_runs([tmp_path / "d"])
 
 
+@pytest.mark.slow  # about 1 min on 2 cores: training, a table and a re-evaluation
 def test_saved_cell_reevaluates_to_the_table_and_sorts_its_trapped_starts(tmp_path):
     out = tmp_path / "t"
     cmd = [sys.executable, str(ROOT / "experiments" / "table1.py"), "--preset", "tiny", "--seeds", "2", "--seed", "1",
