@@ -26,11 +26,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from _common import append_table, benchmark_dataset, report
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from jax.sharding import Mesh
 from train_sweep import DEFAULT_DATA, GOAL_SETS
 
 from mamp_jax.config import parse_overrides, preset
-from mamp_jax.train import RUN_AXIS, make_trainer, run_sharding, seed_keys
+from mamp_jax.train import RUN_AXIS, make_trainer, run_sharding, seed_keys, shard_runs
 
 
 def device_counts(text: str, available: int, seeds: int) -> list[int]:
@@ -59,8 +59,7 @@ def train(config, data, keys, devices, n_chunks: int):
     if devices is not None:
         # A mesh even of one device, so that D = 1 runs the sharded program (run_mesh(1) is no mesh at all).
         mesh = Mesh(np.array(jax.devices()[:devices]), (RUN_AXIS,))
-        keys = jax.device_put(keys, run_sharding(mesh, keys.ndim))
-        data = jax.device_put(data, NamedSharding(mesh, PartitionSpec()))  # every device holds all the data
+        keys, data = shard_runs(mesh, keys, data)  # keys split over the mesh, the data on every device
     state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)),
                     out_shardings=None if devices is None else run_sharding(mesh, 1))(keys, data)
     run = jax.vmap(lambda s, d: trainer.run(s, d, config.chunk), in_axes=(0, None))

@@ -71,20 +71,12 @@ def load_cell(params_dir, lair=LAIR):
     return config, build_model(config, 2), params, runs, meta
 
 
-def sub_velocities(config, params, points, clipped: bool = True):
-    """``(n_goals, n, 2)`` velocity (one step) of every sub-model at ``points`` ``(n, 2)`` (data units):
-    the step taken (``clipped``: kept inside the workspace box) or the decoder's, before that clip, in
-    normalised units."""
+def sub_velocities(config, params, points):
+    """``(n_goals, n, 2)`` data-unit velocity (one step, kept inside the workspace box) of every sub-model at
+    ``points`` ``(n, 2)``."""
     sub = make_model(single_goal_config(config), 2)
-    s = params.stats
-
-    def one(net, goal):
-        p = Params(net, s._replace(goals=goal[None]))
-        if clipped:
-            return sub.velocity(p, points)
-        return sub.velocity_normalized(p, normalize(points, s.x_min, s.x_max))
-
-    return jax.vmap(one)(params.net, s.goals)
+    return jax.vmap(lambda net, goal: sub.velocity(Params(net, params.stats._replace(goals=goal[None])), points))(
+        params.net, params.stats.goals)
 
 
 def boundary_geometry(points, goals):
@@ -120,13 +112,14 @@ def analyse(config, model, params, runs, run: int, meta: dict) -> tuple[dict, di
     v_other = velocities[other, idx]
     into_other = jnp.sum(v_own * normal, axis=-1)  # > 0: the model in charge pushes across the boundary
     into_own = -jnp.sum(v_other * normal, axis=-1)  # > 0: the neighbour pushes back
-    combined = jax.vmap(lambda x: model.velocity(p, x))(ends)
-    gap = float(jnp.min(jnp.linalg.norm(goals[:, None] - goals[None] + jnp.eye(len(goals))[..., None] * 1e9, axis=-1)))
+    combined = model.velocity(p, ends)
+    spacings = np.linalg.norm(np.asarray(goals)[:, None] - np.asarray(goals)[None], axis=-1)
+    gap = float(spacings[~np.eye(len(spacings), dtype=bool)].min())
     near = np.asarray(distance <= jnp.maximum(BOUNDARY_STEPS * jnp.linalg.norm(v_own, axis=-1),
                                               BOUNDARY_FRACTION * gap))
     # Held at the workspace box: on its edge, with the model in charge pushing out (the step is clipped).
     z = normalize(ends, p.stats.x_min, p.stats.x_max)
-    raw = sub_velocities(config, p, ends, clipped=False)[own, idx]
+    raw = model.velocity_normalized(p, z)  # the model in charge's velocity before the clip
     at_edge = np.asarray(jnp.any((jnp.abs(z) >= 1.0 - 1e-4) & (raw * jnp.sign(z) > 0), axis=-1))
     head_on = ~at_edge & near & np.asarray((into_other > 0) & (into_own > 0))
     speed_own = np.asarray(jnp.linalg.norm(v_own, axis=-1))
@@ -138,8 +131,8 @@ def analyse(config, model, params, runs, run: int, meta: dict) -> tuple[dict, di
     if n_trapped:
         cells, first, counts = np.unique(np.round(np.asarray(ends) / config.threshold), axis=0, return_index=True,
                                          return_counts=True)
-        kind = np.where(np.asarray(at_edge), "workspace edge", np.where(head_on, "head-on",
-                        np.where(own_equilibrium, "own equilibrium", "other")))
+        kind = np.select([at_edge, head_on, own_equilibrium], ["workspace edge", "head-on", "own equilibrium"],
+                         "other")
         for i in np.argsort(-counts):
             j = first[i]
             points.append({"point": np.asarray(ends[j]).round(2).tolist(), "starts": int(counts[i]),
@@ -181,7 +174,7 @@ def figure(config, model, arrays, report, path: Path, n: int = 40):
     points = jnp.asarray(np.stack([X.ravel(), Y.ravel()], -1), jnp.float32)
     p, goals = arrays["p"], arrays["goals"]
     subs = np.asarray(sub_velocities(config, p, points))
-    combined = np.asarray(jax.vmap(lambda x: model.velocity(p, x))(points))
+    combined = np.asarray(model.velocity(p, points))
     fine = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], 300), np.linspace(lo[1], hi[1], 300)), -1)
     region = np.argmin(np.sum((fine[..., None, :] - goals) ** 2, axis=-1), axis=-1)
     k = len(goals)

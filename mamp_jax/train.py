@@ -210,7 +210,7 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
         if n_runs % mesh.devices.size and (resume is not None or on_chunk is not None):
             raise ValueError(f"{n_runs} runs over {mesh.devices.size} devices: a checkpointed or resumed sharded "
                              "fit needs a run count divisible by the device count")
-        keys, data = _shard_runs(mesh, keys, data, data_axis)
+        keys, data = shard_runs(mesh, keys, data, data_axis)
     # A single run is traced without vmap: batched matmuls of batch 1 are slower on CPU.
     batch = _over_runs if keys.shape[0] > 1 or data_axis is not None else _single_run
     # Every state leaf has the run axis first: keep it split over the mesh from the start (left to XLA, the
@@ -290,7 +290,7 @@ def run_sharding(mesh, ndim: int):
     return NamedSharding(mesh, PartitionSpec(RUN_AXIS, *([None] * (ndim - 1))))
 
 
-def _shard_runs(mesh, keys, data, data_axis):
+def shard_runs(mesh, keys, data, data_axis=None):
     """``keys`` (and ``data`` when batched over runs) padded to a multiple of the mesh size and placed with the
     run axis split over the mesh; unbatched data is replicated."""
     from jax.sharding import NamedSharding, PartitionSpec
