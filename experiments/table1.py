@@ -158,6 +158,7 @@ def run_method(method: str, n_goals: int, runs, n_seeds: int, args, overrides: d
                "spurious_pct": np.asarray(ev.grid.spurious_pct),
                "spurious_pct_relative": 100.0 * relative.mean(axis=1),
                "spurious_moving_pct": np.asarray(ev.grid.still_moving_pct),
+               "spurious_edge_pct": np.asarray(ev.grid.at_edge_pct),
                "own_goal_pct": 100.0 * mean_real(ev.reached_own_goal),
                "held_own_goal_pct": 100.0 * mean_real(ev.held_own_goal),
                "min_basin_pct": np.asarray(ev.grid.basin_pct(n_goals)).min(axis=-1),
@@ -369,8 +370,10 @@ def merge_seed_parts(tables: list[dict]) -> dict:
         target = merged["rows"][group] = {k: v for k, v in rows.items() if k in GROUP_INFO}
         for method in (m for m in rows if m not in GROUP_INFO):
             parts = [with_device(t["rows"][group][method], t["summary"]["device"]) for t in tables]
+            # Metrics every part has (a part from older code may lack a newer one, e.g. spurious_edge_pct).
             per_dataset = {d: {k: [x for p in parts for x in p["per_dataset"][d][k]]
-                               for k in parts[0]["per_dataset"][d]} for d in rows["datasets"]}
+                               for k in parts[0]["per_dataset"][d] if all(k in p["per_dataset"][d] for p in parts)}
+                           for d in rows["datasets"]}
             target[method] = pooled_row(parts, per_dataset, f"--merge-seeds: group {group}: {method}")
     return merged
 

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import manifolds
 from .data.types import denormalize, normalize
 from .metrics.curves import curve_metrics
 from .metrics.grid import GridResult, classify_ends, end_states, grid_points
@@ -77,7 +78,8 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
     ends_norm = end_states(step, starts_norm, grid_steps, grid_batch)
     next_norm = jax.vmap(step)(ends_norm)  # one step more: is a spurious end trapped or still on its way?
     result = classify_ends(denormalize(starts_norm, s.x_min, s.x_max), denormalize(ends_norm, s.x_min, s.x_max),
-                           goal_points, threshold, next_ends=denormalize(next_norm, s.x_min, s.x_max))
+                           goal_points, threshold, next_ends=denormalize(next_norm, s.x_min, s.x_max),
+                           box=_saturation_box(model, s))
     goals = goal_linearization(step, s.goals, scale=0.5 * (s.x_max - s.x_min), tolerance=threshold,
                                radius=GOAL_RADIUS)
     own = _nearest(demos[:, -1], goal_points)  # edge-padded: the last row is each demo's last point
@@ -86,6 +88,18 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
                             threshold)
     return Evaluation(reproductions, curves["rmse"], curves["dtw"], curves["frechet"], result, goals, reached,
                       held)
+
+
+def _saturation_box(model: Model, stats):
+    """The box the saturated step holds the state in (data units; infinite on sphere coordinates), or
+    ``None`` for a model configured without saturation (a model object without a config counts as one
+    with the Euclidean box)."""
+    config = getattr(model, "config", None)
+    if config is not None and not config.saturate:
+        return None
+    space = manifolds.space_for(config.space if config is not None else "euclidean", model.dim)
+    mask = manifolds.euclidean_mask(space)
+    return jnp.where(mask, stats.x_min, -jnp.inf), jnp.where(mask, stats.x_max, jnp.inf)
 
 
 def held_at_own_goal(step, reproduction_ends, demo_ends, stats, n_steps: int, threshold: float):
@@ -141,12 +155,14 @@ def summarize(evaluation: Evaluation) -> dict:
     ``rmse``/``dtwd``/``frechet`` are averaged over demonstrations within a run; ``spurious_pct`` is the
     percentage of grid starts ending farther than the threshold from every goal, and ``spurious_moving_pct``
     the part of it still moving at the end (late rather than trapped, see
-    :func:`mamp_jax.metrics.grid.classify_ends`); ``own_goal_pct`` the percentage of demonstrations whose
-    reproduction ends at their own goal (nearest to it of all goals), and ``held_own_goal_pct`` of those
-    still within the threshold of it after the grid's number of steps more; ``goal_distance`` is
-    the mean distance of the grid end states to their nearest goal. ``basin_pct`` holds, per run, the
-    percentage of grid starts ending at each goal, and ``min_basin_pct`` the smallest of them: near 0 % when
-    a goal is reached by no start (the field flows past it), which no spurious start reveals.
+    :func:`mamp_jax.metrics.grid.classify_ends`), ``spurious_edge_pct`` the part of it trapped on the
+    workspace box's edge (the field points out of the box there, and the saturated step holds the state:
+    a trap of the box rather than a spurious equilibrium of the field); ``own_goal_pct`` the percentage of
+    demonstrations whose reproduction ends at their own goal (nearest to it of all goals), and
+    ``held_own_goal_pct`` of those still within the threshold of it after the grid's number of steps more;
+    ``goal_distance`` is the mean distance of the grid end states to their nearest goal. ``basin_pct`` holds,
+    per run, the percentage of grid starts ending at each goal, and ``min_basin_pct`` the smallest of them:
+    near 0 % when a goal is reached by no start (the field flows past it), which no spurious start reveals.
 
     The goals' stability (see :func:`goal_report`): ``goals_stable`` is one boolean, True when every goal of
     every run is a stable equilibrium. ``goal_stability`` holds ``per_seed`` (that verdict per run), the
@@ -162,6 +178,7 @@ def summarize(evaluation: Evaluation) -> dict:
         "frechet": np.asarray(evaluation.frechet).mean(axis=-1),
         "spurious_pct": np.asarray(evaluation.grid.spurious_pct),
         "spurious_moving_pct": np.asarray(evaluation.grid.still_moving_pct),
+        "spurious_edge_pct": np.asarray(evaluation.grid.at_edge_pct),
         "own_goal_pct": 100.0 * np.asarray(evaluation.reached_own_goal).mean(axis=-1),
         "held_own_goal_pct": 100.0 * np.asarray(evaluation.held_own_goal).mean(axis=-1),
         "goal_distance": np.asarray(evaluation.grid.mean_goal_distance),

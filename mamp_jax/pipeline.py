@@ -342,7 +342,7 @@ def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evalu
         plot.basins(plots_dir / "grid_basins.png", np.asarray(ev.grid.starts), np.asarray(ev.grid.ends),
                     np.asarray(ev.grid.nearest_goal), np.asarray(ev.grid.spurious), goals, bounds,
                     title=f"{prepared.name}: grid",
-                    still_moving=ev.grid.still_moving),
+                    still_moving=ev.grid.still_moving, at_edge=ev.grid.at_edge),
     ]
     if model.dim == 2:
         xs, ys, vel = field_on_grid(model, p, bounds)

@@ -110,18 +110,21 @@ def vector_field(path, xs, ys, velocity, demos, lengths, goals, bounds=None, tit
 
 
 def basins(path, starts, ends, nearest_goal, spurious, goals, bounds=None, title="grid: goal reached",
-           still_moving=None):
+           still_moving=None, at_edge=None):
     """Grid starts coloured by the goal their rollout reached; spurious starts and ends in red, those
-    still moving at the end (``still_moving``, late rather than trapped) in orange."""
+    still moving at the end (``still_moving``, late rather than trapped) in orange, those trapped on the
+    workspace box's edge (``at_edge``, held there by the saturation) in purple."""
     plt = _plt()
     colors = np.array(_goal_colors(len(goals)))
     fig, ax = plt.subplots(figsize=(6, 5))
     ok = ~spurious
     moving = np.zeros_like(spurious) if still_moving is None else still_moving & spurious
-    trapped = spurious & ~moving
+    edge = np.zeros_like(spurious) if at_edge is None else np.asarray(at_edge) & spurious & ~moving
+    trapped = spurious & ~moving & ~edge
     size = float(np.clip(12000.0 / max(len(starts), 1), 2.0, 60.0))  # squares that tile the grid
     ax.scatter(starts[ok, 0], starts[ok, 1], c=colors[nearest_goal[ok]], s=size, marker="s", alpha=0.5, lw=0)
-    for mask, color, name in ((trapped, "red", "spurious"), (moving, "orange", "spurious, still moving")):
+    for mask, color, name in ((trapped, "red", "spurious"), (moving, "orange", "spurious, still moving"),
+                              (edge, "purple", "spurious, at the workspace edge")):
         if mask.any():
             ax.scatter(starts[mask, 0], starts[mask, 1], c=color, s=10, marker="x", label=f"{name} start")
             ax.scatter(ends[mask, 0], ends[mask, 1], c=color, s=40, marker="o", edgecolors="k", label=f"{name} end")
@@ -137,6 +140,7 @@ def basins(path, starts, ends, nearest_goal, spurious, goals, bounds=None, title
                     color="red" if share < 0.5 else "k", fontweight="bold" if share < 0.5 else "normal")
     pct = 100.0 * spurious.mean()
     late = f", {100.0 * moving.mean():.2f}% still moving" if moving.any() else ""
+    late += f", {100.0 * edge.mean():.2f}% at the edge" if edge.any() else ""
     return _finish(fig, ax, path, f"{title} ({pct:.2f}% spurious{late})", bounds)
 
 

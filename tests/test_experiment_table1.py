@@ -266,6 +266,15 @@ def test_merge_seeds_joins_calls_over_seed_ranges_into_one_call_of_all_seeds(tmp
     assert not list(tmp_path.glob("x*"))
     assert merge("--merge-seeds", "s0", "s12", "s3", out="four").returncode == 0
     assert json.loads((tmp_path / "four.json").read_text())["summary"]["seeds"] == 4
+    # A part from newer code with a metric the others lack: the joined table keeps the metrics all share.
+    newer = part(3, 1, [4.0], [0.0])
+    for values in newer["rows"]["3"]["stacked"]["per_dataset"].values():
+        values["spurious_edge_pct"] = [0.0]
+    paths["newer"] = tmp_path / "newer.json"
+    paths["newer"].write_text(json.dumps(newer))
+    assert merge("--merge-seeds", "s0", "s12", "newer", out="mixed").returncode == 0
+    mixed = json.loads((tmp_path / "mixed.json").read_text())["rows"]["3"]["stacked"]
+    assert "spurious_edge_pct" not in mixed["per_dataset"]["a"] and mixed["per_dataset"]["a"]["rmse"] == [1, 2, 3, 4]
 
 
 def test_data_unit_names_the_unit_of_each_part_and_flags_mixes_of_units():

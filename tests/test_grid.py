@@ -71,6 +71,16 @@ def test_grid_evaluation_compiles_once_per_shape(tiny_config, two_goal_data):
     compiled = _compiled_evaluate(model, 8, 20, 0.5, None, 1, False)
     assert compiled._cache_size() == 1
     assert not np.allclose(np.asarray(first.grid.ends), np.asarray(second.grid.ends))  # other params, other ends
+    # Starts marked at the edge are trapped spurious ones whose ends lie on the workspace box.
+    g = first.grid
+    at_edge, spurious = np.asarray(g.at_edge), np.asarray(g.spurious)
+    assert not np.any(at_edge & ~spurious) and not np.any(at_edge & np.asarray(g.still_moving))
+    lo, hi = np.asarray(stats.x_min), np.asarray(stats.x_max)
+    ends = np.asarray(g.ends)
+    on_box = np.any(np.isclose(ends, lo, atol=1e-3 * (hi - lo)) | np.isclose(ends, hi, atol=1e-3 * (hi - lo)), -1)
+    assert np.all(on_box[at_edge])
+    from mamp_jax.evaluate import summarize
+    np.testing.assert_allclose(summarize(first)["spurious_edge_pct"]["per_seed"], 100.0 * at_edge.mean(-1))
 
 
 def test_spurious_ends_are_told_apart_as_trapped_or_still_moving():
@@ -103,3 +113,43 @@ def test_diverged_end_is_spurious_and_not_still_moving():
     result = classify_ends(ends, ends, jnp.zeros((1, 2)), threshold=0.1, next_ends=ends + 1.0)
     np.testing.assert_array_equal(np.asarray(result.spurious), [True, False])
     np.testing.assert_array_equal(np.asarray(result.still_moving), [False, False])
+
+
+def test_spurious_ends_held_on_the_box_edge_are_marked_at_edge():
+    # Left of x = -0.5 the field points up out of the box: the saturated step holds those starts on the top
+    # edge. Between -0.5 and 0 an equilibrium at (-0.25, 0) inside the box traps them; the right half
+    # reaches the goal at (0.5, 0).
+    def step(x):
+        up = jnp.broadcast_to(jnp.array([0.0, 0.05]), x.shape)
+        inner = 0.3 * (jnp.array([-0.25, 0.0]) - x)
+        to_goal = 0.3 * (jnp.array([0.5, 0.0]) - x)
+        v = jnp.where(x[..., :1] < -0.5, up, jnp.where(x[..., :1] < 0, inner, to_goal))
+        return x + jnp.clip(v, -1.0 - x, 1.0 - x)
+
+    starts = grid_points(12, 2)
+    ends = end_states(step, starts, 200)
+    goal = jnp.array([[0.5, 0.0]])
+    box = (-jnp.ones(2), jnp.ones(2))
+    result = classify_ends(starts, ends, goal, threshold=0.01, next_ends=jax.vmap(step)(ends), box=box)
+    x = np.asarray(starts[:, 0])
+    np.testing.assert_array_equal(np.asarray(result.spurious), x < 0)
+    np.testing.assert_array_equal(np.asarray(result.at_edge), x < -0.5)
+    assert float(result.at_edge_pct) == pytest.approx(100.0 * np.mean(x < -0.5))
+    np.testing.assert_allclose(np.asarray(result.ends)[x < -0.5, 1], 1.0)
+    # A coordinate with infinite bounds has no edge; without a box nothing is known.
+    free = lambda low, high: np.asarray(classify_ends(starts, ends, goal, threshold=0.01,  # noqa: E731
+                                                      next_ends=jax.vmap(step)(ends), box=(low, high)).at_edge)
+    np.testing.assert_array_equal(free(jnp.array([-jnp.inf, -1.0]), jnp.array([jnp.inf, 1.0])), x < -0.5)
+    assert not np.any(free(jnp.array([-1.0, -jnp.inf]), jnp.array([1.0, jnp.inf])) & (x > -1))
+    assert not np.any(free(jnp.full(2, -jnp.inf), jnp.full(2, jnp.inf)))
+    assert np.isnan(float(classify_ends(starts, ends, goal, threshold=0.01).at_edge_pct))
+    # A start still moving along the edge is late, not held there.
+    moving = classify_ends(starts, ends, goal, threshold=0.01, next_ends=ends + jnp.array([0.1, 0.0]), box=box)
+    assert not np.any(np.asarray(moving.at_edge))
+
+
+def test_an_end_far_outside_the_box_is_not_on_its_edge():
+    ends = jnp.array([[3.0, 0.0], [1.0, 0.2], [0.2, -1.0 - 5e-5]])
+    result = classify_ends(ends, ends, jnp.full((1, 2), 9.0), threshold=0.1, next_ends=ends,
+                           box=(-jnp.ones(2), jnp.ones(2)))
+    np.testing.assert_array_equal(np.asarray(result.at_edge), [False, True, True])

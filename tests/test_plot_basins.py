@@ -30,3 +30,22 @@ def test_still_moving_spurious_ends_are_drawn_in_their_own_colour(tmp_path):
     assert orange > 20 and red > 20
     orange, red = _orange_and_red_pixels(trapped_only)
     assert orange == 0 and red > 20
+
+
+def test_spurious_ends_held_on_the_box_edge_are_drawn_in_purple(tmp_path):
+    g = np.linspace(-1, 1, 10)
+    starts = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    spurious = starts[:, 0] < 0
+    at_edge = spurious & (starts[:, 1] > 0)
+    ends = np.where(at_edge[:, None], [[-0.5, 1.0]], np.where(starts[:, :1] > 0, 0.9, -0.2) * np.ones((1, 2)))
+    goals = np.array([[0.9, 0.9]])
+
+    def purple(path):  # matplotlib's "purple" is (0.5, 0, 0.5)
+        rgb = image.imread(path)[..., :3]
+        r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+        return int(((np.abs(r - 0.5) < 0.08) & (g < 0.1) & (np.abs(b - 0.5) < 0.08)).sum())
+
+    marked = plot.basins(tmp_path / "edge.png", starts, ends, np.zeros(100, int), spurious, goals, at_edge=at_edge)
+    plain = plot.basins(tmp_path / "plain.png", starts, ends, np.zeros(100, int), spurious, goals)
+    assert purple(marked) > 20 and purple(plain) == 0
+    assert _orange_and_red_pixels(marked)[1] > 20  # the other trapped starts stay red

@@ -23,6 +23,9 @@ class GridResult(NamedTuple):
         still_moving: ``(n_points,)`` True where a spurious end state was still moving: one more step
             carries it farther than ``moving_tolerance`` (see :func:`classify_ends`). Such a start is
             late, not trapped: a longer rollout may yet bring it to a goal. ``None`` when not measured.
+        at_edge: ``(n_points,)`` True where a spurious end that is not still moving lies on the edge of the
+            workspace box: the field there points out of the box and the saturated step holds the state on
+            the edge (a trap of the box, not an equilibrium of the field). ``None`` when no box was given.
     """
 
     starts: jnp.ndarray
@@ -31,6 +34,7 @@ class GridResult(NamedTuple):
     goal_distance: jnp.ndarray
     spurious: jnp.ndarray
     still_moving: jnp.ndarray | None = None
+    at_edge: jnp.ndarray | None = None
 
     @property
     def spurious_pct(self):
@@ -42,6 +46,13 @@ class GridResult(NamedTuple):
         if self.still_moving is None:
             return jnp.full(self.spurious.shape[:-1], jnp.nan)
         return 100.0 * jnp.mean(self.still_moving, axis=-1)
+
+    @property
+    def at_edge_pct(self):
+        """Percentage of all starts trapped on the workspace box's edge (NaN when not measured)."""
+        if self.at_edge is None:
+            return jnp.full(self.spurious.shape[:-1], jnp.nan)
+        return 100.0 * jnp.mean(self.at_edge, axis=-1)
 
     @property
     def mean_goal_distance(self):
@@ -79,14 +90,23 @@ def end_states(step: Callable, starts, n_steps: int, batch_size: int | None = No
     return jax.lax.map(one, starts, batch_size=batch_size)
 
 
+EDGE_TOLERANCE = 1e-4
+"""How near the box's edge (a fraction of its width per axis) an end counts as on it: the saturated step
+puts a state pushed out of the box on the edge up to float rounding."""
+
+
 def classify_ends(starts, ends, goals, threshold: float, next_ends=None,
-                  moving_tolerance: float | None = None) -> GridResult:
+                  moving_tolerance: float | None = None, box=None) -> GridResult:
     """Distances of ``ends`` to the nearest of ``goals`` ``(n_goals, dim)``, same units as ``threshold``.
 
     With ``next_ends`` (the states one step after ``ends``), each spurious end is also told apart as
     trapped (it moved at most ``moving_tolerance`` in that step: at or near an equilibrium away from the
     goals) or still moving. The default tolerance is ``threshold / 1000``: a state that slow needs more
     than a thousand further steps to cover the threshold.
+
+    With ``box`` (``(low, high)``, each ``(dim,)``, the workspace the policy saturates to), the spurious ends
+    that are not still moving and lie on its edge (within ``EDGE_TOLERANCE`` of its width) are marked
+    ``at_edge``; an infinite bound (a coordinate the box does not hold) has no edge.
     """
     distances = jnp.linalg.norm(ends[:, None, :] - goals[None, :, :], axis=-1)
     nearest = jnp.argmin(distances, axis=-1)
@@ -98,4 +118,12 @@ def classify_ends(starts, ends, goals, threshold: float, next_ends=None,
         tolerance = threshold / 1000.0 if moving_tolerance is None else moving_tolerance
         # NaN speed (diverged) compares False: a diverged start is never 'still moving'.
         still_moving = spurious & (jnp.linalg.norm(next_ends - ends, axis=-1) > tolerance)
-    return GridResult(starts, ends, nearest, goal_distance, spurious, still_moving)
+    at_edge = None
+    if box is not None:
+        low, high = (jnp.asarray(b, ends.dtype) for b in box)
+        width = high - low
+        margin = jnp.where(jnp.isfinite(width), EDGE_TOLERANCE * width, 0.0)  # infinite bounds: no edge
+        # On the boundary from either side: an end far outside the box (a model without saturation) is not.
+        on_edge = jnp.any((jnp.abs(ends - low) <= margin) | (jnp.abs(ends - high) <= margin), axis=-1)
+        at_edge = spurious & on_edge if still_moving is None else spurious & ~still_moving & on_edge
+    return GridResult(starts, ends, nearest, goal_distance, spurious, still_moving, at_edge)
