@@ -150,6 +150,9 @@ def analyse(config, model, params, runs, run: int, meta: dict) -> tuple[dict, di
         "trapped_at_boundary": int(near.sum()), "trapped_head_on": int(head_on.sum()),
         "head_on_by_goal_pair": pairs,
         "trapped_at_workspace_edge": int(at_edge.sum()),
+        # The evaluation's own edge count (metrics.json's spurious_edge_pct): trapped ends on the box's edge,
+        # whichever way the field points there; at least the count above.
+        "grid_at_edge": int(np.asarray(g.at_edge).sum()),
         "trapped_own_equilibrium": int(own_equilibrium.sum()),
         "trapped_other": int(n_trapped - head_on.sum() - at_edge.sum() - own_equilibrium.sum()),
         "distinct_trap_points": len(points),

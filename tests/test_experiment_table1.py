@@ -376,6 +376,8 @@ def test_saved_cell_reevaluates_to_the_table_and_sorts_its_trapped_starts(tmp_pa
     assert np.isclose(report["trapped_pct"], per["spurious_pct"][run] - per["spurious_moving_pct"][run])
     kinds = ("trapped_head_on", "trapped_at_workspace_edge", "trapped_own_equilibrium", "trapped_other")
     assert sum(report[k] for k in kinds) == report["trapped"]
+    assert report["trapped_at_workspace_edge"] <= report["grid_at_edge"] <= report["trapped"]
+    assert np.isclose(100.0 * report["grid_at_edge"] / 8 ** 2, per["spurious_edge_pct"][run])
     assert (tmp_path / f"r{run}.png").stat().st_size > 10_000
     with pytest.raises(SystemExit, match="runs 0..1"):
         stacked_traps.main([str(cell), "--run", "2"])
