@@ -420,6 +420,19 @@ def _check_steps(steps: int | None) -> None:
         raise ValueError(f"--steps {steps}: must be >= 0")
 
 
+def _run_spec(run_dir, meta: dict, data_option: bool = True) -> str:
+    """The data spec a run was trained on, from its config.json; a clear error where it names none
+    (``data_option``: whether the command takes ``--data`` instead)."""
+    if meta.get("data"):
+        return meta["data"]
+    fix = "pass --data SPEC to evaluate every run on that data" if data_option else "use mamp evaluate --data SPEC"
+    if meta.get("specs"):  # a Table 1 cell kept with table1.py --save-params: one block of runs per dataset
+        datasets = ", ".join(meta.get("datasets", meta["specs"]))
+        raise ValueError(f"run {run_dir}: a Table 1 cell (runs over {datasets}, dataset-major) names no single "
+                         f"data spec; {fix}, or, for a stacked_condor cell, experiments/stacked_traps.py CELL --run R")
+    raise ValueError(f"run {run_dir}: config.json names no data; {fix}")
+
+
 def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, steps: int | None = None,
                  out_file=None) -> dict:
     """Re-evaluates a saved run (optionally on other data) and writes the metrics JSON."""
@@ -427,9 +440,7 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
         raise ValueError(f"--grid {grid}: need at least 2 points per axis")
     _check_steps(steps)
     params, config, meta = load_run(run_dir)
-    spec = spec or meta.get("data")
-    if not spec:
-        raise ValueError(f"run {run_dir}: config.json names no data; pass --data")
+    spec = spec or _run_spec(run_dir, meta)
     prepared = prepare_spec(spec, config)
     model = build_model(config, prepared.dataset.dim)
     if prepared.dataset.dim != np.asarray(params.stats.x_min).shape[-1]:
@@ -462,7 +473,7 @@ def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None) -> l
     if seed is not None and not first_seed <= seed < first_seed + n_seeds:
         raise ValueError(f"--seed {seed}: run {run_dir} holds seeds {first_seed}..{first_seed + n_seeds - 1}")
     _check_steps(steps)
-    prepared = prepare_spec(meta["data"], config)
+    prepared = prepare_spec(_run_spec(run_dir, meta, data_option=False), config)
     model = build_model(config, prepared.dataset.dim)
     params = jax.tree.map(jnp.asarray, params)
     evaluation = evaluate_run(model, params, prepared, config, grid_steps=steps)
