@@ -178,6 +178,12 @@ def test_view_of_a_saved_run_matches_its_metrics(trained):
     field = viewer.field({})  # the workspace box: the grid of `mamp train`'s evaluation
     metrics = json.loads((out / "run" / "metrics.json").read_text())
     assert field["grid"]["spurious_pct"] == pytest.approx(metrics["spurious_pct"]["per_seed"][0], abs=1e-3)
+    # Still-moving and edge starts as the evaluation counts them, and only among the spurious ones.
+    g = field["grid"]
+    assert g["still_moving_pct"] == pytest.approx(metrics["spurious_moving_pct"]["per_seed"][0], abs=1e-3)
+    assert g["at_edge_pct"] == pytest.approx(metrics["spurious_edge_pct"]["per_seed"][0], abs=1e-3)
+    spurious = np.asarray(g["spurious"])
+    assert not np.any(np.asarray(g["still_moving"]) & ~spurious) and not np.any(np.asarray(g["at_edge"]) & ~spurious)
     assert field["metrics"]["rmse"] == pytest.approx(metrics["rmse"]["per_seed"][0])
     assert len(field["demos"]) == 4 and field["run"]["method"] == "multi_condor"
     for path, payload in (("/api/demos", {"strokes": FOUR}), ("/api/train", TRAIN)):

@@ -68,6 +68,7 @@ class RunView:
         step = self.model.step_normalized
         self._ends = jax.jit(lambda p, z: end_states(lambda x: step(p, x), z, steps, config.grid_batch))
         self._path = jax.jit(lambda p, z: rollout(lambda x: step(p, x), z, steps))
+        self._next = jax.jit(jax.vmap(step, in_axes=(None, 0)))  # one step more: trapped or still moving?
         self._cache: dict = {}
         self._lock = threading.Lock()
 
@@ -86,8 +87,9 @@ class RunView:
         workspace box, where the grid below is the evaluation's ``mamp train`` grid):
 
         ``xs`` ``(n,)``, ``ys`` ``(n,)``, ``u``/``v`` ``(n, n)`` (row = y index) the velocity per step,
-        ``goals`` ``(n_goals, 2)``, ``grid`` (starts, ends ``(m, 2)``, nearest goal and spurious flag per
-        start, ``spurious_pct``), ``demos`` (lists of ``[x, y]``), ``metrics`` (seed 0 of ``metrics.json``).
+        ``goals`` ``(n_goals, 2)``, ``grid`` (starts, ends ``(m, 2)``, nearest goal, spurious, still-moving
+        and at-the-workspace-edge flags per start, as in :func:`mamp_jax.metrics.grid.classify_ends`, and
+        their percentages), ``demos`` (lists of ``[x, y]``), ``metrics`` (seed 0 of ``metrics.json``).
         """
         box = tuple(float(v) for v in (box or self.box))
         if not (all(np.isfinite(box)) and box[2] > box[0] and box[3] > box[1]):
@@ -104,9 +106,13 @@ class RunView:
         gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], n), np.linspace(lo[1], hi[1], n), indexing="ij")
         starts = jnp.asarray(np.stack([gx.ravel(), gy.ravel()], -1), jnp.float32)
         s = self.params.stats
-        ends = denormalize(self._ends(self.params, normalize(starts, s.x_min, s.x_max)), s.x_min, s.x_max)
+        ends_norm = self._ends(self.params, normalize(starts, s.x_min, s.x_max))
+        ends = denormalize(ends_norm, s.x_min, s.x_max)
+        next_ends = denormalize(self._next(self.params, ends_norm), s.x_min, s.x_max)
+        workspace = (s.x_min, s.x_max) if self.config.saturate else None  # where the saturated step holds states
         grid = jax.device_get(classify_ends(starts, ends, jnp.asarray(self.goals, jnp.float32),
-                                            self.config.threshold))
+                                            self.config.threshold, next_ends=next_ends, box=workspace))
+        at_edge = np.zeros(len(starts), bool) if grid.at_edge is None else np.asarray(grid.at_edge)
         run = {"run_dir": str(self.run_dir), "method": self.config.method, "data": self.meta.get("data"),
                "iterations": self.config.iterations, "n_goals": len(self.goals), "threshold": self.config.threshold,
                "grid_steps": self.config.grid_steps, "status": self.meta.get("status")}
@@ -116,7 +122,10 @@ class RunView:
             "goals": self.goals.tolist(),
             "grid": {"n": n, "starts": np.asarray(grid.starts).tolist(), "ends": finite_list(grid.ends),
                      "goal": np.asarray(grid.nearest_goal).tolist(), "spurious": np.asarray(grid.spurious).tolist(),
-                     "spurious_pct": float(np.mean(grid.spurious) * 100)},
+                     "still_moving": np.asarray(grid.still_moving).tolist(), "at_edge": at_edge.tolist(),
+                     "spurious_pct": float(np.mean(grid.spurious) * 100),
+                     "still_moving_pct": float(np.mean(grid.still_moving) * 100),
+                     "at_edge_pct": float(np.mean(at_edge) * 100)},
             "demos": self.demos, "data_note": self.data_note, "metrics": self.metrics, "run": run,
         }
 
