@@ -79,7 +79,7 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
     next_norm = jax.vmap(step)(ends_norm)  # one step more: is a spurious end trapped or still on its way?
     result = classify_ends(denormalize(starts_norm, s.x_min, s.x_max), denormalize(ends_norm, s.x_min, s.x_max),
                            goal_points, threshold, next_ends=denormalize(next_norm, s.x_min, s.x_max),
-                           box=_saturation_box(model, s))
+                           box=saturation_box(model, s))
     goals = goal_linearization(step, s.goals, scale=0.5 * (s.x_max - s.x_min), tolerance=threshold,
                                radius=GOAL_RADIUS)
     own = _nearest(demos[:, -1], goal_points)  # edge-padded: the last row is each demo's last point
@@ -90,7 +90,7 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
                       held)
 
 
-def _saturation_box(model: Model, stats):
+def saturation_box(model: Model, stats):
     """The box the saturated step holds the state in (data units; infinite on sphere coordinates), or
     ``None`` for a model configured without saturation (a model object without a config counts as one
     with the Euclidean box)."""

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..checkpoint import load_run
 from ..data.types import denormalize, normalize
+from ..evaluate import saturation_box
 from ..methods import build_model
 from ..metrics.grid import classify_ends, end_states
 from ..model import goals_data_units
@@ -109,9 +110,9 @@ class RunView:
         ends_norm = self._ends(self.params, normalize(starts, s.x_min, s.x_max))
         ends = denormalize(ends_norm, s.x_min, s.x_max)
         next_ends = denormalize(self._next(self.params, ends_norm), s.x_min, s.x_max)
-        workspace = (s.x_min, s.x_max) if self.config.saturate else None  # where the saturated step holds states
         grid = jax.device_get(classify_ends(starts, ends, jnp.asarray(self.goals, jnp.float32),
-                                            self.config.threshold, next_ends=next_ends, box=workspace))
+                                            self.config.threshold, next_ends=next_ends,
+                                            box=saturation_box(self.model, s)))
         at_edge = np.zeros(len(starts), bool) if grid.at_edge is None else np.asarray(grid.at_edge)
         run = {"run_dir": str(self.run_dir), "method": self.config.method, "data": self.meta.get("data"),
                "iterations": self.config.iterations, "n_goals": len(self.goals), "threshold": self.config.threshold,
