@@ -579,7 +579,9 @@ def run_groups(args, overrides, methods, out: Path, table: dict, fields: dict):
             fields[(group, method)] = (model, result.params, runs, prepared)
             if args.save_params:
                 save_run(params_dir(out, group, method), result.params, config,
-                         {"group": group, "datasets": names, "specs": list(specs), "seed": args.seed,
+                         {"group": group, "datasets": names, "specs": list(specs),
+                          "resolved_specs": [s.format(lair=Path(args.lair).resolve()) for s in specs],
+                          "seed": args.seed,
                           "seeds": args.seeds, "run_order": "dataset-major: run r = dataset r // seeds, "
                                                             "seed seed + r % seeds"})
             print(f"group {group} {method}: " + ", ".join(f"{k} {row[k]['mean']:.3g}" for k in METRICS), flush=True)

@@ -69,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--grid", type=int, default=None, help="grid points per axis")
     e.add_argument("--steps", type=int, default=None, help="Euler steps of the grid rollout")
     e.add_argument("--out", default=None, help="JSON file (default: RUN/evaluation.json)")
+    e.add_argument("--dataset", default=None, metavar="NAME",
+                   help="for a Table 1 cell (table1.py --save-params): the dataset (name or index) whose runs to "
+                        "evaluate, on its own data unless --data is given")
 
     pl = sub.add_parser("plot", help="redraw the figures of a saved run")
     pl.add_argument("--run", required=True, help="run folder written by 'mamp train'")
@@ -76,6 +79,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="which seed of a --seeds N run to draw (default: the first); writes RUN/plots/seed<K>/")
     pl.add_argument("--steps", type=int, default=None,
                     help="Euler steps of the grid rollout (default: the run's grid_steps)")
+    pl.add_argument("--dataset", default=None, metavar="NAME",
+                    help="for a Table 1 cell: the dataset (name or index) whose runs to draw, under RUN/plots/NAME/")
 
     s = sub.add_parser("simulate", help="drive many simulated iiwa arms (MuJoCo MJX) with a trained position or pose "
                                         "model")
@@ -127,7 +132,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "evaluate":
             from .pipeline import evaluate_job
 
-            metrics = evaluate_job(args.run, spec=args.data, grid=args.grid, steps=args.steps, out_file=args.out)
+            metrics = evaluate_job(args.run, spec=args.data, grid=args.grid, steps=args.steps, out_file=args.out,
+                                   dataset=args.dataset)
             print(json.dumps(metrics, indent=2))
             return 0
         if args.command in ("simulate", "robot-demos"):
@@ -149,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "plot":
             from .pipeline import plot_job
 
-            for path in plot_job(args.run, seed=args.seed, steps=args.steps):
+            for path in plot_job(args.run, seed=args.seed, steps=args.steps, dataset=args.dataset):
                 print(path)
             return 0
     except ValueError as err:

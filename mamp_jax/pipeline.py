@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import re
 import shutil
 import sys
 import time
@@ -429,17 +430,80 @@ def _run_spec(run_dir, meta: dict, data_option: bool = True) -> str:
     if meta.get("specs"):  # a Table 1 cell kept with table1.py --save-params: one block of runs per dataset
         datasets = ", ".join(meta.get("datasets", meta["specs"]))
         raise ValueError(f"run {run_dir}: a Table 1 cell (runs over {datasets}, dataset-major) names no single "
-                         f"data spec; {fix}, or, for a stacked_condor cell, experiments/stacked_traps.py CELL --run R")
+                         f"data spec; pass --dataset NAME to take one dataset's runs, or {fix}; for a "
+                         f"stacked_condor cell, experiments/stacked_traps.py CELL --run R explains its traps")
     raise ValueError(f"run {run_dir}: config.json names no data; {fix}")
 
 
+def _safe_name(name: str) -> str:
+    """``name`` as one folder name."""
+    return re.sub(r"[^\w.+=-]", "_", name)
+
+
+class CellSelection(NamedTuple):
+    """One dataset's block of runs in a Table 1 cell: runs ``start .. stop - 1`` of its params."""
+
+    name: str
+    index: int  # in the cell's datasets
+    start: int
+    stop: int
+    spec: str | None  # None where the cell's spec names a folder it does not record
+
+
+def select_cell_dataset(run_dir, meta: dict, dataset: str) -> CellSelection:
+    """The runs of ``dataset`` (a name from the cell's ``datasets``, or its index) in a Table 1 cell written by
+    ``table1.py --save-params`` (runs dataset-major: run r belongs to dataset r // seeds)."""
+    specs = meta.get("specs")
+    if not specs:
+        raise ValueError(f"--dataset {dataset}: run {run_dir} is not a Table 1 cell (its config.json lists no "
+                         f"datasets); --dataset applies to folders written by table1.py --save-params")
+    names = list(meta.get("datasets", specs))
+    if dataset in names:
+        index = names.index(dataset)
+    elif dataset.lstrip("-").isdigit() and 0 <= int(dataset) < len(names):
+        index = int(dataset)
+    else:
+        raise ValueError(f"--dataset {dataset}: run {run_dir} holds no such dataset (valid: "
+                         f"{', '.join(names)}, or an index 0..{len(names) - 1})")
+    seeds = int(meta.get("seeds", 1))
+    spec = meta.get("resolved_specs", specs)[index]
+    return CellSelection(names[index], index, index * seeds, (index + 1) * seeds, None if "{" in spec else spec)
+
+
+def _cell_runs(run_dir, params, meta: dict, dataset: str | None, spec: str | None, data_option: bool = True):
+    """``(params, spec, selection)``: the params and data spec a command works on, one dataset's block of a
+    Table 1 cell when ``dataset`` is given (or when the cell holds one dataset and no ``spec`` is given)."""
+    chosen = dataset
+    if dataset is None and spec is None and len(meta.get("specs") or ()) == 1:
+        dataset = "0"  # a one-dataset cell: its runs, on its data
+    if dataset is None:
+        return params, spec, None
+    sel = select_cell_dataset(run_dir, meta, dataset)
+    n_runs = int(np.shape(params.stats.x_min)[0])
+    if sel.stop > n_runs:
+        raise ValueError(f"--dataset {dataset}: run {run_dir} holds {n_runs} runs, fewer than its datasets x seeds "
+                         f"({len(meta['specs'])} x {meta.get('seeds', 1)})")
+    if spec is None and sel.spec is None:
+        what = f"--dataset {chosen}" if chosen is not None else f"run {run_dir}"
+        raise ValueError(f"{what}: the cell's spec {meta['specs'][sel.index]!r} names a folder the cell does not "
+                         f"record (saved before table1.py kept resolved specs); "
+                         + ("pass --data SPEC with that folder" if data_option else
+                            "use mamp evaluate --dataset NAME --data SPEC with that folder"))
+    params = jax.tree.map(lambda a: a[sel.start:sel.stop], params)
+    return params, spec or sel.spec, sel
+
+
 def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, steps: int | None = None,
-                 out_file=None) -> dict:
-    """Re-evaluates a saved run (optionally on other data) and writes the metrics JSON."""
+                 out_file=None, dataset: str | None = None) -> dict:
+    """Re-evaluates a saved run (optionally on other data) and writes the metrics JSON.
+
+    ``dataset``: for a Table 1 cell (``table1.py --save-params``), the name or index of the dataset whose runs
+    to evaluate, on that dataset's data unless ``spec`` is given."""
     if grid is not None and grid < 2:
         raise ValueError(f"--grid {grid}: need at least 2 points per axis")
     _check_steps(steps)
     params, config, meta = load_run(run_dir)
+    params, spec, selection = _cell_runs(run_dir, params, meta, dataset, spec)
     spec = spec or _run_spec(run_dir, meta)
     prepared = prepare_spec(spec, config)
     model = build_model(config, prepared.dataset.dim)
@@ -454,29 +518,40 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
     metrics.update(latent_entry(model, params, config))
     metrics["run"] = {"run_dir": str(run_dir), "data": spec, "name": prepared.name, "grid": grid or config.grid,
                       "grid_steps": config.grid_steps if steps is None else steps, "threshold": config.threshold}
+    if selection is not None:
+        metrics["run"].update(dataset=selection.name, runs=[selection.start, selection.stop])
     out_file = Path(out_file) if out_file else Path(run_dir) / "evaluation.json"
     atomic_write(out_file, json.dumps(metrics, indent=2))
     return metrics
 
 
-def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None) -> list[Path]:
+def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None,
+             dataset: str | None = None) -> list[Path]:
     """Redraws the figures of a saved run from its checkpoint and data.
 
     A run trained with ``--seeds N`` holds N models (seeds ``seed .. seed + N - 1`` of its config.json); the
     figures of ``train`` show the first. ``seed`` picks another, ``steps`` re-rolls the grid (or the random
     starts) with that many Euler steps instead of the config's ``grid_steps``. Either writes the figures under
-    ``RUN/plots/seed<K>[_steps<S>]/`` and leaves the training figures as they are.
+    ``RUN/plots/seed<K>[_steps<S>]/`` and leaves the training figures as they are. ``dataset`` picks one
+    dataset's runs of a Table 1 cell (see :func:`select_cell_dataset`), drawn under ``RUN/plots/<NAME>/``.
     """
     params, config, meta = load_run(run_dir)
+    params, spec, selection = _cell_runs(run_dir, params, meta, dataset, None, data_option=False)
     first_seed = int(meta.get("seed", 0))
     n_seeds = np.shape(params.stats.x_min)[0]  # saved params always carry the leading run axis
     if seed is not None and not first_seed <= seed < first_seed + n_seeds:
         raise ValueError(f"--seed {seed}: run {run_dir} holds seeds {first_seed}..{first_seed + n_seeds - 1}")
     _check_steps(steps)
-    prepared = prepare_spec(_run_spec(run_dir, meta, data_option=False), config)
+    prepared = prepare_spec(spec or _run_spec(run_dir, meta, data_option=False), config)
     model = build_model(config, prepared.dataset.dim)
     params = jax.tree.map(jnp.asarray, params)
     evaluation = evaluate_run(model, params, prepared, config, grid_steps=steps)
+    if selection is not None and len(meta["specs"]) > 1:  # one dataset of several: never the cell's own figures
+        subdir = _safe_name(selection.name) + ("" if seed is None else f"/seed{seed}") + (
+            "" if steps is None else f"_steps{steps}")
+        seed = first_seed if seed is None else seed
+        return write_plots(run_dir, model, params, prepared, evaluation, None, run=seed - first_seed, subdir=subdir,
+                           steps=steps)
     if seed is None and steps is None:
         logs = None
         losses_path = Path(run_dir) / "losses.npz"

@@ -24,7 +24,7 @@ from mamp_jax.data import (
     load_spec,
     prepare,
 )
-from mamp_jax.pipeline import _run_spec, prepare_spec
+from mamp_jax.pipeline import _run_spec, prepare_spec, select_cell_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 LAIR = Path("/work/shared/datasets/lair")
@@ -261,7 +261,12 @@ CASES = [
     ("evaluate-table1-cell", lambda d: _run_spec(d / "cell", {"specs": ["lasa:Sshape", "lasa:Leaf_1"],
                                                              "datasets": ["Sshape", "Leaf_1"]}),
      r"cell: a Table 1 cell \(runs over Sshape, Leaf_1, dataset-major\) names no single data spec; "
-     r"pass --data SPEC"),
+     r"pass --dataset NAME to take one dataset's runs, or pass --data SPEC"),
+    ("evaluate-unknown-cell-dataset", lambda d: select_cell_dataset(d / "cell", {"specs": ["lasa:Sshape"],
+                                                                                "datasets": ["Sshape"]}, "Leaf_1"),
+     r"--dataset Leaf_1: run .*cell holds no such dataset \(valid: Sshape, or an index 0..0\)"),
+    ("evaluate-dataset-of-plain-run", lambda d: select_cell_dataset(d / "run", {"data": "lasa:Sshape"}, "Sshape"),
+     r"--dataset Sshape: run .*run is not a Table 1 cell"),
     # ------------------------------------------------------------ contours (image:, shape:, point arrays)
     ("missing-image", lambda d: contour_from_image(str(d / "nope.png")), r"nope\.png: no such image file"),
     ("not-an-image-file", lambda d: contour_from_image(_text(d, "notes.txt", "a circle\n")),

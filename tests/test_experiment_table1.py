@@ -381,6 +381,13 @@ def test_saved_cell_reevaluates_to_the_table_and_sorts_its_trapped_starts(tmp_pa
     assert (tmp_path / f"r{run}.png").stat().st_size > 10_000
     with pytest.raises(SystemExit, match="runs 0..1"):
         stacked_traps.main([str(cell), "--run", "2"])
+    # mamp evaluate takes the cell's one dataset and its recorded (resolved) spec, and gives the table's values.
+    from mamp_jax.pipeline import evaluate_job
+
+    again = evaluate_job(cell, out_file=tmp_path / "again.json")
+    assert again["run"]["dataset"] == name and again["run"]["runs"] == [0, 2]
+    for key in ("spurious_pct", "spurious_edge_pct", "rmse"):
+        np.testing.assert_allclose(again[key]["per_seed"], per[key], rtol=1e-5, atol=1e-6)
 
 
 def test_boundary_geometry_finds_the_nearest_region_boundary():
