@@ -465,6 +465,8 @@ def write_figure26(parts: list[Path], table: dict, out: Path):
 # Per-seed values a run folder's metrics.json holds, as table columns (frechet_relative is derived).
 RUN_COLUMNS = ("rmse", "dtwd", "frechet", "rmse_relative", "spurious_pct", "spurious_moving_pct", "own_goal_pct",
                "held_own_goal_pct", "min_basin_pct", "goal_distance")
+# Newer values, tabulated where every run of a cell has them (folders from older code lack them).
+OPTIONAL_RUN_COLUMNS = ("spurious_edge_pct",)
 # Config fields that may differ between the runs of one row: what the row is over, and bookkeeping.
 FREE_FIELDS = {"n_goals", "checkpoint_every", "chunk", "grid_batch"}
 
@@ -522,7 +524,7 @@ def table_from_runs(run_dirs) -> dict:
             rows["datasets"].append(r["name"])
             rows["units"].append(r["unit"])
         diagonal = metrics["workspace"]["diagonal"]
-        per_seed = {k: metrics[k]["per_seed"] for k in RUN_COLUMNS}
+        per_seed = {k: metrics[k]["per_seed"] for k in (*RUN_COLUMNS, *OPTIONAL_RUN_COLUMNS) if k in metrics}
         per_seed["frechet_relative"] = [100.0 * v / diagonal for v in per_seed["frechet"]]
         for i, seed in enumerate(metrics["run"]["seeds"]):
             by_seed = cells.setdefault((group, method), {}).setdefault(r["name"], {})
@@ -532,7 +534,8 @@ def table_from_runs(run_dirs) -> dict:
         train_seconds[(group, method)] = train_seconds.get((group, method), 0.0) + metrics["run"]["train_seconds"]
     for (group, method), datasets in cells.items():
         names = [n for n in table["rows"][group]["datasets"] if n in datasets]
-        per_dataset = {n: {k: [datasets[n][s][k] for s in sorted(datasets[n])] for k in datasets[n][min(datasets[n])]}
+        shared = set.intersection(*(set(values) for n in names for values in datasets[n].values()))
+        per_dataset = {n: {k: [datasets[n][s][k] for s in sorted(datasets[n])] for k in sorted(shared)}
                        for n in names}
         flat = {k: np.concatenate([per_dataset[n][k] for n in names]) for k in per_dataset[names[0]]}
         row = pooled(flat)
@@ -644,7 +647,10 @@ def markdown(table: dict) -> str:
              f"spurious if it ends farther than {s['threshold']} data units from every goal (data units: mm for "
              f"synthetic and LASA sets, pixels for LAIR, neither for a mix of both, scaled to its parts' mean size)"
              + "; 'of which still moving': spurious starts that one more step still moves by more than "
-               "1/1000 of the threshold (late, not trapped); 'held there': demonstrations whose reproduction, "
+               "1/1000 of the threshold (late, not trapped); 'at the edge': spurious starts held on the workspace "
+               "box's boundary, where the field points out of the box (a trap of the saturation, not an "
+               "equilibrium of the field; '-' for runs made before it was counted); 'held there': demonstrations "
+               "whose reproduction, "
                "continued for the grid's number of steps, still ends within the threshold of its own goal; "
                "'smallest basin': the share of the grid ending at the goal that fewest starts reach (near 0 "
                "when the field flows past a goal, which no spurious start shows)"
@@ -662,10 +668,10 @@ def markdown(table: dict) -> str:
     for n_goals, group in table["rows"].items():
         title = f"{n_goals} goals" if n_goals.isdigit() else f"{n_goals.split('-')[0]} goals, looping demonstrations"
         lines += [f"## {title}", "", "Datasets: " + ", ".join(f"`{d}`" for d in group["datasets"]), "",
-                  "| method | RMSE | RMSE (rel.) % | DTWD | FD | % spurious | of which still moving | "
+                  "| method | RMSE | RMSE (rel.) % | DTWD | FD | % spurious | of which still moving | at the edge | "
                   "runs with spurious | % spurious (rel.) | goal dist. | demos to own goal % | held there % | "
                   "smallest basin % | train s | stable by construction |",
-                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
         methods = {m: r for m, r in group.items() if m not in GROUP_INFO}
         footnotes = []  # rows whose seconds were summed over machines that do not compare: say which
         for method, row in methods.items():
@@ -678,6 +684,7 @@ def markdown(table: dict) -> str:
             lines.append(f"| {method} | {fmt(row['rmse'])} | {fmt_if(row, 'rmse_relative')} | {fmt(row['dtwd'])} | "
                          f"{fmt(row['frechet'])} | "
                          f"{fmt(row['spurious_pct'])} | {fmt_if(row, 'spurious_moving_pct')} | "
+                         f"{fmt_if(row, 'spurious_edge_pct')} | "
                          f"{row['runs_with_spurious']}/{n_runs} | {fmt_if(row, 'spurious_pct_relative')} | "
                          f"{fmt(row['goal_distance'])} | {fmt_if(row, 'own_goal_pct')} | "
                          f"{fmt_if(row, 'held_own_goal_pct')} | {fmt_if(row, 'min_basin_pct')} | "

@@ -328,6 +328,18 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
     md = table1.markdown(table)
     assert "Built from 3 `mamp train` run folders" in md and "| multi_condor |" in md
     assert f"| {row['runs_with_spurious']}/3 |" in md  # three runs pooled in the 2-goal row
+    # The edge share of the spurious starts is a column; a run from before it was counted leaves it out ('-').
+    edge = metrics[0]["spurious_edge_pct"]["per_seed"] + metrics[1]["spurious_edge_pct"]["per_seed"]
+    assert row["per_dataset"]["two_goals_npoints60"]["spurious_edge_pct"] == edge
+    assert "| at the edge |" in md and f"| {table1.fmt(row['spurious_edge_pct'])} |" in md
+    shutil.copytree(tmp_path / "b", tmp_path / "b_old")
+    older = json.loads((tmp_path / "b_old" / "metrics.json").read_text())
+    del older["spurious_edge_pct"]
+    (tmp_path / "b_old" / "metrics.json").write_text(json.dumps(older))
+    mixed = table1.table_from_runs([tmp_path / "a", tmp_path / "b_old"])["rows"]["2"]["multi_condor"]
+    assert "spurious_edge_pct" not in mixed and mixed["rmse"] == row["rmse"]
+    mixed_md = table1.markdown(table1.table_from_runs([tmp_path / "a", tmp_path / "b_old"]))
+    assert any(line.startswith("| multi_condor |") and line.split(" | ")[7] == "-" for line in mixed_md.splitlines())
 
     # A folder written before metrics.json named its dataset: the name comes from preparing the data.
     shutil.copytree(tmp_path / "a", tmp_path / "old")
