@@ -76,3 +76,24 @@ def test_plot_one_dataset_draws_under_its_name(cell):
     assert written and all(p.parent == cell / "plots" / "B" for p in written)
     assert (cell / "plots" / "B" / "grid_basins.png").is_file()
     assert training_figure.read_bytes() == before  # the cell's own figures are left as they are
+
+
+def test_viewer_shows_the_first_datasets_demonstrations(cell):
+    from mamp_jax.config import Config
+    from mamp_jax.pipeline import prepare_spec
+    from mamp_jax.web.view import RunView
+
+    view = RunView(cell)
+    expected = prepare_spec(SPEC_A, Config.from_dict(json.loads((cell / "config.json").read_text())["config"]))
+    assert len(view.demos) == expected.demos.shape[0] > 0
+    np.testing.assert_allclose(view.demos[0], expected.demos[0][:expected.lengths[0]], rtol=1e-6)
+    assert "dataset A" in view.data_note
+    old = json.loads((cell / "config.json").read_text())
+    try:
+        meta = dict(old, specs=["{lair}/a", "{lair}/b"])
+        meta.pop("resolved_specs")
+        (cell / "config.json").write_text(json.dumps(meta))
+        view = RunView(cell)
+        assert view.demos == [] and "saved without resolved specs" in view.data_note
+    finally:
+        (cell / "config.json").write_text(json.dumps(old))

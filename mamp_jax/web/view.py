@@ -21,7 +21,7 @@ from ..evaluate import saturation_box
 from ..methods import build_model
 from ..metrics.grid import classify_ends, end_states
 from ..model import goals_data_units
-from ..pipeline import field_on_grid, first_run, prepare_spec
+from ..pipeline import field_on_grid, first_run, prepare_spec, select_cell_dataset
 from ..rollout import rollout
 
 FIELD_POINTS = 40  # field samples per axis sent to the page (streamlines are integrated there)
@@ -59,7 +59,17 @@ class RunView:
         s = self.params.stats
         self.goals = np.asarray(goals_data_units(s), np.float64)
         self.box = (float(s.x_min[0]), float(s.x_min[1]), float(s.x_max[0]), float(s.x_max[1]))
-        self.demos, self.data_note = self._demos(meta.get("data"))
+        if meta.get("data") or not meta.get("specs"):
+            self.demos, self.data_note = self._demos(meta.get("data"))
+        else:  # a Table 1 cell (table1.py --save-params): run 0 is the first dataset's first seed
+            cell = select_cell_dataset(self.run_dir, meta, "0")
+            if cell.spec is None:
+                self.demos, self.data_note = [], (f"demonstrations not shown (Table 1 cell saved without resolved "
+                                                  f"specs: {meta['specs'][0]!r})")
+            else:
+                self.demos, note = self._demos(cell.spec)
+                self.data_note = note or (f"Table 1 cell: dataset {cell.name}, seed {meta.get('seed', 0)}"
+                                          if len(meta["specs"]) > 1 else "")
         metrics_path = self.run_dir / "metrics.json"
         self.metrics = {}
         if metrics_path.is_file():
