@@ -620,8 +620,8 @@ def fmt_if(row: dict, key: str) -> str:
 def per_dataset_table(datasets: list[str], units: list[str] | None, methods: dict) -> list[str]:
     """Markdown lines: each dataset's means ± std over its seeds, in its own unit (no mm and px averaged)."""
     columns = [("rmse", "RMSE"), ("rmse_relative", "RMSE (rel.) %"), ("frechet", "FD"),
-               ("spurious_pct", "% spurious"), ("held_own_goal_pct", "held there %"),
-               ("goal_distance", "goal dist.")]
+               ("spurious_pct", "% spurious"), ("spurious_edge_pct", "at the edge"),
+               ("held_own_goal_pct", "held there %"), ("goal_distance", "goal dist.")]
     lines = ["Per dataset (means ± std over its seeds, distances in the dataset's unit):", "",
              "| dataset | unit | method | " + " | ".join(name for _, name in columns) + " |",
              "|---|---|---|" + "---:|" * len(columns)]

@@ -332,6 +332,10 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
     edge = metrics[0]["spurious_edge_pct"]["per_seed"] + metrics[1]["spurious_edge_pct"]["per_seed"]
     assert row["per_dataset"]["two_goals_npoints60"]["spurious_edge_pct"] == edge
     assert "| at the edge |" in md and f"| {table1.fmt(row['spurious_edge_pct'])} |" in md
+    per = row["per_dataset"]["two_goals_npoints60"]
+    per_line = [line for line in md.splitlines() if line.startswith("| `two_goals_npoints60` |")][0]
+    assert f"| {table1.fmt({'mean': np.mean(per['spurious_edge_pct']), 'std': np.std(per['spurious_edge_pct'])})} |" \
+        in per_line
     shutil.copytree(tmp_path / "b", tmp_path / "b_old")
     older = json.loads((tmp_path / "b_old" / "metrics.json").read_text())
     del older["spurious_edge_pct"]
