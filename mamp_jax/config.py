@@ -26,9 +26,12 @@ _VALID_METRIC = ("euclidean", "spherical")
 _VALID_SPHERE_STEP = ("exp", "projected")
 
 
-# Config.matmul_precision -> the jax.lax.DotAlgorithmPreset name every training matmul uses (None: platform default).
+# Config.matmul_precision -> the jax.lax.DotAlgorithmPreset name every training matmul uses (None: platform default;
+# "bfloat16_emulated": float32 matmuls whose operands are rounded to bfloat16 first, mamp_jax.emulate, so a CPU
+# shows the accuracy of "bfloat16", which the CPU backend itself ignores).
 MATMUL_ALGORITHMS: dict[str, str | None] = {"default": None, "float32": "F32_F32_F32",
-                                            "tensorfloat32": "TF32_TF32_F32", "bfloat16": "BF16_BF16_F32"}
+                                            "tensorfloat32": "TF32_TF32_F32", "bfloat16": "BF16_BF16_F32",
+                                            "bfloat16_emulated": None}
 
 
 @dataclasses.dataclass(frozen=True)

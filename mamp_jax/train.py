@@ -21,6 +21,7 @@ import optax
 from . import tape
 from .config import MATMUL_ALGORITHMS, Config
 from .distributed import to_host
+from .emulate import round_dot_operands
 from .methods import CONDOR_FAMILY, Method, make_method
 from .model import Params, stats_from_dataset
 from .selection import Score, better, score, worst
@@ -84,6 +85,8 @@ def make_trainer(config: Config, dim: int) -> Trainer:
         return TrainState(net, optimizer.init(net), k_train, zero, net, worst(), zero)
 
     algorithm = MATMUL_ALGORITHMS[config.matmul_precision]
+    if config.matmul_precision == "bfloat16_emulated":
+        grad_fn = round_dot_operands(grad_fn)
 
     def one_step(state: TrainState, data):
         key, k_loss = jax.random.split(state.key)
