@@ -30,6 +30,7 @@ import numpy as np
 
 from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import MATMUL_ALGORITHMS, parse_overrides, preset
+from mamp_jax.plot import save_figure
 
 METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance", "own_goal_pct")
 PLOTTED = ("rmse", "spurious_pct", "goal_distance")
@@ -109,11 +110,7 @@ def figure(path: Path, table: dict) -> None:
         ax.grid(alpha=0.3)
     fig.suptitle(f"{table['summary']['method']} on {table['summary']['data']}: per-seed values (bar: mean)")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.png")  # written whole, then moved into place
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
+    save_figure(fig, path, dpi=110)
 
 
 def main(argv=None) -> dict:
@@ -129,12 +126,10 @@ def main(argv=None) -> dict:
                          "date": time.strftime("%Y-%m-%d")}, "rows": {}, "max_change": {}}
     for precision in args.precisions:
         run_dir = Path(args.runs) / out.name / precision
-        start = time.perf_counter()
         metrics = train_job(config.replace(matmul_precision=precision), args.data, run_dir, n_seeds=args.seeds,
                             progress=not args.no_progress)
         row = {k: list(metrics[k]["per_seed"]) for k in METRICS}
-        row.update(train_seconds=metrics["run"].get("train_seconds", time.perf_counter() - start),
-                   run_dir=str(run_dir))
+        row.update(train_seconds=metrics["run"]["train_seconds"], run_dir=str(run_dir))
         table["rows"][precision] = row
         print(f"{precision}: " + ", ".join(f"{k} {np.mean(row[k]):.3f}" for k in METRICS), flush=True)
     ref = table["rows"][args.precisions[0]]
