@@ -1,7 +1,10 @@
 import atexit
+import importlib
 import os
 import shutil
+import sys
 import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +21,25 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     atexit.register(shutil.rmtree, _cache, ignore_errors=True)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
+
+
+EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
+
+
+def import_experiment(name):
+    """The module of the script ``experiments/NAME.py`` (scripts, not a package: they import each other by
+    name, so the folder is on ``sys.path`` while one loads; a second call returns the same module)."""
+    sys.path.insert(0, str(EXPERIMENTS))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(EXPERIMENTS))
+
+
+@pytest.fixture(scope="session")
+def experiment():
+    """``experiment("table1")``: the module of an experiment script (see import_experiment)."""
+    return import_experiment
 
 
 @pytest.fixture(scope="session")

@@ -22,16 +22,19 @@ arm = kin.arm_of(model)
 mx = mjx.put_model(model)
 data = mjx.make_data(mx).replace(qpos=jnp.asarray(model.key("ready").qpos, jnp.float32))
 
-# Jacobian against forward differences of the TCP position (autodiff through MJX kinematics).
-q = jnp.asarray(READY_QPOS) + 0.1
-d = kin.positions(mx, kin.with_arm(data, q))
-jac = kin.tcp_jacobian(mx, arm, d)
-jac_ad = jax.jacfwd(lambda qq: kin.tcp_pose(arm, kin.positions(mx, kin.with_arm(data, qq)))[0])(q)
+# The Jacobian against autodiff of the TCP position through MJX kinematics; jitted, as
+# op-by-op MJX kinematics dispatch hundreds of small programs (40 s on 2 CPU cores against 5 s).
+@jax.jit
+def jacobians(q):
+    tcp_position = lambda qq: kin.tcp_pose(arm, kin.positions(mx, kin.with_arm(data, qq)))[0]
+    return kin.tcp_jacobian(mx, arm, kin.positions(mx, kin.with_arm(data, q))), jax.jacfwd(tcp_position)(q)
+
+
+jac, jac_ad = jacobians(jnp.asarray(READY_QPOS) + 0.1)
 out["jacobian_error"] = float(jnp.max(jnp.abs(jac[:3] - jac_ad)))
 out["manipulability_ready"] = float(kin.manipulability(jac))
 stretched = jnp.zeros(7)  # the arm straight up: a singular configuration
-out["manipulability_stretched"] = float(kin.manipulability(
-    kin.tcp_jacobian(mx, arm, kin.positions(mx, kin.with_arm(data, stretched)))))
+out["manipulability_stretched"] = float(kin.manipulability(jacobians(stretched)[0]))
 
 # IK to a reachable pose.
 target = jnp.array([0.5, 0.1, 0.4])

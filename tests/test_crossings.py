@@ -1,6 +1,5 @@
 """Crossings between demonstrations of different goals (mamp_jax.data.crossings)."""
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -64,19 +63,14 @@ def test_crossing_pairs_counts_only_demonstrations_of_different_goals():
         count_crossings(np.zeros((2, 3)), rising)
 
 
-def _table1_groups():
-    spec = importlib.util.spec_from_file_location("table1", ROOT / "experiments" / "table1.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.DATASETS, module.LAIR
-
 
 @pytest.mark.skipif(not (ROOT.parent / "shared" / "datasets" / "lair").is_dir(), reason="LAIR demonstrations "
                     "not found in ../shared")
-def test_table1_thesis_groups_have_no_crossing_goals_and_the_cross_groups_do():
+def test_table1_thesis_groups_have_no_crossing_goals_and_the_cross_groups_do(experiment):
     """The demos of Table 1's "2" and "3" groups never cross another goal's (as the thesis' recordings), with
     their starts next to another goal's paths; the "-cross" groups are the mixes whose shapes overlap."""
-    groups, lair = _table1_groups()
+    table1 = experiment("table1")
+    groups, lair = table1.DATASETS, table1.LAIR
     for group in ("2", "3", "2-cross", "3-cross"):
         n_goals, specs = groups[group]
         config = preset("table", "multi_condor").replace(n_goals=n_goals)

@@ -28,16 +28,22 @@ def field_and_params(name, rng, gain, sigma):
     return dynamics.FIELDS[name], dynamics.MixtureParams(gain, sigma)
 
 
-def newton_equilibrium(f, y, iterations=8):
+def value_and_jacobian(f):
+    """``y -> (f(y), df/dy)`` compiled once (op by op, each Newton step would dispatch dozens of programs)."""
+    return jax.jit(lambda y: (f(y), jax.jacobian(f)(y)))
+
+
+def newton_equilibrium(f_and_jac, y, iterations=8):
     for _ in range(iterations):
-        y = y - np.linalg.solve(np.asarray(jax.jacobian(f)(y), np.float64), np.asarray(f(y), np.float64))
+        value, jac = f_and_jac(y)
+        y = y - np.linalg.solve(np.asarray(jac, np.float64), np.asarray(value, np.float64))
         y = jnp.asarray(y, jnp.float32)
     return y
 
 
 @pytest.mark.parametrize("name", ["single", "gaussian", "gaussian_normalized", "partitioned", "additive_gaussian",
                                   "additive_gravitational"])
-@settings(max_examples=8, deadline=None)  # x 5 fields; each example compiles anew (~2 s on 2 cores)
+@settings(max_examples=8, deadline=None)  # x 6 fields; each example compiles anew (its shapes differ)
 @given(seed=st.integers(0, 10_000), dim=st.integers(2, 12), n_goals=st.integers(1, 4),
        gain=st.floats(0.02, 1.0), sigma=st.floats(0.3, 3.0))
 def test_goals_are_stable_equilibria(name, seed, dim, n_goals, gain, sigma):
@@ -52,15 +58,16 @@ def test_goals_are_stable_equilibria(name, seed, dim, n_goals, gain, sigma):
         goals = separated_goals(rng, n_goals, dim, sigma)
     goals = jnp.asarray(goals, jnp.float32)
     field, params = field_and_params(name, rng, gain, sigma)
-    f = lambda y: field(y, goals, params)
+    f_and_jac = value_and_jacobian(lambda y: field(y, goals, params))
     for goal in goals:
         # Gaussian-type fields feel the other goals' tails: the equilibrium sits next to the goal, not on it.
-        y_star = newton_equilibrium(f, goal)
-        assert float(jnp.max(jnp.abs(f(y_star)))) < 1e-5
+        y_star = newton_equilibrium(f_and_jac, goal)
+        value, jac = f_and_jac(y_star)
+        assert float(jnp.max(jnp.abs(value))) < 1e-5
         # The gravitational wells' 1/u^3 tails shift it by up to ~1.5 % of the softening length per goal.
         tolerance = 0.05 * sigma * n_goals if name == "additive_gravitational" else 1e-3 * max(sigma, 1.0)
         assert float(jnp.max(jnp.abs(y_star - goal))) < tolerance
-        eigenvalues = np.linalg.eigvals(np.asarray(jax.jacobian(f)(y_star)))
+        eigenvalues = np.linalg.eigvals(np.asarray(jac))
         assert np.all(eigenvalues.real < 0), eigenvalues
         # The Euler step of size 1 used in training contracts there too.
         assert np.max(np.abs(1.0 + eigenvalues)) < 1.0
@@ -100,14 +107,16 @@ def test_additive_fields_have_spurious_minima_between_the_goals(name, rng):
     goals = jnp.asarray(np.stack([np.zeros(dim), np.full(dim, 5.0)]), jnp.float32)
     params = dynamics.MixtureParams(gain, sigma)
     f = lambda y: dynamics.FIELDS[name](y, goals, params)
+    f_and_jac = value_and_jacobian(f)
     fractions = []
     for _ in range(10):
         mask = jnp.asarray(rng.random(dim) < 0.5)
         if bool(mask.all()) or not bool(mask.any()):
             continue
-        y_star = newton_equilibrium(f, dynamics.mixed_goal_minima(goals, mask))
-        eigenvalues = np.linalg.eigvals(np.asarray(jax.jacobian(f)(y_star)))
-        assert float(jnp.max(jnp.abs(f(y_star)))) < 1e-5
+        y_star = newton_equilibrium(f_and_jac, dynamics.mixed_goal_minima(goals, mask))
+        value, jac = f_and_jac(y_star)
+        eigenvalues = np.linalg.eigvals(np.asarray(jac))
+        assert float(jnp.max(jnp.abs(value))) < 1e-5
         assert np.all(eigenvalues.real < -0.5 * gain)  # a genuine, strongly attracting minimum
         fractions.append(float(jnp.dot(y_star - goals[0], goals[1] - goals[0]) / jnp.sum((goals[1] - goals[0]) ** 2)))
     # They project strictly inside the segment between the goals.

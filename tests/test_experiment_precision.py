@@ -1,23 +1,14 @@
 """experiments/precision_accuracy.py: one call per precision, metrics side by side, the change per seed."""
 
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
-def script():
-    sys.path.insert(0, str(ROOT / "experiments"))
-    try:
-        import precision_accuracy
-    finally:
-        sys.path.remove(str(ROOT / "experiments"))
-    return precision_accuracy
+def script(experiment):
+    return experiment("precision_accuracy")
 
 
 def test_table_compares_precisions_seed_by_seed(script, tmp_path):

@@ -125,14 +125,10 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
         assert np.allclose(fig26[r * 30:(r + 1) * 30, c * 32:(c + 1) * 32], colour), (r, c)
 
 
-def test_merge_finishes_a_group_from_parts_over_different_datasets(tmp_path):
+def test_merge_finishes_a_group_from_parts_over_different_datasets(tmp_path, experiment):
     """A group's datasets run in two calls (``--datasets 2`` then ``--datasets 2:``) make one row: values side
     by side in the group's order, pooled over all runs again; a dataset missing or given twice is an error."""
-    sys.path.insert(0, str(ROOT / "experiments"))
-    try:
-        from table1 import dataset_slice
-    finally:
-        sys.path.remove(str(ROOT / "experiments"))
+    dataset_slice = experiment("table1").dataset_slice
     assert ["a", "b", "c", "d"][dataset_slice("2")] == ["a", "b"]
     assert ["a", "b", "c", "d"][dataset_slice("3:")] == ["d"] and ["a", "b", "c"][dataset_slice("1:2")] == ["b"]
 
@@ -277,12 +273,9 @@ def test_merge_seeds_joins_calls_over_seed_ranges_into_one_call_of_all_seeds(tmp
     assert "spurious_edge_pct" not in mixed["per_dataset"]["a"] and mixed["per_dataset"]["a"]["rmse"] == [1, 2, 3, 4]
 
 
-def test_data_unit_names_the_unit_of_each_part_and_flags_mixes_of_units():
-    sys.path.insert(0, str(ROOT / "experiments"))
-    try:
-        from table1 import DATASETS, data_unit
-    finally:
-        sys.path.remove(str(ROOT / "experiments"))
+def test_data_unit_names_the_unit_of_each_part_and_flags_mixes_of_units(experiment):
+    table1 = experiment("table1")
+    DATASETS, data_unit = table1.DATASETS, table1.data_unit
     assert data_unit("synthetic:two_goals") == "mm" and data_unit("mix:lasa:JShape+lasa:Sshape#spacing=0.8") == "mm"
     assert data_unit("mix:files:/x/mountain+files:/x/G_angle#spacing=0.8") == "px"
     # A mix scales its parts to their mean size: LASA (mm) with LAIR (px) is in neither unit.
@@ -290,7 +283,7 @@ def test_data_unit_names_the_unit_of_each_part_and_flags_mixes_of_units():
     assert [data_unit(s) for s in DATASETS["3"][1]] == ["mm", "mm", "mm", "mixed"]
 
 
-def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_protocols(tmp_path):
+def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_protocols(tmp_path, experiment):
     """Seeds trained in separate `mamp train` calls (as on a CPU) make one table; a seed given twice, or
     runs of one row trained with different settings, are errors naming the folder."""
     import shutil
@@ -306,11 +299,7 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
     for name, (data, goals, seed, seeds) in runs.items():
         assert main(["train", "--data", data, "--goals", goals, "--seed", str(seed), "--seeds", str(seeds),
                      "--out", str(tmp_path / name), *common]) == 0
-    sys.path.insert(0, str(ROOT / "experiments"))
-    try:
-        import table1
-    finally:
-        sys.path.remove(str(ROOT / "experiments"))
+    table1 = experiment("table1")
     table = table1.table_from_runs([tmp_path / n for n in ("a", "b", "c")])
     assert set(table["rows"]) == {"2", "3"}
     row = table["rows"]["2"]["multi_condor"]
@@ -369,7 +358,7 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
 
 
 @pytest.mark.slow  # about 1 min on 2 cores: training, a table and a re-evaluation
-def test_saved_cell_reevaluates_to_the_table_and_sorts_its_trapped_starts(tmp_path):
+def test_saved_cell_reevaluates_to_the_table_and_sorts_its_trapped_starts(tmp_path, experiment):
     out = tmp_path / "t"
     cmd = [sys.executable, str(ROOT / "experiments" / "table1.py"), "--preset", "tiny", "--seeds", "2", "--seed", "1",
            "--goals", "3", "--datasets", "3:", "--methods", "stacked_condor", "--iterations", "20", "--grid", "8",
@@ -378,11 +367,7 @@ def test_saved_cell_reevaluates_to_the_table_and_sorts_its_trapped_starts(tmp_pa
     table = json.loads(out.with_suffix(".json").read_text())
     (name, per), = table["rows"]["3"]["stacked_condor"]["per_dataset"].items()
     cell = tmp_path / "t_params" / "3_stacked_condor"
-    sys.path.insert(0, str(ROOT / "experiments"))
-    try:
-        import stacked_traps
-    finally:
-        sys.path.remove(str(ROOT / "experiments"))
+    stacked_traps = experiment("stacked_traps")
     run = 1  # the second run: its seed comes from the run index
     report = stacked_traps.main([str(cell), "--run", str(run), "--out", str(tmp_path / f"r{run}")])
     # The saved models and the rebuilt data give back the table's grid numbers for that run and seed.
@@ -406,12 +391,8 @@ def test_saved_cell_reevaluates_to_the_table_and_sorts_its_trapped_starts(tmp_pa
         np.testing.assert_allclose(again[key]["per_seed"], per[key], rtol=1e-5, atol=1e-6)
 
 
-def test_boundary_geometry_finds_the_nearest_region_boundary():
-    sys.path.insert(0, str(ROOT / "experiments"))
-    try:
-        from stacked_traps import boundary_geometry
-    finally:
-        sys.path.remove(str(ROOT / "experiments"))
+def test_boundary_geometry_finds_the_nearest_region_boundary(experiment):
+    boundary_geometry = experiment("stacked_traps").boundary_geometry
     goals = np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 4.0]])
     points = np.array([[0.9, 0.1], [0.1, 1.5], [1.5, 3.0]])
     own, other, distance, normal = (np.asarray(a) for a in boundary_geometry(points, goals))

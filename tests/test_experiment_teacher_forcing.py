@@ -1,24 +1,15 @@
 """experiments/teacher_forcing.py: the field during training for several teacher-forcing decays."""
 
 import json
-import sys
-from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
 
 @pytest.fixture(scope="module")
-def tf_script():
-    sys.path.insert(0, str(ROOT / "experiments"))
-    try:
-        import teacher_forcing
-    finally:
-        sys.path.remove(str(ROOT / "experiments"))
-    return teacher_forcing
+def tf_script(experiment):
+    return experiment("teacher_forcing")
 
 
 def test_writes_one_entry_per_decay_and_snapshot_with_the_latent_check(tf_script, tmp_path):

@@ -108,15 +108,21 @@ def follow(model, paths, rotations, config: DemoConfig):
     return np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(paths, jnp.float32), jnp.asarray(rotations, jnp.float32)))
 
 
+@jax.jit
+def _batched_tcp_pose(mx, arm, data, q):
+    # The model is an argument, not a closure: further calls with the same scene and batch shape (recording,
+    # converting, reading back) reuse one compiled program.
+    return jax.vmap(lambda qq: kin.tcp_pose(arm, kin.positions(mx, kin.with_arm(data, qq))))(q)
+
+
 def tcp_poses(model, joints):
     """TCP positions ``(..., 3)`` (m) and rotations ``(..., 3, 3)`` of joint angles ``(..., 7)``."""
     from mujoco import mjx
 
     mx = mjx.put_model(model)
-    arm = kin.arm_of(model)
     data = mjx.make_data(mx)
     flat = jnp.asarray(joints, jnp.float32).reshape(-1, N_JOINTS)
-    pos, rot = jax.jit(jax.vmap(lambda q: kin.tcp_pose(arm, kin.positions(mx, kin.with_arm(data, q)))))(flat)
+    pos, rot = _batched_tcp_pose(mx, kin.arm_of(model), data, flat)
     shape = np.shape(joints)[:-1]
     return np.asarray(pos).reshape(*shape, 3), np.asarray(rot).reshape(*shape, 3, 3)
 
