@@ -180,7 +180,7 @@ def summarize(per_run: dict, n_seeds: int, names: list[str]) -> dict:
     return row
 
 
-def main():
+def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--preset", default="table")
     ap.add_argument("--seeds", type=int, default=5)
@@ -209,7 +209,7 @@ def main():
                          "r // seeds with seed SEED + r % seeds)")
     ap.add_argument("--from-runs", nargs="+", default=None, metavar="RUN_DIR",
                     help="build the table from 'mamp train' run folders (one value per seed) into --out")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.from_runs:
         table = table_from_runs(args.from_runs)
         out = Path(args.out)

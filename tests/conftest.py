@@ -2,6 +2,7 @@ import atexit
 import importlib
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -22,6 +23,13 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = _cache
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.3")
 
+# LLVM's optimisation level of XLA's CPU backend: half the suite's time is XLA compiling small programs
+# that then run for a moment, and level 0 compiles them faster (the suite on 2 cores: 1 039 s -> 828 s).
+# XLA's own (HLO) passes still run, so the programs are the same; only their machine code is less
+# optimised, and float32 results may differ in the last bits. A level in your own XLA_FLAGS is kept.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+
 
 EXPERIMENTS = Path(__file__).resolve().parents[1] / "experiments"
 
@@ -34,6 +42,27 @@ def import_experiment(name):
         return importlib.import_module(name)
     finally:
         sys.path.remove(str(EXPERIMENTS))
+
+
+def _run_main(main, argv):
+    """``main(argv)`` of an experiment script run in this process (no new interpreter, JAX and matplotlib
+    imported once), ending as its command line would: a ``CompletedProcess`` with the exit status and, on
+    failure, the error message as ``stderr``."""
+    try:
+        main([str(a) for a in argv])
+    except SystemExit as e:
+        if e.code in (None, 0):
+            return subprocess.CompletedProcess(argv, 0, "", "")
+        return subprocess.CompletedProcess(argv, e.code if isinstance(e.code, int) else 1, "", str(e.code))
+    except Exception as e:  # an uncaught error: the interpreter's status 1 and the message
+        return subprocess.CompletedProcess(argv, 1, "", f"{type(e).__name__}: {e}")
+    return subprocess.CompletedProcess(argv, 0, "", "")
+
+
+@pytest.fixture(scope="session")
+def run_main():
+    """``run_main(module.main, argv)``: an experiment script's command line run in this process (see _run_main)."""
+    return _run_main
 
 
 @pytest.fixture(scope="session")

@@ -53,7 +53,7 @@ def test_table1_writes_rows_per_method_with_one_value_per_dataset_and_seed(tmp_p
     assert "RMSE (rel.) %" in md
 
 
-def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
+def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path, experiment, run_main):
     def table(group, method, seeds=2):
         row = {"rmse": {"mean": 1.0, "std": 0.0}, "dtwd": {"mean": 1.0, "std": 0.0},
                "frechet": {"mean": 1.0, "std": 0.0}, "spurious_pct": {"mean": 0.0, "std": 0.0},
@@ -74,9 +74,8 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
     colours = [(1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)]
     for path, colour in zip(paths, colours):
         mpimg.imsave(path.with_name(f"{path.stem}_fields.png"), np.broadcast_to(colour, (30, 32, 3)).copy())
-    script = str(ROOT / "experiments" / "table1.py")
-    subprocess.run([sys.executable, script, "--merge", *map(str, paths), "--out", str(tmp_path / "m")], check=True,
-                   capture_output=True, cwd=ROOT)
+    script = experiment("table1").main
+    assert run_main(script, ["--merge", *paths, "--out", tmp_path / "m"]).returncode == 0
     # The merged figure: rows (group 2, a), (group 3, a); columns multi_condor, stable_node; the panel no
     # part drew (group 3, stable_node) stays white.
     fields = mpimg.imread(tmp_path / "m_fields.png")[..., :3]
@@ -98,14 +97,12 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
     assert "| `a` | - | multi_condor | 1.00 ± 0.00 | - |" in md
 
     (tmp_path / "bad.json").write_text(json.dumps(table("3", "stable_node", seeds=3)))
-    bad = subprocess.run([sys.executable, script, "--merge", str(paths[0]), str(tmp_path / "bad.json"), "--out",
-                          str(tmp_path / "x")], capture_output=True, text=True, cwd=ROOT)
+    bad = run_main(script, ["--merge", paths[0], tmp_path / "bad.json", "--out", tmp_path / "x"])
     assert bad.returncode != 0 and "seeds" in bad.stderr and not (tmp_path / "x.json").exists()
 
     # A part figure whose size is not a whole grid of its table's panels is refused by name.
     mpimg.imsave(tmp_path / "p1_fields.png", np.ones((31, 32, 3)))
-    odd = subprocess.run([sys.executable, script, "--merge", *map(str, paths), "--out", str(tmp_path / "y")],
-                         capture_output=True, text=True, cwd=ROOT)
+    odd = run_main(script, ["--merge", *paths, "--out", tmp_path / "y"])
     assert odd.returncode != 0 and "p1_fields.png" in odd.stderr
     assert not any((tmp_path / f"y{suffix}").exists() for suffix in (".json", ".md", "_fields.png"))
 
@@ -114,8 +111,7 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
     paths.append(tmp_path / "p3.json")
     paths[-1].write_text(json.dumps(table("2", "stacked_condor")))
     mpimg.imsave(tmp_path / "p3_fields.png", np.broadcast_to((1.0, 1.0, 0.0), (30, 32, 3)).copy())
-    subprocess.run([sys.executable, script, "--merge", *map(str, paths), "--out", str(tmp_path / "f")], check=True,
-                   capture_output=True, cwd=ROOT)
+    assert run_main(script, ["--merge", *paths, "--out", tmp_path / "f"]).returncode == 0
     assert mpimg.imread(tmp_path / "f_fields.png").shape[:2] == (60, 96)  # multi_condor, stable_node, stacked
     fig26 = mpimg.imread(tmp_path / "f_fig26.png")[..., :3]
     assert fig26.shape == (60, 96, 3)
@@ -125,10 +121,11 @@ def test_table1_merge_combines_groups_and_rejects_different_protocols(tmp_path):
         assert np.allclose(fig26[r * 30:(r + 1) * 30, c * 32:(c + 1) * 32], colour), (r, c)
 
 
-def test_merge_finishes_a_group_from_parts_over_different_datasets(tmp_path, experiment):
+def test_merge_finishes_a_group_from_parts_over_different_datasets(tmp_path, experiment, run_main):
     """A group's datasets run in two calls (``--datasets 2`` then ``--datasets 2:``) make one row: values side
     by side in the group's order, pooled over all runs again; a dataset missing or given twice is an error."""
-    dataset_slice = experiment("table1").dataset_slice
+    table1 = experiment("table1")
+    dataset_slice = table1.dataset_slice
     assert ["a", "b", "c", "d"][dataset_slice("2")] == ["a", "b"]
     assert ["a", "b", "c", "d"][dataset_slice("3:")] == ["d"] and ["a", "b", "c"][dataset_slice("1:2")] == ["b"]
 
@@ -150,11 +147,8 @@ def test_merge_finishes_a_group_from_parts_over_different_datasets(tmp_path, exp
                         "rest": part("stacked", ["c"], 3.0)}.items():
         paths[name] = tmp_path / f"{name}.json"
         paths[name].write_text(json.dumps(table))
-    script = str(ROOT / "experiments" / "table1.py")
-
     def merge(*names, out="m"):
-        return subprocess.run([sys.executable, script, "--merge", *(str(paths[n]) for n in names), "--out",
-                               str(tmp_path / out)], capture_output=True, text=True, cwd=ROOT)
+        return run_main(table1.main, ["--merge", *(paths[n] for n in names), "--out", tmp_path / out])
 
     assert merge("all", "rest", "first").returncode == 0
     group = json.loads((tmp_path / "m.json").read_text())["rows"]["3"]
@@ -172,7 +166,8 @@ def test_merge_finishes_a_group_from_parts_over_different_datasets(tmp_path, exp
     assert not list(tmp_path.glob("[xy].*"))
 
 
-def test_merge_orders_methods_alike_in_every_group_and_names_the_machines_of_summed_times(tmp_path):
+def test_merge_orders_methods_alike_in_every_group_and_names_the_machines_of_summed_times(tmp_path, experiment,
+                                                                                         run_main):
     """Parts bringing a group's methods in another order give every group the same order; a row trained
     in parts on different machines has its seconds per machine in the JSON and a footnote in the markdown."""
     metrics = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")
@@ -195,8 +190,7 @@ def test_merge_orders_methods_alike_in_every_group_and_names_the_machines_of_sum
     for i, table in enumerate(parts):
         paths.append(tmp_path / f"p{i}.json")
         paths[-1].write_text(json.dumps(table))
-    out = subprocess.run([sys.executable, str(ROOT / "experiments" / "table1.py"), "--merge", *map(str, paths),
-                          "--out", str(tmp_path / "m")], capture_output=True, text=True, cwd=ROOT)
+    out = run_main(experiment("table1").main, ["--merge", *paths, "--out", tmp_path / "m"])
     assert out.returncode == 0, out.stderr
     merged = json.loads((tmp_path / "m.json").read_text())
     assert [m for m in merged["rows"]["3"] if m not in ("datasets", "units")] == ["multi", "stacked", "node"]
@@ -211,7 +205,7 @@ def test_merge_orders_methods_alike_in_every_group_and_names_the_machines_of_sum
     assert md.count("summed over parts trained on different machines") == 1
 
 
-def test_merge_seeds_joins_calls_over_seed_ranges_into_one_call_of_all_seeds(tmp_path):
+def test_merge_seeds_joins_calls_over_seed_ranges_into_one_call_of_all_seeds(tmp_path, experiment, run_main):
     """Seeds of one cell run in separate calls (``--seed 0 --seeds 1``, then ``--seed 1 --seeds 2``): one
     table whose values are in seed order and pooled again, and which reads as one ``--seeds 3`` call, so it
     merges with other parts; overlapping or gapped ranges and different cells are errors, nothing written."""
@@ -234,11 +228,8 @@ def test_merge_seeds_joins_calls_over_seed_ranges_into_one_call_of_all_seeds(tmp
     for name, table in tables.items():
         paths[name] = tmp_path / f"{name}.json"
         paths[name].write_text(json.dumps(table))
-    script = str(ROOT / "experiments" / "table1.py")
-
     def merge(flag, *names, out):
-        return subprocess.run([sys.executable, script, flag, *(str(paths[n]) for n in names), "--out",
-                               str(tmp_path / out)], capture_output=True, text=True, cwd=ROOT)
+        return run_main(experiment("table1").main, [flag, *(paths[n] for n in names), "--out", tmp_path / out])
 
     assert merge("--merge-seeds", "s12", "s0", out="m").returncode == 0  # any order: seed order out
     merged = json.loads((tmp_path / "m.json").read_text())
@@ -294,7 +285,8 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
 
     common = ["--preset", "tiny", "--method", "multi_condor", "--iterations", "20", "--no-progress", "--set",
               "chunk=10", "grid=5", "grid_steps=10"]
-    runs = {"a": ("synthetic:two_goals?n_points=60", "2", 0, 2), "b": ("synthetic:two_goals?n_points=60", "2", 2, 1),
+    # b trains the same shapes as a (two seeds): its programs come from the compilation cache.
+    runs = {"a": ("synthetic:two_goals?n_points=60", "2", 0, 2), "b": ("synthetic:two_goals?n_points=60", "2", 2, 2),
             "c": ("synthetic:three_goals?n_points=60", "3", 0, 1)}
     for name, (data, goals, seed, seeds) in runs.items():
         assert main(["train", "--data", data, "--goals", goals, "--seed", str(seed), "--seeds", str(seeds),
@@ -304,7 +296,7 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
     assert set(table["rows"]) == {"2", "3"}
     row = table["rows"]["2"]["multi_condor"]
     assert table["rows"]["2"]["datasets"] == ["two_goals_npoints60"] and table["rows"]["2"]["units"] == ["mm"]
-    assert row["seeds"] == {"two_goals_npoints60": [0, 1, 2]}
+    assert row["seeds"] == {"two_goals_npoints60": [0, 1, 2, 3]}
     metrics = [json.loads((tmp_path / n / "metrics.json").read_text()) for n in ("a", "b")]
     pooled = metrics[0]["rmse"]["per_seed"] + metrics[1]["rmse"]["per_seed"]
     # Multi-Condor runs also report whether each latent goal keeps its own latent attractor, per seed.
@@ -313,10 +305,10 @@ def test_table1_from_run_folders_pools_seeds_per_dataset_and_rejects_mixed_proto
     assert row["per_dataset"]["two_goals_npoints60"]["rmse"] == pooled
     assert np.isclose(row["rmse"]["mean"], np.mean(pooled)) and np.isclose(row["rmse"]["std"], np.std(pooled))
     assert row["train_seconds"] == metrics[0]["run"]["train_seconds"] + metrics[1]["run"]["train_seconds"]
-    assert table["summary"]["seeds"] == "1-3" and table["summary"]["iterations"] == 20
+    assert table["summary"]["seeds"] == "1-4" and table["summary"]["iterations"] == 20
     md = table1.markdown(table)
     assert "Built from 3 `mamp train` run folders" in md and "| multi_condor |" in md
-    assert f"| {row['runs_with_spurious']}/3 |" in md  # three runs pooled in the 2-goal row
+    assert f"| {row['runs_with_spurious']}/4 |" in md  # four runs pooled in the 2-goal row
     # The edge share of the spurious starts is a column; a run from before it was counted leaves it out ('-').
     edge = metrics[0]["spurious_edge_pct"]["per_seed"] + metrics[1]["spurious_edge_pct"]["per_seed"]
     assert row["per_dataset"]["two_goals_npoints60"]["spurious_edge_pct"] == edge

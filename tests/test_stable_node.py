@@ -38,7 +38,8 @@ def test_coupling_map_is_a_bijection(setup, rng):
     z = jnp.asarray(rng.uniform(-1, 1, (256, 2)), jnp.float32)
     x = flow.apply(variables, z)
     assert float(jnp.max(jnp.abs(x - z))) > 1e-2  # far from the identity it starts as
-    np.testing.assert_allclose(flow.apply(variables, x, method=Coupling.inverse), z, atol=1e-5)
+    # A float32 round trip through the flow's layers (|x| up to ~4): about 1e-5, a wrong inverse 1e-1.
+    np.testing.assert_allclose(flow.apply(variables, x, method=Coupling.inverse), z, atol=5e-5)
     jac = jax.vmap(jax.jacobian(lambda v: flow.apply(variables, v)))(z)
     assert np.all(np.linalg.det(np.asarray(jac)) > 0)  # orientation-preserving, never singular
 
