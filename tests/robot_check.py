@@ -22,8 +22,11 @@ arm = kin.arm_of(model)
 mx = mjx.put_model(model)
 data = mjx.make_data(mx).replace(qpos=jnp.asarray(model.key("ready").qpos, jnp.float32))
 
-# The Jacobian against autodiff of the TCP position through MJX kinematics; jitted, as
-# op-by-op MJX kinematics dispatch hundreds of small programs (40 s on 2 CPU cores against 5 s).
+# MJX kinematics jitted: op by op they dispatch hundreds of small programs (40 s on 2 CPU cores against 5 s).
+tcp_pose = jax.jit(lambda q: kin.tcp_pose(arm, kin.positions(mx, kin.with_arm(data, q))))
+
+
+# The Jacobian against autodiff of the TCP position through MJX kinematics.
 @jax.jit
 def jacobians(q):
     tcp_position = lambda qq: kin.tcp_pose(arm, kin.positions(mx, kin.with_arm(data, qq)))[0]
@@ -40,7 +43,7 @@ out["manipulability_stretched"] = float(kin.manipulability(jacobians(stretched)[
 target = jnp.array([0.5, 0.1, 0.4])
 q_ik = jax.jit(lambda: kin.solve_ik(mx, arm, data, jnp.asarray(READY_QPOS), target, jnp.asarray(GRASP_ROTATION),
                                     iterations=100))()
-pos, rot = kin.tcp_pose(arm, kin.positions(mx, kin.with_arm(data, q_ik)))
+pos, rot = tcp_pose(q_ik)
 out["ik_position_error_mm"] = float(jnp.linalg.norm(pos - target) * MM_PER_M)
 out["ik_angle_error_deg"] = float(np.degrees(np.arccos(np.clip((np.trace(np.asarray(rot).T @ GRASP_ROTATION) - 1) / 2,
                                                                 -1, 1))))

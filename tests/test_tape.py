@@ -15,7 +15,7 @@ from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads
 
 
 def _setup(method, spec, n_goals=1, **overrides):
-    config = preset("tiny", method).replace(n_goals=n_goals, **overrides)
+    config = preset("tiny", method).replace(n_goals=n_goals, **{"window": 3, **overrides})
     data = jax.tree.map(jnp.asarray, prepare_spec(spec, config).dataset)
     m = make_method(config, data.demos.shape[-1])
     net = m.model.init(jax.random.key(0), stats_from_dataset(data)).net
@@ -30,7 +30,7 @@ def _max_rel_error(a, b):
 @pytest.mark.parametrize("method,spec,n_goals,overrides", [
     ("condor", "synthetic:two_goals", 1, {}),
     ("multi_condor", "synthetic:two_goals", 2, {}),
-    ("multi_condor", "synthetic:three_goals", 3, {"shared_rollout": False, "stability_window": 4}),
+    ("multi_condor", "synthetic:three_goals", 3, {"shared_rollout": False, "stability_window": 3}),
     ("multi_condor_stability_tf", "synthetic:two_goals", 2, {}),
     ("multi_condor_bc", "synthetic:two_goals", 2, {}),
     ("multi_condor_no_tf", "synthetic:two_goals", 2, {"adaptive_gains": False, "unroll": False}),
