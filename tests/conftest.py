@@ -48,15 +48,15 @@ def _run_main(main, argv):
     """``main(argv)`` of an experiment script run in this process (no new interpreter, JAX and matplotlib
     imported once), ending as its command line would: a ``CompletedProcess`` with the exit status and, on
     failure, the error message as ``stderr``."""
+    status, message = 0, ""
     try:
         main([str(a) for a in argv])
     except SystemExit as e:
-        if e.code in (None, 0):
-            return subprocess.CompletedProcess(argv, 0, "", "")
-        return subprocess.CompletedProcess(argv, e.code if isinstance(e.code, int) else 1, "", str(e.code))
+        if e.code not in (None, 0):
+            status, message = (e.code if isinstance(e.code, int) else 1), str(e.code)
     except Exception as e:  # an uncaught error: the interpreter's status 1 and the message
-        return subprocess.CompletedProcess(argv, 1, "", f"{type(e).__name__}: {e}")
-    return subprocess.CompletedProcess(argv, 0, "", "")
+        status, message = 1, f"{type(e).__name__}: {e}"
+    return subprocess.CompletedProcess(argv, status, "", message)
 
 
 @pytest.fixture(scope="session")

@@ -29,8 +29,8 @@ tcp_pose = jax.jit(lambda q: kin.tcp_pose(arm, kin.positions(mx, kin.with_arm(da
 # The Jacobian against autodiff of the TCP position through MJX kinematics.
 @jax.jit
 def jacobians(q):
-    tcp_position = lambda qq: kin.tcp_pose(arm, kin.positions(mx, kin.with_arm(data, qq)))[0]
-    return kin.tcp_jacobian(mx, arm, kin.positions(mx, kin.with_arm(data, q))), jax.jacfwd(tcp_position)(q)
+    analytic = kin.tcp_jacobian(mx, arm, kin.positions(mx, kin.with_arm(data, q)))
+    return analytic, jax.jacfwd(lambda qq: tcp_pose(qq)[0])(q)
 
 
 jac, jac_ad = jacobians(jnp.asarray(READY_QPOS) + 0.1)

@@ -63,7 +63,6 @@ def test_crossing_pairs_counts_only_demonstrations_of_different_goals():
         count_crossings(np.zeros((2, 3)), rising)
 
 
-
 @pytest.mark.skipif(not (ROOT.parent / "shared" / "datasets" / "lair").is_dir(), reason="LAIR demonstrations "
                     "not found in ../shared")
 def test_table1_thesis_groups_have_no_crossing_goals_and_the_cross_groups_do(experiment):

@@ -15,6 +15,7 @@ from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads
 
 
 def _setup(method, spec, n_goals=1, **overrides):
+    # 3-step windows: the tape's multi-step case at fewer unrolled kernels to compile than the preset's 5.
     config = preset("tiny", method).replace(n_goals=n_goals, **{"window": 3, **overrides})
     data = jax.tree.map(jnp.asarray, prepare_spec(spec, config).dataset)
     m = make_method(config, data.demos.shape[-1])
