@@ -8,6 +8,12 @@ from pathlib import Path
 
 import jax
 
+from mamp_jax.xla_options import use_gpu_defaults
+
+# Benchmarks time what `mamp` runs: its GPU XLA defaults (MAMP_JAX_XLA_DEFAULTS=0 times XLA's own);
+# every row records the XLA_FLAGS it ran under.
+use_gpu_defaults()
+
 RESULTS = Path(__file__).with_name("RESULTS.md")
 
 

@@ -209,4 +209,7 @@ def figure(path, names, model, params, prepared, ev, stride: int = 1):
 
 
 if __name__ == "__main__":
+    from mamp_jax.xla_options import use_gpu_defaults
+
+    use_gpu_defaults()  # the GPU XLA defaults `mamp` uses, before JAX starts
     main()

@@ -88,4 +88,7 @@ def main():
 
 
 if __name__ == "__main__":
+    from mamp_jax.xla_options import use_gpu_defaults
+
+    use_gpu_defaults()  # the GPU XLA defaults `mamp` uses, before JAX starts
     main()

@@ -736,4 +736,7 @@ def figure_fields(path: Path, fields: dict, n_seeds: int):
 
 
 if __name__ == "__main__":
+    from mamp_jax.xla_options import use_gpu_defaults
+
+    use_gpu_defaults()  # the GPU XLA defaults `mamp` uses, before JAX starts
     main()

@@ -201,4 +201,7 @@ def _titled(label: str, ev, table: dict, group: str) -> str:
 
 
 if __name__ == "__main__":
+    from mamp_jax.xla_options import use_gpu_defaults
+
+    use_gpu_defaults()  # the GPU XLA defaults `mamp` uses, before JAX starts
     main()

@@ -31,10 +31,11 @@ from .train import fit as fit
 from .train import make_train as make_train
 from .train import make_trainer as make_trainer
 from .train import seed_keys as seed_keys
+from .xla_options import use_gpu_defaults as use_gpu_defaults
 
 __all__ = [
     "Config", "ContinuousData", "Contour", "Dataset", "Model", "PRESETS", "Params", "Stats", "continuous_data",
     "evaluate", "evaluate_contour", "fit", "load_contour_spec", "load_run", "load_spec", "make_model",
     "make_train", "make_trainer", "prepare", "preset", "rollout", "save_run", "seed_keys", "summarize",
-    "summarize_contour",
+    "summarize_contour", "use_gpu_defaults",
 ]

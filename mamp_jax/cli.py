@@ -124,6 +124,9 @@ def _server_args(parser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    from .xla_options import use_gpu_defaults
+
+    use_gpu_defaults()  # before the first JAX computation of a `mamp` process; see mamp_jax.xla_options
     try:
         if args.command == "train":
             return _train(args)

@@ -12,6 +12,11 @@ for narrow in ${NARROWS:-1 0}; do
     python3 benchmarks/train_step.py --narrow $narrow --set $opts | tr -d '\n' | sed 's/  */ /g'; echo
   done
 done 2>&1 | grep -E "iterations_per_second|Error" | tee $OUT/speed.txt
+# Those ran with mamp's GPU XLA default (concurrent CUDA-graph regions, mamp_jax.xla_options, 633 against
+# 408 it/s in session 39); this one without it, as XLA's own baseline. The options below then come on top
+# of the default (MAMP_JAX_XLA_DEFAULTS=0 in front of the script: on top of XLA's own settings).
+MAMP_JAX_XLA_DEFAULTS=0 python3 benchmarks/train_step.py | tr -d '\n' | sed 's/  */ /g' \
+  | grep -oE '"model_iterations_per_second": [0-9.]+' | sed 's/^/without the GPU default: /' | tee -a $OUT/speed.txt
 # Then XLA options that could merge the step's kernels (narrow layers, default precision), each alone:
 # concurrent CUDA-graph regions over the whole scan (the imitation and stability passes are independent),
 # Triton block-level fusions of LayerNorm, cuDNN GEMM fusions, the generic Triton GEMM emitter, cuDNN

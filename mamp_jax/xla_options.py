@@ -1,0 +1,64 @@
+"""XLA options that mamp_jax's own commands set for their process: the GPU training defaults.
+
+XLA reads ``XLA_FLAGS`` once, when JAX starts its backends (the first computation), so these have to be
+in the environment before then. Per-program ``jax.jit(..., compiler_options=...)`` would be the gentler
+route, but on the H100 it did not give the speed-up (benchmarks/RESULTS.md, session 39), so the commands
+(``mamp``, ``experiments/``, ``benchmarks/``) set the flag for their own process; a library user calls
+:func:`use_gpu_defaults` first thing, or sets ``XLA_FLAGS`` themselves.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+# Lets a CUDA graph run its independent kernels concurrently. A training step is many small kernels with
+# two independent branches (imitation and stability rollouts), so the GPU idles between them otherwise.
+# Measured on one H100 (JAX 0.11.2): condor preset, one model, 408 -> 632 it/s; 64 vmapped seeds
+# 3 921 -> 4 236 model-it/s. The option only touches the GPU backend; XLA on the CPU parses and ignores it.
+GPU_FLAGS = ("--xla_gpu_graph_enable_concurrent_region=true",)
+OPT_OUT = "MAMP_JAX_XLA_DEFAULTS"  # set to 0 (or false, off, no) to leave XLA_FLAGS alone
+
+
+def _flag_name(flag: str) -> str:
+    return flag.lstrip("-").split("=", 1)[0]
+
+
+def use_gpu_defaults(environ=None) -> tuple[str, ...]:
+    """Appends :data:`GPU_FLAGS` to ``XLA_FLAGS`` in ``environ`` (default ``os.environ``); returns those added.
+
+    A flag whose name ``XLA_FLAGS`` already names is kept as the user set it; ``MAMP_JAX_XLA_DEFAULTS=0``
+    adds none. Call it before JAX's first computation: once the backends have started, XLA_FLAGS is no
+    longer read, so it then adds nothing (and warns, on a GPU, when it had something to add).
+    """
+    environ = os.environ if environ is None else environ
+    if environ.get(OPT_OUT, "1").strip().lower() in ("0", "false", "off", "no"):
+        return ()
+    flags = environ.get("XLA_FLAGS", "")
+    named = {_flag_name(token) for token in flags.split()}
+    missing = tuple(flag for flag in GPU_FLAGS if _flag_name(flag) not in named)
+    if not missing:
+        return ()
+    if environ is os.environ and _backends_started():
+        if _on_gpu():  # on a CPU the flags would do nothing anyway
+            warnings.warn(f"mamp_jax.use_gpu_defaults: JAX has already started its backends, so {' '.join(missing)} "
+                          "would not take effect; call it before the first JAX computation or put it in "
+                          "XLA_FLAGS", stacklevel=2)
+        return ()
+    environ["XLA_FLAGS"] = " ".join([flags.strip(), *missing]).strip()
+    return missing
+
+
+def _backends_started() -> bool:
+    try:
+        from jax._src import xla_bridge
+    except ImportError:  # private module moved: assume not started, setting the variable does no harm
+        return False
+    started = getattr(xla_bridge, "backends_are_initialized", None)
+    return bool(started()) if started is not None else False
+
+
+def _on_gpu() -> bool:
+    import jax
+
+    return jax.default_backend() == "gpu"
