@@ -84,3 +84,12 @@ def test_cpu_xla_accepts_the_flags_in_a_fresh_process():
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == [*GPU_FLAGS, "6.0"]
+
+
+def test_importing_the_library_and_cli_does_not_start_jax():
+    # `mamp` sets the flags after its imports: they must not have started JAX's backends yet.
+    code = ("import mamp_jax, mamp_jax.cli, mamp_jax.pipeline, mamp_jax.train; "
+            "from mamp_jax.xla_options import _backends_started; print(_backends_started())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"
