@@ -221,8 +221,11 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     """
     from tqdm.auto import tqdm
 
+    from .xla_options import hint_gpu_defaults
+
     data = jax.tree.map(jnp.asarray, data)
     keys = jnp.asarray(keys)
+    hint_gpu_defaults()
     n_runs = keys.shape[0]
     mesh = run_mesh(devices)
     n_devices = 1 if mesh is None else mesh.devices.size

@@ -32,11 +32,7 @@ def use_gpu_defaults(environ=None) -> tuple[str, ...]:
     longer read, so it then adds nothing (and warns, on a GPU, when it had something to add).
     """
     environ = os.environ if environ is None else environ
-    if environ.get(OPT_OUT, "1").strip().lower() in ("0", "false", "off", "no"):
-        return ()
-    flags = environ.get("XLA_FLAGS", "")
-    named = {_flag_name(token) for token in flags.split()}
-    missing = tuple(flag for flag in GPU_FLAGS if _flag_name(flag) not in named)
+    missing = missing_gpu_defaults(environ)
     if not missing:
         return ()
     if environ is os.environ and _backends_started():
@@ -45,8 +41,34 @@ def use_gpu_defaults(environ=None) -> tuple[str, ...]:
                           "would not take effect; call it before the first JAX computation or put it in "
                           "XLA_FLAGS", stacklevel=2)
         return ()
-    environ["XLA_FLAGS"] = " ".join([flags.strip(), *missing]).strip()
+    environ["XLA_FLAGS"] = " ".join([environ.get("XLA_FLAGS", "").strip(), *missing]).strip()
     return missing
+
+
+def missing_gpu_defaults(environ=None) -> tuple[str, ...]:
+    """The flags of :data:`GPU_FLAGS` that ``XLA_FLAGS`` does not name (none when opted out)."""
+    environ = os.environ if environ is None else environ
+    if environ.get(OPT_OUT, "1").strip().lower() in ("0", "false", "off", "no"):
+        return ()
+    named = {_flag_name(token) for token in environ.get("XLA_FLAGS", "").split()}
+    return tuple(flag for flag in GPU_FLAGS if _flag_name(flag) not in named)
+
+
+_hinted = False
+
+
+def hint_gpu_defaults() -> None:
+    """Warns once per process when training runs on a GPU without :data:`GPU_FLAGS` (a library user who
+    did not call :func:`use_gpu_defaults`): on the H100 that leaves a third of the one-model speed unused."""
+    global _hinted
+    if _hinted or not _on_gpu():
+        return
+    missing = missing_gpu_defaults()
+    if missing:
+        _hinted = True
+        warnings.warn(f"mamp_jax: training on a GPU without {' '.join(missing)} in XLA_FLAGS (633 against 408 "
+                      "it/s for one condor model on an H100); call mamp_jax.use_gpu_defaults() before the first "
+                      f"JAX computation, or set {OPT_OUT}=0 to silence this", stacklevel=3)
 
 
 def _backends_started() -> bool:

@@ -93,3 +93,24 @@ def test_importing_the_library_and_cli_does_not_start_jax():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False"
+
+
+def test_fit_on_a_gpu_without_the_flags_warns_once(monkeypatch, tiny_config, two_goal_data):
+    from mamp_jax.train import fit, seed_keys
+
+    monkeypatch.setenv("XLA_FLAGS", "")
+    monkeypatch.delenv(OPT_OUT, raising=False)
+    monkeypatch.setattr(xla_options, "_hinted", False)
+    monkeypatch.setattr(xla_options, "_on_gpu", lambda: True)
+    config = tiny_config.replace(iterations=2, chunk=2)
+    with pytest.warns(UserWarning, match="use_gpu_defaults"):
+        fit(config, two_goal_data.dataset, seed_keys(0, 1), progress=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        xla_options.hint_gpu_defaults()  # once per process
+        monkeypatch.setattr(xla_options, "_hinted", False)
+        monkeypatch.setenv("XLA_FLAGS", FLAG)
+        xla_options.hint_gpu_defaults()  # nothing missing
+        monkeypatch.setenv("XLA_FLAGS", "")
+        monkeypatch.setenv(OPT_OUT, "0")
+        xla_options.hint_gpu_defaults()  # opted out
