@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import os
 
+from mamp_jax.xla_options import add_xla_flags
+
 # Before JAX starts: kernels inside CUDA graphs would show as one graph launch each.
-if "xla_gpu_enable_command_buffer" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_gpu_enable_command_buffer=").strip()
+add_xla_flags(["--xla_gpu_enable_command_buffer="])
 
 import argparse  # noqa: E402
 import collections  # noqa: E402

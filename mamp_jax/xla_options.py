@@ -41,7 +41,17 @@ def use_gpu_defaults(environ=None) -> tuple[str, ...]:
                           "would not take effect; call it before the first JAX computation or put it in "
                           "XLA_FLAGS", stacklevel=2)
         return ()
-    environ["XLA_FLAGS"] = " ".join([environ.get("XLA_FLAGS", "").strip(), *missing]).strip()
+    return add_xla_flags(missing, environ)
+
+
+def add_xla_flags(flags, environ=None) -> tuple[str, ...]:
+    """Appends to ``XLA_FLAGS`` in ``environ`` (default ``os.environ``) those of ``flags`` whose name it does not
+    name yet (a value already set is kept); returns those added. Only a process whose JAX has not started
+    reads the result."""
+    environ = os.environ if environ is None else environ
+    missing = _unnamed(flags, environ)
+    if missing:
+        environ["XLA_FLAGS"] = " ".join([environ.get("XLA_FLAGS", "").strip(), *missing]).strip()
     return missing
 
 
@@ -50,8 +60,12 @@ def missing_gpu_defaults(environ=None) -> tuple[str, ...]:
     environ = os.environ if environ is None else environ
     if environ.get(OPT_OUT, "1").strip().lower() in ("0", "false", "off", "no"):
         return ()
+    return _unnamed(GPU_FLAGS, environ)
+
+
+def _unnamed(flags, environ) -> tuple[str, ...]:
     named = {_flag_name(token) for token in environ.get("XLA_FLAGS", "").split()}
-    return tuple(flag for flag in GPU_FLAGS if _flag_name(flag) not in named)
+    return tuple(flag for flag in flags if _flag_name(flag) not in named)
 
 
 _hinted = False

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +20,9 @@ def simulation_flags() -> None:
     # XLA 0.11 (jaxlib 0.11.2 on the GPU machine) no longer knows the flag and aborts on it.
     if tuple(int(x) for x in version("jaxlib").split(".")[:2]) >= (0, 11):
         return
-    flags = os.environ.get("XLA_FLAGS", "")
-    if "fusion_emitters" not in flags:
-        os.environ["XLA_FLAGS"] = f"{flags} {SIM_FLAG}".strip()
+    from ..xla_options import add_xla_flags
+
+    add_xla_flags([SIM_FLAG])
 
 
 def demos_job(out, n_per_handle: int = 5, n_points: int = 200, seed: int = 0, joints_from: str | None = None) -> dict:
