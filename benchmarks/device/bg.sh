@@ -1,0 +1,33 @@
+# Runs one command in the background over two or more device calls, for work longer than one call's 10
+# minutes. The machine goes back 30 s after a call ends, so each next call must come at once.
+#   MODE=start NAME=N bash benchmarks/device/bg.sh CMD ARGS...   installs, starts CMD in a process session
+#       of its own (it outlives the call while the machine is held; its log is runs/bg/N/log.txt, its files
+#       go where CMD writes them, best under runs/bg/N/), then waits like MODE=wait.
+#   MODE=wait NAME=N bash benchmarks/device/bg.sh   waits up to W= seconds (default 540) for CMD to end.
+#   MODE=stop NAME=N bash benchmarks/device/bg.sh   sends CMD SIGTERM (experiments/table1.py then writes the
+#       part it finished) and waits up to 60 s for it to end.
+# Whenever CMD has ended, every file under runs/bg/N/ is copied to $OUT and the log's last lines printed;
+# otherwise the progress bar's last state is printed.
+dir=runs/bg/${NAME:?set NAME}
+case ${MODE:-start} in
+  start)
+    source benchmarks/device/_setup.sh
+    rm -rf $dir && mkdir -p $dir
+    date -u +%FT%TZ > $dir/started
+    setsid nohup "$@" > $dir/log.txt 2>&1 &
+    echo $! > $dir/pid ;;
+  stop)
+    SECONDS=0; W=60; kill -TERM $(cat $dir/pid) 2>/dev/null ;;
+  *)
+    SECONDS=0 ;;
+esac
+pid=$(cat $dir/pid)
+while kill -0 $pid 2>/dev/null && [ $SECONDS -lt ${W:-540} ]; do sleep 5; done
+if kill -0 $pid 2>/dev/null; then
+  echo "still running at $SECONDS s: call again with MODE=wait within 30 s"
+  tr '\r' '\n' < $dir/log.txt | grep -o "[0-9]*/[0-9]* \[[^]]*\]" | tail -1
+else
+  date -u +%FT%TZ > $dir/ended
+  cp -r $dir/. $OUT/; tr '\r' '\n' < $dir/log.txt | grep -v "it/s\]" | tail -40
+  echo "ended; started $(cat $dir/started), ended $(cat $dir/ended)"
+fi
