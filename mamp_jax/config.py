@@ -32,6 +32,8 @@ _VALID_SPHERE_STEP = ("exp", "projected")
 MATMUL_ALGORITHMS: dict[str, str | None] = {"default": None, "float32": "F32_F32_F32",
                                             "tensorfloat32": "TF32_TF32_F32", "bfloat16": "BF16_BF16_F32",
                                             "bfloat16_emulated": None}
+# Config.activation_dtype values (the dtype the networks' layers compute in during training).
+ACTIVATION_DTYPES = ("float32", "bfloat16")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,6 +156,12 @@ class Config:
     # inputs, float32 accumulation). Evaluation always runs at the default precision. XLA's CPU backend
     # computes every one of these at float32 (a bf16 matmul there equals the float32 one exactly).
     matmul_precision: str = "default"
+    # Mixed precision of the training step: "bfloat16" runs the networks' layers (matmuls, LayerNorm outputs,
+    # GELU) in bfloat16, so activations and their cotangents take half the memory traffic of float32; the
+    # parameters, the optimizer, the latent field, the Euler states and the losses stay float32 (LayerNorm
+    # statistics too). It already rounds every matmul input as matmul_precision="bfloat16" does, and also
+    # the matmul outputs. Evaluation runs at float32. Not with the tape (defer_weight_grads="on").
+    activation_dtype: str = "float32"
     # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
     # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.
     select_every: int = 1000
@@ -212,6 +220,7 @@ class Config:
                             ("selection_distance", ("metric", "euclidean")),
                             ("defer_weight_grads", ("auto", "on", "off")),
                             ("matmul_precision", tuple(MATMUL_ALGORITHMS)),
+                            ("activation_dtype", ACTIVATION_DTYPES),
                             ("encoder_output", _VALID_ENCODER_OUTPUT)):
             if getattr(self, name) not in valid:
                 problems.append(f"{name}={getattr(self, name)!r} (valid: {', '.join(valid)})")
@@ -232,6 +241,12 @@ class Config:
                      "workspace_margin", "weight_decay", "fixed_gain", "correction_eps"):
             if getattr(self, name) < 0:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 0)")
+        if self.activation_dtype != "float32" and self.defer_weight_grads == "on":
+            problems.append(f"activation_dtype={self.activation_dtype!r} with defer_weight_grads='on' (the tape "
+                            "records float32 layers: use 'auto' or 'off')")
+        if self.activation_dtype != "float32" and self.matmul_precision not in ("default", "bfloat16"):
+            problems.append(f"activation_dtype={self.activation_dtype!r} with matmul_precision="
+                            f"{self.matmul_precision!r} (bfloat16 layers multiply bfloat16 operands: use 'default')")
         if not 0.0 < self.mapping_decay <= 1.0:
             problems.append(f"mapping_decay={self.mapping_decay} (must be in (0, 1])")
         if not 0.0 <= self.gain_min <= self.gain_max:

@@ -7,7 +7,10 @@ normalise the latent state they read.
 
 from __future__ import annotations
 
+import contextlib
+import threading
 from collections.abc import Sequence
+from typing import Any
 
 import flax.linen as nn
 import jax
@@ -25,8 +28,32 @@ def _bias_init(fan_in: int):
     return lambda key, shape, dtype=jnp.float32: jax.random.uniform(key, shape, dtype, -bound, bound)
 
 
-def _dense(features: int, fan_in: int) -> nn.Dense:
-    return nn.Dense(features, kernel_init=_kernel_init, bias_init=_bias_init(fan_in))
+def _dense(features: int, fan_in: int, dtype=None) -> nn.Dense:
+    return nn.Dense(features, dtype=dtype, kernel_init=_kernel_init, bias_init=_bias_init(fan_in))
+
+
+_local = threading.local()
+
+
+@contextlib.contextmanager
+def activations(dtype):
+    """Trace-time context: the networks traced inside it compute their layers in ``dtype`` (e.g.
+    ``jnp.bfloat16``) from float32 parameters and return float32; ``None`` keeps float32 (the default).
+
+    Mixed precision for training (``Config.activation_dtype``): the activations and their cotangents are
+    the step's memory traffic, so halving their size is what speeds a bandwidth-bound step up.
+    """
+    previous = getattr(_local, "dtype", None)
+    _local.dtype = dtype
+    try:
+        yield
+    finally:
+        _local.dtype = previous
+
+
+def activation_dtype():
+    """The dtype set by the innermost :func:`activations` context, or ``None``."""
+    return getattr(_local, "dtype", None)
 
 
 class Encoder(nn.Module):
@@ -35,12 +62,13 @@ class Encoder(nn.Module):
     hidden: Sequence[int]
     latent_dim: int
     linear_output: bool = False  # CONDOR ends with GELU; a linear output can reach negative latent values
+    dtype: Any = None  # the layers' computation dtype (None: that of the inputs and parameters)
 
     @nn.compact
     def __call__(self, x):
         for width in self.hidden:
-            x = nn.gelu(nn.LayerNorm()(_dense(width, x.shape[-1])(x)))
-        y = _dense(self.latent_dim, x.shape[-1])(x)
+            x = nn.gelu(nn.LayerNorm(dtype=self.dtype)(_dense(width, x.shape[-1], self.dtype)(x)))
+        y = _dense(self.latent_dim, x.shape[-1], self.dtype)(x)
         return y if self.linear_output else nn.gelu(y)
 
 
@@ -49,25 +77,27 @@ class Decoder(nn.Module):
 
     hidden: Sequence[int]
     out_dim: int
+    dtype: Any = None
 
     @nn.compact
     def __call__(self, y):
-        y = nn.LayerNorm()(y)
+        y = nn.LayerNorm(dtype=self.dtype)(y)
         for width in self.hidden:
-            y = nn.gelu(nn.LayerNorm()(_dense(width, y.shape[-1])(y)))
-        return _dense(self.out_dim, y.shape[-1])(y)
+            y = nn.gelu(nn.LayerNorm(dtype=self.dtype)(_dense(width, y.shape[-1], self.dtype)(y)))
+        return _dense(self.out_dim, y.shape[-1], self.dtype)(y)
 
 
 class GainNet(nn.Module):
     """alpha(y) in ``(0, 1)^latent_dim``, scaled to the configured bounds by the latent field."""
 
     latent_dim: int
+    dtype: Any = None
 
     @nn.compact
     def __call__(self, y):
-        y = nn.LayerNorm()(y)
-        h = nn.gelu(nn.LayerNorm()(_dense(self.latent_dim, y.shape[-1])(y)))
-        return nn.sigmoid(_dense(self.latent_dim, h.shape[-1])(h))
+        y = nn.LayerNorm(dtype=self.dtype)(y)
+        h = nn.gelu(nn.LayerNorm(dtype=self.dtype)(_dense(self.latent_dim, y.shape[-1], self.dtype)(y)))
+        return nn.sigmoid(_dense(self.latent_dim, h.shape[-1], self.dtype)(h))
 
 
 class BetaNet(nn.Module):
@@ -105,20 +135,28 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
 
     # While a tape records (mamp_jax.tape: deferred weight gradients in training) the networks run as the
     # plain functions below, the same arithmetic as the Flax modules with every layer tapped.
+    def apply(module, params, inputs):
+        dtype = activation_dtype()
+        if dtype is None:
+            return module.apply({"params": params}, inputs)
+        # The latent field, Euler steps and losses downstream stay float32.
+        out = module.clone(dtype=dtype).apply({"params": params}, inputs)
+        return out.astype(jnp.result_type(inputs, jnp.float32))
+
     def encode(net, x):
         if tape.active():
             return _encoder_tapped(net["encoder"], x, n_layers, encoder.linear_output)
-        return encoder.apply({"params": net["encoder"]}, x)
+        return apply(encoder, net["encoder"], x)
 
     def decode(net, y):
         if tape.active():
             return _decoder_tapped(net["decoder"], y, n_layers)
-        return decoder.apply({"params": net["decoder"]}, y)
+        return apply(decoder, net["decoder"], y)
 
     def gains(net, y):
         if tape.active():
             return _gains_tapped(net["gains"], y)
-        return gain_net.apply({"params": net["gains"]}, y)
+        return apply(gain_net, net["gains"], y)
 
     def beta(net, y):
         return beta_module.apply({"params": net["beta"]}, y)

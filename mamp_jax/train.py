@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from . import tape
+from . import nn, tape
 from .config import MATMUL_ALGORITHMS, Config
 from .distributed import to_host
 from .emulate import round_dot_operands
@@ -78,6 +78,8 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
         raise ValueError(f"runs: {runs}; expected at least 1 model per device")
     if config.method not in DEFERRED_METHODS or config.defer_weight_grads == "off":
         return False
+    if config.activation_dtype != "float32":  # the tape's layers are float32 (Config forbids "on" with it)
+        return False
     return config.defer_weight_grads == "on" or (jax.default_backend() != "cpu" and runs == 1)
 
 
@@ -103,11 +105,16 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
     algorithm = MATMUL_ALGORITHMS[config.matmul_precision]
     if config.matmul_precision == "bfloat16_emulated":
         grad_fn = round_dot_operands(grad_fn)
+    layers_dtype = None if config.activation_dtype == "float32" else jnp.dtype(config.activation_dtype)
+    if layers_dtype is not None:
+        algorithm = None  # bfloat16 layers already multiply bfloat16 operands (Config allows no other precision)
 
     def one_step(state: TrainState, data):
         key, k_loss = jax.random.split(state.key)
-        # The precision is read when the matmuls are traced, so the context covers forward and backward.
-        with jax.default_matmul_precision(algorithm) if algorithm else contextlib.nullcontext():
+        # The precision and the layers' dtype are read when the networks are traced, so the contexts cover
+        # forward and backward.
+        with (jax.default_matmul_precision(algorithm) if algorithm else contextlib.nullcontext(),
+              nn.activations(layers_dtype)):
             grads, logs = grad_fn(state.net, stats_from_dataset(data), k_loss, data, state.step)
         updates, opt_state = optimizer.update(grads, state.opt_state, state.net)
         net = optax.apply_updates(state.net, updates)
