@@ -40,7 +40,8 @@ def curves(rows: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     for method in sorted({r.get("method") for r in rows if r["benchmark"] == "seed_scaling"}):
         s = [(r["seeds"], r["seconds_per_chunk"]) for r in rows
              if r["benchmark"] == "seed_scaling" and r.get("method") == method
-             and r.get("matmul_precision", "default") == "default"]
+             and r.get("matmul_precision", "default") == "default"
+             and r.get("activation_dtype", "float32") == "float32"]
         out[f"{method}: seeds per call"] = s
     for steps in sorted({r["steps"] for r in rows if r["benchmark"] == "grid_eval"}):
         out[f"grid: start states ({steps} steps)"] = [(r["grid_points"], r["seconds"]) for r in rows

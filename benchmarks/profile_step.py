@@ -181,7 +181,8 @@ def main():
     events = [e for e in trace["traceEvents"] if e.get("ph") == "X" and "dur" in e]
     report("profile_step", {
         "method": args.method, "size": args.size, "data": spec, "seeds": args.seeds, "chunk": args.chunk,
-        "matmul_precision": config.matmul_precision, "deferred_weight_grads": uses_deferred_grads(config, args.seeds),
+        "matmul_precision": config.matmul_precision,
+        "activation_dtype": config.activation_dtype, "deferred_weight_grads": uses_deferred_grads(config, args.seeds),
         "overrides": args.set, "ms_per_iteration": round(wall / args.chunk * 1e3, 4),
         "ms_per_iteration_profiled": round(wall_profiled / args.chunk * 1e3, 4), "trace": path,
         **summarize(events, args.chunk, args.top), "hlo_loop_body": hlo_census(run.as_text())})

@@ -61,6 +61,7 @@ def main():
         "unroll": config.unroll, "shared_rollout": config.shared_rollout,
         "deferred_weight_grads": uses_deferred_grads(config, args.seeds), "flat_optimizer": config.flat_optimizer,
         "narrow_dense": tape.NARROW, "matmul_precision": config.matmul_precision,
+        "activation_dtype": config.activation_dtype,
         "overrides": args.set,
         "iterations_per_second": round(its, 2),
         "model_iterations_per_second": round(its * args.seeds, 2),

@@ -82,6 +82,7 @@ def main():
         row = {"method": method, "size": args.size, "axis": axis, "value": value, "batch_size": config.batch_size,
                "window": config.window, "latent_dim": config.latent_dim, "n_goals": config.n_goals, "data": spec,
                "seeds": args.seeds, "chunk": args.chunk, "matmul_precision": config.matmul_precision,
+               "activation_dtype": config.activation_dtype,
                **measure(config, spec, args.chunk, args.seeds, args.repeats)}
         report("train_sweep", row)
         rows.append(row)

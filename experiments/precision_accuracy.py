@@ -4,7 +4,9 @@ several ``Config.matmul_precision`` settings, their metrics side by side.
 On a GPU compare ``default`` (TF32 on an H100), ``float32`` and ``bfloat16``; on a CPU, whose backend
 ignores the precision request, ``bfloat16_emulated`` rounds every training matmul's operands to bfloat16 as
 the GPU's bf16 matrix units do (:mod:`mamp_jax.emulate`), so the accuracy side of issue #8's bf16 headline
-can be measured without a GPU (its speed cannot: emulation is slower).
+can be measured without a GPU (its speed cannot: emulation is slower). ``bf16_layers`` trains with
+``Config.activation_dtype="bfloat16"`` (bfloat16 layers, real on a CPU too), ``bf16_layers:F`` the same for
+the first share ``F`` of the iterations and float32 after (``activation_dtype_until=F``).
 
 Usage::
 
@@ -36,10 +38,29 @@ METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance", "own_goal
 PLOTTED = ("rmse", "spurious_pct", "goal_distance")
 
 
+def variant_overrides(name: str) -> dict:
+    """The config fields of a ``--precisions`` entry: a matmul precision, ``bf16_layers`` or ``bf16_layers:F``."""
+    if name in MATMUL_ALGORITHMS:
+        return {"matmul_precision": name}
+    head, _, until = name.partition(":")
+    if head != "bf16_layers":
+        raise ValueError(name)
+    return {"activation_dtype": "bfloat16", **({"activation_dtype_until": float(until)} if until else {})}
+
+
+def _valid(name: str) -> bool:
+    try:
+        fields = variant_overrides(name)
+    except ValueError:
+        return False
+    return 0.0 <= fields.get("activation_dtype_until", 1.0) <= 1.0
+
+
 def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--precisions", default="default,bfloat16_emulated",
-                    help=f"comma-separated, the first is the reference (valid: {', '.join(MATMUL_ALGORITHMS)})")
+                    help=f"comma-separated, the first is the reference (valid: {', '.join(MATMUL_ALGORITHMS)}, "
+                         "bf16_layers, bf16_layers:F with F in [0, 1])")
     ap.add_argument("--method", default="multi_condor")
     ap.add_argument("--data", default="synthetic:two_goals")
     ap.add_argument("--goals", type=int, default=None)
@@ -52,9 +73,10 @@ def parse_args(argv=None):
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     args.precisions = [p for p in args.precisions.split(",") if p]
-    unknown = [p for p in args.precisions if p not in MATMUL_ALGORITHMS]
+    unknown = [p for p in args.precisions if not _valid(p)]
     if unknown or len(args.precisions) < 2:
-        ap.error(f"--precisions {','.join(args.precisions)}: need two or more of {', '.join(MATMUL_ALGORITHMS)}")
+        ap.error(f"--precisions {','.join(args.precisions)}: need two or more of {', '.join(MATMUL_ALGORITHMS)}, "
+                 "bf16_layers, bf16_layers:F")
     if args.seeds < 1:
         ap.error(f"--seeds {args.seeds}: must be >= 1")
     return args
@@ -62,8 +84,9 @@ def parse_args(argv=None):
 
 def base_config(args):
     overrides = parse_overrides(args.set)
-    if "matmul_precision" in overrides:
-        raise SystemExit("--set matmul_precision: the precisions come from --precisions")
+    for key in ("matmul_precision", "activation_dtype", "activation_dtype_until"):
+        if key in overrides:
+            raise SystemExit(f"--set {key}: the precisions come from --precisions")
     if args.goals is not None:
         overrides["n_goals"] = args.goals
     if args.iterations is not None:
@@ -80,7 +103,8 @@ def markdown(table: dict) -> str:
              f"steps, threshold {s['threshold']}. Means ± std over seeds; 'max |change|': the largest per-seed "
              f"difference from `{ref}` (same seed, same data). `bfloat16_emulated`: every training matmul's "
              "operands rounded to bfloat16, float32 accumulation (`mamp_jax.emulate`), as on a GPU's bf16 "
-             "matrix units; evaluation runs in float32 for every row.", "",
+             "matrix units; `bf16_layers`: bfloat16 layers (`activation_dtype`), `bf16_layers:F` for the first "
+             "share F of the iterations, float32 after; evaluation runs in float32 for every row.", "",
              "| precision | " + " | ".join(METRICS) + " | train s |", "|---|" + "---:|" * (len(METRICS) + 1)]
     for p, row in table["rows"].items():
         cells = [f"{np.mean(row[k]):.3f} ± {np.std(row[k]):.3f}" for k in METRICS]
@@ -125,8 +149,8 @@ def main(argv=None) -> dict:
                          "device": device_description(), "python": platform.python_version(),
                          "date": time.strftime("%Y-%m-%d")}, "rows": {}, "max_change": {}}
     for precision in args.precisions:
-        run_dir = Path(args.runs) / out.name / precision
-        metrics = train_job(config.replace(matmul_precision=precision), args.data, run_dir, n_seeds=args.seeds,
+        run_dir = Path(args.runs) / out.name / precision.replace(":", "_until")
+        metrics = train_job(config.replace(**variant_overrides(precision)), args.data, run_dir, n_seeds=args.seeds,
                             progress=not args.no_progress)
         row = {k: list(metrics[k]["per_seed"]) for k in METRICS}
         row.update(train_seconds=metrics["run"]["train_seconds"], run_dir=str(run_dir))

@@ -160,8 +160,13 @@ class Config:
     # GELU) in bfloat16, so activations and their cotangents take half the memory traffic of float32; the
     # parameters, the optimizer, the latent field, the Euler states and the losses stay float32 (LayerNorm
     # statistics too). It already rounds every matmul input as matmul_precision="bfloat16" does, and also
-    # the matmul outputs. Evaluation runs at float32. Not with the tape (defer_weight_grads="on").
+    # the matmul outputs. Evaluation runs at float32. Not with the tape (defer_weight_grads="on"). Only the
+    # encoder, decoder and gain networks (mamp_jax.nn); StableNODE's flow stays float32.
     activation_dtype: str = "float32"
+    # The share of the iterations trained at activation_dtype, from the start (rounded down to whole chunks);
+    # the rest train at float32, so the last stretch of training (where checkpoint selection mostly picks its
+    # model) is at full precision. 1: all of them.
+    activation_dtype_until: float = 1.0
     # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
     # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.
     select_every: int = 1000
@@ -247,6 +252,8 @@ class Config:
         if self.activation_dtype != "float32" and self.matmul_precision not in ("default", "bfloat16"):
             problems.append(f"activation_dtype={self.activation_dtype!r} with matmul_precision="
                             f"{self.matmul_precision!r} (bfloat16 layers multiply bfloat16 operands: use 'default')")
+        if not 0.0 <= self.activation_dtype_until <= 1.0:
+            problems.append(f"activation_dtype_until={self.activation_dtype_until} (must be in [0, 1])")
         if not 0.0 < self.mapping_decay <= 1.0:
             problems.append(f"mapping_decay={self.mapping_decay} (must be in (0, 1])")
         if not 0.0 <= self.gain_min <= self.gain_max:

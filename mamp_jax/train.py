@@ -106,22 +106,24 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
     if config.matmul_precision == "bfloat16_emulated":
         grad_fn = round_dot_operands(grad_fn)
     layers_dtype = None if config.activation_dtype == "float32" else jnp.dtype(config.activation_dtype)
-    if layers_dtype is not None:
-        algorithm = None  # bfloat16 layers already multiply bfloat16 operands (Config allows no other precision)
 
-    def one_step(state: TrainState, data):
+    def one_step(state: TrainState, data, low: bool):
+        # low: a step at config.activation_dtype (its float32 tail, see low_precision_chunks, has low=False).
         key, k_loss = jax.random.split(state.key)
+        dtype = layers_dtype if low else None
+        # bfloat16 layers already multiply bfloat16 operands (Config allows no other matmul precision with them).
+        matmuls = None if dtype is not None else algorithm
         # The precision and the layers' dtype are read when the networks are traced, so the contexts cover
         # forward and backward.
-        with (jax.default_matmul_precision(algorithm) if algorithm else contextlib.nullcontext(),
-              nn.activations(layers_dtype)):
+        with (jax.default_matmul_precision(matmuls) if matmuls else contextlib.nullcontext(),
+              nn.activations(dtype)):
             grads, logs = grad_fn(state.net, stats_from_dataset(data), k_loss, data, state.step)
         updates, opt_state = optimizer.update(grads, state.opt_state, state.net)
         net = optax.apply_updates(state.net, updates)
         return state._replace(net=net, opt_state=opt_state, key=key, step=state.step + 1), logs
 
-    def run(state: TrainState, data, n_iterations: int):
-        return jax.lax.scan(lambda s, _: one_step(s, data), state, None, length=n_iterations)
+    def run(state: TrainState, data, n_iterations: int, low: bool = True):
+        return jax.lax.scan(lambda s, _: one_step(s, data, low), state, None, length=n_iterations)
 
     def select(state: TrainState, data) -> TrainState:
         if not config.select_every:
@@ -135,21 +137,29 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
     def params(state: TrainState, data) -> Params:
         return Params(state.best_net, stats_from_dataset(data))
 
-    def run_and_select(state, data, n_iterations: int):
-        state, logs = run(state, data, n_iterations)
+    def run_and_select(state, data, n_iterations: int, low: bool = True):
+        """``n_iterations`` steps, then checkpoint selection; ``low=False``: at float32 whatever
+        ``config.activation_dtype`` (the tail of a mixed-precision fit, :func:`low_precision_chunks`)."""
+        state, logs = run(state, data, n_iterations, low)
         return select(state, data), logs
 
     def train(key, data):
-        # One lax.scan over selection rounds (a traced Python loop would copy the step into the graph once per
-        # round), then the remainder.
+        # One lax.scan over the selection rounds of each precision (a traced Python loop would copy the step
+        # into the graph once per round), then the remainder.
         state = init(key, data)
         chunk = config.select_every or config.chunk
         n_rounds, rest = divmod(config.iterations, chunk)
-        state, logs = jax.lax.scan(lambda s, _: run_and_select(s, data, chunk), state, None, length=n_rounds)
-        logs = jax.tree.map(lambda x: x.reshape((n_rounds * chunk,) + x.shape[2:]), logs)
+        n_low = low_precision_chunks(config)
+        parts = []
+        for low, rounds in ((True, min(n_low, n_rounds)), (False, n_rounds - min(n_low, n_rounds))):
+            if rounds:
+                state, logs = jax.lax.scan(lambda s, _, low=low: run_and_select(s, data, chunk, low), state, None,
+                                           length=rounds)
+                parts.append(jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), logs))
         if rest:
-            state, tail = run_and_select(state, data, rest)
-            logs = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), logs, tail)
+            state, tail = run_and_select(state, data, rest, n_low > n_rounds)
+            parts.append(tail)
+        logs = jax.tree.map(lambda *xs: jnp.concatenate(xs), *parts) if len(parts) > 1 else parts[0]
         return params(state, data), logs
 
     return Trainer(init, run_and_select, select, train, params, method, config)
@@ -162,6 +172,16 @@ def chunk_lengths(config: Config) -> list[int]:
     if config.iterations % chunk:
         lengths.append(config.iterations % chunk)
     return lengths
+
+
+def low_precision_chunks(config: Config) -> int:
+    """How many of :func:`chunk_lengths` train at ``config.activation_dtype`` (the first ones); the others
+    train at float32."""
+    if config.activation_dtype == "float32":
+        return 0
+    lengths = chunk_lengths(config)
+    ends = np.cumsum(lengths)
+    return int(np.sum(ends <= config.activation_dtype_until * config.iterations + 1e-9))
 
 
 def make_train(config: Config, data, *, runs: int = 1) -> Callable:
@@ -237,6 +257,8 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     mesh = run_mesh(devices)
     n_devices = 1 if mesh is None else mesh.devices.size
     trainer = make_trainer(config, data.goals.shape[-1], runs=runs_per_device(n_runs, n_devices))
+    # The float32 tail of a mixed-precision fit runs as another compiled program on the same state.
+    n_low = low_precision_chunks(config)
     if mesh is not None:
         if n_runs % n_devices and (resume is not None or on_chunk is not None):
             raise ValueError(f"{n_runs} runs over {n_devices} devices: a checkpointed or resumed sharded "
@@ -257,16 +279,16 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
             raise ValueError(f"resume: {done} chunks done, but the config has {len(chunks)}")
 
     @functools.cache
-    def compiled(n):  # one compilation per chunk length (at most two: full and remainder)
+    def compiled(n, low: bool):  # one compilation per chunk length (full, remainder) and precision
         # No buffer donation: the state before a chunk is the fallback if the chunk turns out non-finite.
-        return jax.jit(batch(lambda s, d: trainer.run(s, d, n), data_axis))
+        return jax.jit(batch(lambda s, d: trainer.run(s, d, n, low), data_axis))
 
     start = time.perf_counter()
     first = None
     with tqdm(total=config.iterations, initial=sum(chunks[:done]), desc=desc, disable=not progress,
               unit="it") as bar:
         for n in chunks[done:]:
-            new_state, logs = compiled(n)(state, data)
+            new_state, logs = compiled(n, done < n_low)(state, data)
             logs = to_host(logs)  # (gathered from every process in a multi-process run)
             if first is None:
                 first = time.perf_counter() - start

@@ -43,3 +43,15 @@ def test_bad_arguments_are_named(script, capsys):
         script.main(["--precisions", "default"])
     with pytest.raises(SystemExit, match="--set matmul_precision"):
         script.main(["--set", "matmul_precision=float32"])
+
+
+def test_bfloat16_layer_variants(script, capsys):
+    assert script.variant_overrides("bf16_layers") == {"activation_dtype": "bfloat16"}
+    assert script.variant_overrides("bf16_layers:0.75") == {"activation_dtype": "bfloat16",
+                                                             "activation_dtype_until": 0.75}
+    assert script.variant_overrides("bfloat16") == {"matmul_precision": "bfloat16"}
+    with pytest.raises(SystemExit):
+        script.main(["--precisions", "default,bf16_layers:2"])
+    assert "--precisions default,bf16_layers:2" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="--set activation_dtype"):
+        script.main(["--set", "activation_dtype=bfloat16"])
