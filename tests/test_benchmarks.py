@@ -71,6 +71,8 @@ def test_cost_growth_fits_the_loglog_slope(tmp_path):
               "seconds": 1e-3 * (n * k) ** 0.5} for n in (100, 10_000) for k in (100, 400)]  # square root
     rows.append({"benchmark": "seed_scaling", "device": "gpu:other", "method": "condor", "seeds": 2,
                  "seconds_per_chunk": 99.0})  # another device: ignored
+    rows.append({"benchmark": "seed_scaling", "device": "cpu:test", "method": "condor", "seeds": 16,
+                 "activation_dtype": "bfloat16", "seconds_per_chunk": 0.1})  # another precision: ignored
     results.write_text("\n".join(json.dumps(r) for r in rows))
     out = subprocess.run([sys.executable, str(BENCH / "cost_growth.py"), "--device", "cpu:test", "--results",
                           str(results), "--out", str(tmp_path / "growth.png")], cwd=BENCH, capture_output=True,
