@@ -6,8 +6,9 @@
 #   MODE=wait NAME=N bash benchmarks/device/bg.sh   waits up to W= seconds (default 540) for CMD to end.
 #   MODE=stop NAME=N bash benchmarks/device/bg.sh   sends CMD SIGTERM (experiments/table1.py then writes the
 #       part it finished) and waits up to 60 s for it to end.
-# Whenever CMD has ended, every file under runs/bg/N/ is copied to $OUT and the log's last lines printed;
-# otherwise the progress bar's last state is printed.
+# Every call copies the files under runs/bg/N/ to $OUT (while CMD runs: what it has written so far, e.g.
+# table1.py's JSON after each finished cell, which is what survives a machine taken back mid-run); once CMD
+# has ended it also prints the log's last lines, otherwise the progress bar's last state.
 dir=runs/bg/${NAME:?set NAME}
 case ${MODE:-start} in
   start)
@@ -25,6 +26,7 @@ pid=$(cat $dir/pid)
 while kill -0 $pid 2>/dev/null && [ $SECONDS -lt ${W:-540} ]; do sleep 5; done
 if kill -0 $pid 2>/dev/null; then
   echo "still running at $SECONDS s: call again with MODE=wait within 30 s"
+  cp -r $dir/. $OUT/
   tr '\r' '\n' < $dir/log.txt | grep -o "[0-9]*/[0-9]* \[[^]]*\]" | tail -1
 else
   date -u +%FT%TZ > $dir/ended
