@@ -60,14 +60,28 @@ def compile_and_time(fn, *args, repeats: int = 3) -> tuple[float, float]:
     return compile_seconds, timed(compiled, *args, repeats=repeats)
 
 
-def _commit() -> str:
+# The benchmarks' own output files: a run that appends to them does not make the code differ from HEAD.
+_OUTPUTS = ("benchmarks/results.jsonl", "benchmarks/RESULTS.md")
+
+
+def _commit(where: Path | None = None) -> str:
+    """HEAD's short hash, with ``+dirty`` when tracked files (other than the benchmarks' outputs) differ from
+    it: then HEAD does not name the code that ran (e.g. a device copy of a working tree whose git metadata
+    is older)."""
     import subprocess
 
+    where = where or Path(__file__).parent
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                              cwd=Path(__file__).parent, check=True).stdout.strip()
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              cwd=where, check=True).stdout.strip()
+        top = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True, cwd=where,
+                             check=True).stdout.strip()
+        changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                  *(f":(exclude){p}" for p in _OUTPUTS)], capture_output=True, text=True,
+                                 cwd=top, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+    return head + ("+dirty" if changed else "")
 
 
 def versions(commit: str | None = None) -> str:

@@ -162,3 +162,24 @@ def test_profile_step_profiles_the_vmapped_program():
     assert row["kernels_per_iteration"] > 10 and row["ms_per_iteration"] > 0
     assert sum(row["ms_per_iteration_by_kind"].values()) == pytest.approx(row["kernel_ms_per_iteration"], rel=1e-2)
     assert sum(row["hlo_loop_body"]["ops"].values()) > 10
+
+
+def test_commit_is_marked_dirty_when_tracked_code_differs(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCH))
+    import _common
+
+    git = ["git", "-c", "user.email=t@t", "-c", "user.name=t"]
+    (tmp_path / "benchmarks").mkdir()
+    for name in ("code.py", "benchmarks/results.jsonl", "benchmarks/RESULTS.md"):
+        (tmp_path / name).write_text("a\n")
+    for args in (["init", "-q"], ["add", "."], ["commit", "-qm", "c"]):
+        subprocess.run(git + args, cwd=tmp_path, check=True)
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=tmp_path, capture_output=True, text=True,
+                          check=True).stdout.strip()
+    assert _common._commit(tmp_path / "benchmarks") == head
+    (tmp_path / "benchmarks" / "results.jsonl").write_text("a\nb\n")  # the benchmarks' own output
+    (tmp_path / "untracked.py").write_text("x\n")
+    assert _common._commit(tmp_path / "benchmarks") == head
+    (tmp_path / "code.py").write_text("b\n")
+    assert _common._commit(tmp_path / "benchmarks") == head + "+dirty"
+    assert _common._commit(tmp_path / "nowhere") == "unknown"
