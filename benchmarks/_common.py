@@ -74,11 +74,9 @@ def _commit(where: Path | None = None) -> str:
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                               cwd=where, check=True).stdout.strip()
-        top = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True, cwd=where,
-                             check=True).stdout.strip()
-        changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
-                                  *(f":(exclude){p}" for p in _OUTPUTS)], capture_output=True, text=True,
-                                 cwd=top, check=True).stdout.strip()
+        changed = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ":(top)",
+                                  *(f":(top,exclude){p}" for p in _OUTPUTS)], capture_output=True, text=True,
+                                 cwd=where, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("+dirty" if changed else "")

@@ -24,12 +24,13 @@ case ${MODE:-start} in
 esac
 pid=$(cat $dir/pid)
 while kill -0 $pid 2>/dev/null && [ $SECONDS -lt ${W:-540} ]; do sleep 5; done
-if kill -0 $pid 2>/dev/null; then
+running=$(kill -0 $pid 2>/dev/null && echo 1)
+[ -n "$running" ] || date -u +%FT%TZ > $dir/ended
+cp -r $dir/. $OUT/
+if [ -n "$running" ]; then
   echo "still running at $SECONDS s: call again with MODE=wait within 30 s"
-  cp -r $dir/. $OUT/
   tr '\r' '\n' < $dir/log.txt | grep -o "[0-9]*/[0-9]* \[[^]]*\]" | tail -1
 else
-  date -u +%FT%TZ > $dir/ended
-  cp -r $dir/. $OUT/; tr '\r' '\n' < $dir/log.txt | grep -v "it/s\]" | tail -40
+  tr '\r' '\n' < $dir/log.txt | grep -v "it/s\]" | tail -40
   echo "ended; started $(cat $dir/started), ended $(cat $dir/ended)"
 fi
