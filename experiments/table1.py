@@ -25,6 +25,14 @@ any call), and ``--merge-seeds A.json B.json ... --out X`` joins calls that ran 
 different seed ranges (e.g. one seed per CPU session) into a table that reads as one call of all seeds.
 A merged row keeps each machine's training seconds (``train_seconds_by_device``); where its parts ran on
 different machines, its train s cell is marked and a footnote names them.
+
+``--workers N`` trains the table's cells in ``N`` processes at the same time on one machine (one GPU
+shared, each process given ``0.9 / N`` of its memory unless ``XLA_PYTHON_CLIENT_MEM_FRACTION`` is set):
+the groups go to different workers, and where there are more workers than groups a group's methods are
+dealt out among its workers. The parts (``OUT_wK.{json,md}``, logs ``OUT_wK.log``) are merged into ``OUT``,
+whose wall time is that of the whole run, from the first worker's start to the merge. Compiles, data
+preparation and evaluation on the host then overlap other workers' training; every model is trained as
+in a one-process run (same keys, same programs).
 """
 
 from __future__ import annotations
@@ -32,7 +40,10 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import os
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -207,6 +218,8 @@ def main(argv=None):
                     help="also keep every cell's trained models: OUT_params/GROUP_METHOD/ (a 'mamp train' run "
                          "folder whose params have a leading run axis, dataset-major: run r is dataset "
                          "r // seeds with seed SEED + r % seeds)")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="train the cells in this many processes at once on this machine (see above)")
     ap.add_argument("--from-runs", nargs="+", default=None, metavar="RUN_DIR",
                     help="build the table from 'mamp train' run folders (one value per seed) into --out")
     args = ap.parse_args(argv)
@@ -247,6 +260,8 @@ def main(argv=None):
     signal.signal(signal.SIGTERM, _stop)
     overrides = parse_overrides(args.set)
     methods = [m for m in args.methods.split(",") if m]
+    if args.workers != 1:
+        return run_workers(args, methods)
     out = Path(args.out)
     table: dict = {"summary": {"device": device_description(), "preset": args.preset, "seeds": args.seeds,
                                "seed": args.seed,
@@ -272,6 +287,108 @@ def main(argv=None):
 
 class Stopped(Exception):
     pass
+
+
+def worker_jobs(groups: list[str], methods: list[str], n_workers: int) -> list[tuple[list[str], list[str]]]:
+    """``(groups, methods)`` of each worker: groups dealt out over the workers; where there are more workers
+    than groups, each group's methods dealt out over its share of them (none left without a cell)."""
+    if n_workers < 1:
+        raise SystemExit(f"--workers {n_workers}: must be >= 1")
+    if n_workers <= len(groups):
+        return [(groups[w::n_workers], methods) for w in range(n_workers)]
+    jobs = []
+    for i, group in enumerate(groups):
+        share = min(len(methods), n_workers // len(groups) + (i < n_workers % len(groups)))
+        jobs += [([group], methods[k::share]) for k in range(share)]
+    return jobs
+
+
+def _worker_argv(args, groups: list[str], methods: list[str], out: Path) -> list[str]:
+    """The command line of one worker: this call's protocol, its cells, its own output path."""
+    d = args.datasets
+    argv = ["--preset", args.preset, "--seeds", str(args.seeds), "--seed", str(args.seed),
+            "--goals", ",".join(groups), "--methods", ",".join(methods),
+            "--datasets", f"{'' if d.start is None else d.start}:{'' if d.stop is None else d.stop}",
+            "--grid", str(args.grid), "--grid-steps", str(args.grid_steps), "--threshold", repr(args.threshold),
+            "--lair", str(args.lair), "--out", str(out)]
+    if args.iterations:
+        argv += ["--iterations", str(args.iterations)]
+    if args.save_params:
+        argv.append("--save-params")
+    return argv + (["--set", *args.set] if args.set else [])
+
+
+def _last_progress(log: Path) -> str:
+    """The last line (or progress-bar state) a worker wrote to ``log``."""
+    try:
+        text = log.read_text(errors="replace")
+    except FileNotFoundError:
+        return "starting"
+    states = [t.strip() for t in text.replace("\r", "\n").split("\n") if t.strip()]
+    return states[-1][-120:] if states else "starting"
+
+
+def run_workers(args, methods: list[str]):
+    """Runs the table's cells in ``args.workers`` processes at once, then merges their parts into ``--out``."""
+    if args.scaling:
+        raise SystemExit("--scaling runs in one process: leave out --workers, or run --scaling in a call of its own")
+    groups = [g for g in args.goals.split(",") if g]
+    unknown = [g for g in groups if g not in DATASETS]
+    if unknown:
+        raise SystemExit(f"--goals: unknown group {unknown[0]!r} (valid: {', '.join(DATASETS)})")
+    jobs = worker_jobs(groups, methods, args.workers)
+    out = Path(args.out)
+    env = dict(os.environ)
+    env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{0.9 / len(jobs):.2f}")  # all of them fit on one GPU
+    started = time.perf_counter()
+    procs, parts = [], []
+    for w, (job_groups, job_methods) in enumerate(jobs):
+        part = out.with_name(f"{out.name}_w{w}")
+        log = part.with_suffix(".log")
+        with open(log, "w") as f:
+            procs.append(subprocess.Popen([sys.executable, str(Path(__file__).resolve()),
+                                           *_worker_argv(args, job_groups, job_methods, part)],
+                                          stdout=f, stderr=subprocess.STDOUT, env=env))
+        parts.append(part)
+        print(f"worker {w}: groups {','.join(job_groups)}, methods {','.join(job_methods)} (log {log})", flush=True)
+    stopped, beat = False, 0.0
+    try:
+        while any(p.poll() is None for p in procs):
+            time.sleep(1.0)
+            if time.perf_counter() - started >= beat:  # a heartbeat with every worker's progress
+                beat += 30.0
+                for w, part in enumerate(parts):
+                    state = "done" if procs[w].poll() is not None else _last_progress(part.with_suffix(".log"))
+                    print(f"[{time.perf_counter() - started:6.0f} s] worker {w}: {state}", flush=True)
+    except Stopped:  # forward the stop: every worker writes the part it finished
+        stopped = True
+        print("stopped: the workers write their finished parts", flush=True)
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            p.wait()
+    failed = [w for w, p in enumerate(procs) if p.returncode != 0 and not stopped]
+    if failed:
+        raise SystemExit("--workers: worker " + ", ".join(str(w) for w in failed) + " failed; see "
+                         + ", ".join(str(parts[w].with_suffix(".log")) for w in failed))
+    present = [p for p in parts if p.with_suffix(".json").is_file()]
+    tables = [json.loads(p.with_suffix(".json").read_text()) for p in present]
+    merged = merge_tables(tables)
+    # Methods in the order asked for, whichever worker trained them.
+    merged["rows"] = {g: {**{k: r[k] for k in GROUP_INFO if k in r}, **{m: r[m] for m in methods if m in r}}
+                      for g, r in merged["rows"].items()}
+    summary = merged["summary"]
+    summary.pop("parts", None)
+    summary.update(wall_seconds=round(time.perf_counter() - started, 1), workers=len(jobs),
+                   worker_wall_seconds=[t["summary"].get("wall_seconds") for t in tables])
+    if stopped or any(t["summary"].get("stopped_early") for t in tables):
+        summary["stopped_early"] = True
+    jsons = [p.with_suffix(".json") for p in present]
+    merge_fields(jsons, merged, out.with_name(f"{out.name}_fields.png"))
+    write_figure26(jsons, merged, out)
+    atomic_write(out.with_suffix(".json"), json.dumps(merged, indent=2))
+    atomic_write(out.with_suffix(".md"), markdown(merged))
+    print(markdown(merged))
 
 
 def _stop(signum, frame):
@@ -663,7 +780,10 @@ def markdown(table: dict) -> str:
                 if "from_runs" in s else "")
              + (f" Seeds run in parts ({', '.join(s['seed_parts'])}), one call each." if "seed_parts" in s else "")
              + (f" Total wall time {s['wall_seconds']:.0f} s" + (f" over {s['parts']} calls" if s.get("parts", 1) > 1
-                                                                 else "") + " (compiles included)."
+                                                                 else "")
+                + (f", {s['workers']} worker processes at once on one machine (each alone: "
+                   + ", ".join(f"{w:.0f}" for w in s["worker_wall_seconds"] if w is not None) + " s)"
+                   if "workers" in s else "") + " (compiles included)."
                 if "wall_seconds" in s else ""), ""]
     for n_goals, group in table["rows"].items():
         title = f"{n_goals} goals" if n_goals.isdigit() else f"{n_goals.split('-')[0]} goals, looping demonstrations"

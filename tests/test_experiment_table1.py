@@ -399,3 +399,44 @@ def test_boundary_geometry_finds_the_nearest_region_boundary(experiment):
     signed = (d2[1] - d2[2]) / (2 * np.linalg.norm(direction))
     np.testing.assert_allclose(distance[2], signed, rtol=1e-6)
     np.testing.assert_allclose(normal[2], direction / np.linalg.norm(direction), atol=1e-6)
+
+
+def test_worker_jobs_deal_groups_then_methods_out_over_the_workers(experiment):
+    jobs = experiment("table1").worker_jobs
+    methods = ["a", "b", "c", "d"]
+    assert jobs(["2", "3"], methods, 1) == [(["2", "3"], methods)]
+    assert jobs(["2", "3"], methods, 2) == [(["2"], methods), (["3"], methods)]
+    # 5 workers for 2 groups: 3 share group 2's methods, 2 group 3's; every cell exactly once.
+    five = jobs(["2", "3"], methods, 5)
+    assert five == [(["2"], ["a", "d"]), (["2"], ["b"]), (["2"], ["c"]), (["3"], ["a", "c"]), (["3"], ["b", "d"])]
+    # More workers than cells: no worker without a cell.
+    assert jobs(["2"], ["a", "b"], 4) == [(["2"], ["a"]), (["2"], ["b"])]
+    with pytest.raises(SystemExit, match="--workers 0"):
+        jobs(["2"], methods, 0)
+
+
+def test_workers_train_the_same_models_as_one_process_and_time_the_whole_run(tmp_path):
+    """--workers 3 over two groups (group 2's methods split over two workers): the merged table equals the
+    one-process table cell for cell, methods in the order asked for, and its wall time covers every worker's."""
+    common = [sys.executable, str(ROOT / "experiments" / "table1.py"), "--preset", "tiny", "--seeds", "1",
+              "--goals", "2,3", "--datasets", "1", "--methods", "stable_node,multi_condor", "--iterations", "20",
+              "--grid", "5", "--grid-steps", "10", "--set", "chunk=10"]
+    one, many = tmp_path / "one", tmp_path / "many"
+    subprocess.run([*common, "--out", str(one)], capture_output=True, text=True, check=True, cwd=ROOT)
+    done = subprocess.run([*common, "--out", str(many), "--workers", "3"], capture_output=True, text=True,
+                          check=True, cwd=ROOT)
+    assert "worker 2: groups 3, methods stable_node,multi_condor" in done.stdout
+    a, b = (json.loads(p.with_suffix(".json").read_text()) for p in (one, many))
+    assert list(b["rows"]) == ["2", "3"]
+    for group in ("2", "3"):
+        assert list(b["rows"][group]) == list(a["rows"][group])  # datasets, units, then methods as asked
+        for method in ("stable_node", "multi_condor"):
+            for d, per in a["rows"][group][method]["per_dataset"].items():
+                for key in ("rmse", "spurious_pct", "goal_distance"):
+                    assert b["rows"][group][method]["per_dataset"][d][key] == per[key], (group, method, key)
+    s = b["summary"]
+    assert s["workers"] == 3 and len(s["worker_wall_seconds"]) == 3 and "parts" not in s
+    assert s["wall_seconds"] >= max(s["worker_wall_seconds"])
+    assert "3 worker processes at once on one machine" in many.with_suffix(".md").read_text()
+    assert (tmp_path / "many_fields.png").stat().st_size > 10_000
+    assert all((tmp_path / f"many_w{w}.log").is_file() for w in range(3))

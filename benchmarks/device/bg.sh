@@ -29,7 +29,7 @@ running=$(kill -0 $pid 2>/dev/null && echo 1)
 cp -r $dir/. $OUT/
 if [ -n "$running" ]; then
   echo "still running at $SECONDS s: call again with MODE=wait within 30 s"
-  tr '\r' '\n' < $dir/log.txt | grep -o "[0-9]*/[0-9]* \[[^]]*\]" | tail -1
+  tr '\r' '\n' < $dir/log.txt | grep -v "^ *$" | tail -${LINES_SHOWN:-6}
 else
   tr '\r' '\n' < $dir/log.txt | grep -v "it/s\]" | tail -40
   echo "ended; started $(cat $dir/started), ended $(cat $dir/ended)"
