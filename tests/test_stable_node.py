@@ -84,3 +84,52 @@ def test_stable_node_trains_as_a_neural_ode_and_evaluates(setup):
     loss = result.logs["imitation"]
     assert loss.shape == (2, 30) and np.all(np.isfinite(loss))
     assert np.mean(loss[:, -5:]) < np.mean(loss[:, :5])  # it learns
+
+
+def test_fixed_step_solve_matches_diffeqsolve_and_its_gradient(setup):
+    """The training ODE's fixed scan of Tsit5 steps gives diffrax.diffeqsolve's states at t = 1..n (dt0 = 1)
+    and the same gradient, unrolled or not, and compiles to no loop of unknown trip count."""
+    import re
+
+    import diffrax
+
+    from mamp_jax.methods.stable_node import fixed_step_solve
+
+    _, method, _, params32 = setup
+    model = method.model
+    n = 6
+
+    def ours(p, unroll=1):
+        y0 = model.encode_normalized(p, jnp.array([[0.3, -0.5], [-0.8, 0.1], [0.6, 0.7]], p.stats.goals.dtype))
+        return fixed_step_solve(lambda x: model.latent_field(p, x), y0, n, unroll=unroll)
+
+    def reference(p):
+        y0 = model.encode_normalized(p, jnp.array([[0.3, -0.5], [-0.8, 0.1], [0.6, 0.7]], p.stats.goals.dtype))
+        term = diffrax.ODETerm(lambda t, x, args: model.latent_field(p, x))
+        return diffrax.diffeqsolve(term, diffrax.Tsit5(), t0=0.0, t1=float(n), dt0=1.0, y0=y0,
+                                   saveat=diffrax.SaveAt(ts=jnp.arange(1, n + 1, dtype=y0.dtype)),
+                                   max_steps=n + 1).ys
+
+    # In float64: the gradient through these randomised maps (far from the identity, near the correction's
+    # singular saddles) is so ill-conditioned that float32 rounding alone moves it by a few %.
+    with jax.enable_x64(True):
+        params = jax.tree.map(lambda a: jnp.asarray(a, jnp.float64) if jnp.issubdtype(a.dtype, jnp.floating)
+                              else a, params32)
+        want = reference(params)
+        assert want.shape == (n, 3, 2) and want.dtype == jnp.float64
+        assert float(jnp.max(jnp.abs(want[-1] - want[0]))) > 1e-3  # it moves
+        np.testing.assert_allclose(ours(params), want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(ours(params, True), want, rtol=1e-12, atol=1e-12)
+        grad = lambda f: jax.grad(lambda net: jnp.sum(f(Params(net, params.stats)) ** 2))(params.net)
+        for a, b in zip(jax.tree.leaves(grad(ours)), jax.tree.leaves(grad(reference))):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(b))))
+    params = params32
+    np.testing.assert_allclose(ours(params), reference(params), rtol=1e-5, atol=1e-6)  # and in float32
+
+    def loops(f):  # trip counts of the compiled program's while loops (None: unknown)
+        text = jax.jit(f).lower(params).compile().as_text()
+        return [(re.findall(r'known_trip_count":\{"n":"(\d+)"', line) or [None])[0]
+                for line in text.splitlines() if " while(" in line]
+
+    assert None in loops(reference)  # diffeqsolve's step loop
+    assert loops(ours) == [str(n)] and loops(lambda p: ours(p, True)) == []

@@ -6,7 +6,7 @@
 #   MODE=wait NAME=N bash benchmarks/device/bg.sh   waits up to W= seconds (default 540) for CMD to end.
 #   MODE=stop NAME=N bash benchmarks/device/bg.sh   sends CMD SIGTERM (experiments/table1.py then writes the
 #       part it finished) and waits up to 60 s for it to end.
-# Every call copies the files under runs/bg/N/ to $OUT (while CMD runs: what it has written so far, e.g.
+# Every call brings back the log and the files under runs/bg/N/ as $OUT/files.tgz (while CMD runs: what it has written so far, e.g.
 # table1.py's JSON after each finished cell, which is what survives a machine taken back mid-run); once CMD
 # has ended it also prints the log's last lines, otherwise the progress bar's last state.
 dir=runs/bg/${NAME:?set NAME}
@@ -26,7 +26,8 @@ pid=$(cat $dir/pid)
 while kill -0 $pid 2>/dev/null && [ $SECONDS -lt ${W:-540} ]; do sleep 5; done
 running=$(kill -0 $pid 2>/dev/null && echo 1)
 [ -n "$running" ] || date -u +%FT%TZ > $dir/ended
-cp -r $dir/. $OUT/
+# A call brings back at most 8 files: the log, and everything else packed in one archive.
+cp $dir/log.txt $OUT/ && tar czf $OUT/files.tgz -C $dir --exclude log.txt .
 if [ -n "$running" ]; then
   echo "still running at $SECONDS s: call again with MODE=wait within 30 s"
   tr '\r' '\n' < $dir/log.txt | grep -v "^ *$" | tail -${LINES_SHOWN:-6}

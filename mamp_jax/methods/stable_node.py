@@ -22,6 +22,11 @@ Choices where the description leaves room (all documented here and in the README
   ``grad V . (f + u) = -alpha V`` wherever the correction acts (up to ``delta``): exponential decrease by
   construction. The thesis prints the middle branch as ``eps s L f``, which is discontinuous at ``L = s``
   unless ``s = 1``; ``eps min(L / s, 1) f`` is the continuous reading.
+- The neural ODE is integrated by Tsit5 (diffrax's tableau) at a constant step of 1, one step per
+  demonstration step, as a ``lax.scan`` of fixed length with the stages written out
+  (:func:`fixed_step_solve`) instead of ``diffeqsolve``: the same steps, but no while loop of unknown trip
+  count, whose stopping test makes a GPU wait for the host at every step (10x slower when processes share
+  the GPU; benchmarks/RESULTS.md).
 """
 
 from __future__ import annotations
@@ -32,13 +37,14 @@ import diffrax
 import flax.linen as fnn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import losses
 from ..config import Config
 from ..model import Model, Params, data_unit_functions
 from .condor import Method, sample_windows
 
-__all__ = ["Coupling", "corrected_field", "make_lyapunov", "make_stable_node"]
+__all__ = ["Coupling", "corrected_field", "fixed_step_solve", "make_lyapunov", "make_stable_node"]
 
 _GATE = 1e-3  # product of squared latent distances to the goals below which the nominal field fades out
 
@@ -91,6 +97,29 @@ def corrected_field(f, grad_v, v, *, alpha: float, s: float, eps: float, delta: 
     lyapunov = jnp.dot(grad_v, f) + alpha * v
     projection = -grad_v * lyapunov / (jnp.dot(grad_v, grad_v) + delta) + eps * jnp.minimum(lyapunov / s, 1.0) * f
     return f + jnp.where(lyapunov > 0, projection, 0.0)
+
+
+def fixed_step_solve(field, y0, n_steps: int, tableau=diffrax.Tsit5.tableau, unroll: int | bool = 1):
+    """The states at ``t = 1 .. n_steps`` of the autonomous ODE ``dy/dt = field(y)`` from ``y0`` at ``t = 0``,
+    by the explicit Runge-Kutta method of ``tableau`` (default diffrax's Tsit5) at ``dt = 1``:
+    ``(n_steps, *y0.shape)``, what ``diffeqsolve(ODETerm, Tsit5(), dt0=1.0, saveat=SaveAt(ts=1..n_steps))``
+    gives. A fixed-length scan with the stages written out, so the program has no loop of unknown trip
+    count (diffeqsolve's steps and Tsit5's stages are while loops); reverse mode differentiates through
+    the steps, like diffrax's default adjoint."""
+    b = [float(w) for w in np.asarray(tableau.b_sol)]
+    while b and b[-1] == 0.0:  # a first-same-as-last stage only serves the error estimate: not needed
+        b.pop()
+    a_lower = [[float(w) for w in np.asarray(row)] for row in tableau.a_lower]
+
+    def step(y, _):
+        stages = [field(y)]
+        for row in a_lower[:len(b) - 1]:
+            stages.append(field(y + sum(w * k for w, k in zip(row, stages) if w != 0.0)))
+        y_next = y + sum(w * k for w, k in zip(b, stages) if w != 0.0)
+        return y_next, y_next
+
+    _, ys = jax.lax.scan(step, y0, None, length=n_steps, unroll=unroll)
+    return ys
 
 
 def make_lyapunov(config: Config, dim: int):
@@ -165,11 +194,9 @@ def make_stable_node(config: Config, dim: int) -> Method:
         params = Params(net, stats)
         windows = sample_windows(key, data, config.batch_size)
         goals = latent_goals(params)
-        term = diffrax.ODETerm(lambda t, x, args: latent_field(params, x, goals))
-        solution = diffrax.diffeqsolve(
-            term, diffrax.Tsit5(), t0=0.0, t1=float(n_steps), dt0=1.0, y0=to_latent(params, windows[:, 0]),
-            saveat=diffrax.SaveAt(ts=jnp.arange(1, n_steps + 1, dtype=jnp.float32)), max_steps=n_steps + 1)
-        predicted = from_latent(params, solution.ys)  # (window - 1, batch, dim)
+        latent = fixed_step_solve(lambda x: latent_field(params, x, goals), to_latent(params, windows[:, 0]),
+                                  n_steps, unroll=config.unroll)
+        predicted = from_latent(params, latent)  # (window - 1, batch, dim)
         imitation = losses.window_mse(predicted, windows)
         return imitation, {"loss": imitation, "imitation": imitation}
 
