@@ -6,7 +6,8 @@ ignores the precision request, ``bfloat16_emulated`` rounds every training matmu
 the GPU's bf16 matrix units do (:mod:`mamp_jax.emulate`), so the accuracy side of issue #8's bf16 headline
 can be measured without a GPU (its speed cannot: emulation is slower). ``bf16_layers`` trains with
 ``Config.activation_dtype="bfloat16"`` (bfloat16 layers, real on a CPU too), ``bf16_layers:F`` the same for
-the first share ``F`` of the iterations and float32 after (``activation_dtype_until=F``).
+the first share ``F`` of the iterations and float32 after (``activation_dtype_until=F``); ``bf16_hidden``
+(and ``bf16_hidden:F``) with ``"bfloat16_hidden"``, every network's last layer at float32.
 
 Usage::
 
@@ -34,18 +35,21 @@ from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import MATMUL_ALGORITHMS, parse_overrides, preset
 from mamp_jax.plot import save_figure
 
+# --precisions entries for Config.activation_dtype (each also as NAME:F, bf16 for the first share F).
+LAYER_VARIANTS = {"bf16_layers": "bfloat16", "bf16_hidden": "bfloat16_hidden"}
 METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance", "own_goal_pct")
 PLOTTED = ("rmse", "spurious_pct", "goal_distance")
 
 
 def variant_overrides(name: str) -> dict:
-    """The config fields of a ``--precisions`` entry: a matmul precision, ``bf16_layers`` or ``bf16_layers:F``."""
+    """The config fields of a ``--precisions`` entry: a matmul precision, or a :data:`LAYER_VARIANTS` name
+    (``NAME`` or ``NAME:F``)."""
     if name in MATMUL_ALGORITHMS:
         return {"matmul_precision": name}
     head, _, until = name.partition(":")
-    if head != "bf16_layers":
+    if head not in LAYER_VARIANTS:
         raise ValueError(name)
-    return {"activation_dtype": "bfloat16", **({"activation_dtype_until": float(until)} if until else {})}
+    return {"activation_dtype": LAYER_VARIANTS[head], **({"activation_dtype_until": float(until)} if until else {})}
 
 
 def _valid(name: str) -> bool:
@@ -60,7 +64,7 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--precisions", default="default,bfloat16_emulated",
                     help=f"comma-separated, the first is the reference (valid: {', '.join(MATMUL_ALGORITHMS)}, "
-                         "bf16_layers, bf16_layers:F with F in [0, 1])")
+                         "bf16_layers, bf16_hidden, and either as NAME:F with F in [0, 1])")
     ap.add_argument("--method", default="multi_condor")
     ap.add_argument("--data", default="synthetic:two_goals")
     ap.add_argument("--goals", type=int, default=None)
@@ -76,7 +80,7 @@ def parse_args(argv=None):
     unknown = [p for p in args.precisions if not _valid(p)]
     if unknown or len(args.precisions) < 2:
         ap.error(f"--precisions {','.join(args.precisions)}: need two or more of {', '.join(MATMUL_ALGORITHMS)}, "
-                 "bf16_layers, bf16_layers:F")
+                 "bf16_layers, bf16_layers:F, bf16_hidden, bf16_hidden:F")
     if args.seeds < 1:
         ap.error(f"--seeds {args.seeds}: must be >= 1")
     return args
@@ -104,7 +108,8 @@ def markdown(table: dict) -> str:
              f"difference from `{ref}` (same seed, same data). `bfloat16_emulated`: every training matmul's "
              "operands rounded to bfloat16, float32 accumulation (`mamp_jax.emulate`), as on a GPU's bf16 "
              "matrix units; `bf16_layers`: bfloat16 layers (`activation_dtype`), `bf16_layers:F` for the first "
-             "share F of the iterations, float32 after; evaluation runs in float32 for every row.", "",
+             "share F of the iterations, float32 after; `bf16_hidden`: the same with every network's last layer at float32; "
+             "evaluation runs in float32 for every row.", "",
              "| precision | " + " | ".join(METRICS) + " | train s |", "|---|" + "---:|" * (len(METRICS) + 1)]
     for p, row in table["rows"].items():
         cells = [f"{np.mean(row[k]):.3f} ± {np.std(row[k]):.3f}" for k in METRICS]

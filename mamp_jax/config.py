@@ -33,7 +33,7 @@ MATMUL_ALGORITHMS: dict[str, str | None] = {"default": None, "float32": "F32_F32
                                             "tensorfloat32": "TF32_TF32_F32", "bfloat16": "BF16_BF16_F32",
                                             "bfloat16_emulated": None}
 # Config.activation_dtype values (the dtype the networks' layers compute in during training).
-ACTIVATION_DTYPES = ("float32", "bfloat16")
+ACTIVATION_DTYPES = ("float32", "bfloat16", "bfloat16_hidden")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,7 +161,8 @@ class Config:
     # parameters, the optimizer, the latent field, the Euler states and the losses stay float32 (LayerNorm
     # statistics too). It already rounds every matmul input as matmul_precision="bfloat16" does, and also
     # the matmul outputs. Evaluation runs at float32. Not with the tape (defer_weight_grads="on"). Only the
-    # encoder, decoder and gain networks (mamp_jax.nn); StableNODE's flow stays float32.
+    # encoder, decoder and gain networks (mamp_jax.nn); StableNODE's flow stays float32. "bfloat16_hidden":
+    # the same, but each network's last layer at float32 (the latent state and the decoded output unrounded).
     activation_dtype: str = "float32"
     # The share of the iterations trained at activation_dtype, from the start (rounded down to whole chunks);
     # the rest train at float32, so the last stretch of training (where checkpoint selection mostly picks its

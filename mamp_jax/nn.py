@@ -36,24 +36,37 @@ _local = threading.local()
 
 
 @contextlib.contextmanager
-def activations(dtype):
+def activations(dtype, output_dtype=None):
     """Trace-time context: the networks traced inside it compute their layers in ``dtype`` (e.g.
     ``jnp.bfloat16``) from float32 parameters and return float32; ``None`` keeps float32 (the default).
+    ``output_dtype``: the dtype of each network's last layer instead (e.g. float32: the latent state and
+    the decoded output are then not rounded to bfloat16, whose 8-bit mantissa cannot resolve the small
+    differences a field near its goal is made of).
 
     Mixed precision for training (``Config.activation_dtype``): the activations and their cotangents are
     the step's memory traffic, so halving their size is what speeds a bandwidth-bound step up.
     """
-    previous = getattr(_local, "dtype", None)
-    _local.dtype = dtype
+    previous = getattr(_local, "dtypes", (None, None))
+    _local.dtypes = (dtype, output_dtype if dtype is not None else None)
     try:
         yield
     finally:
-        _local.dtype = previous
+        _local.dtypes = previous
 
 
 def activation_dtype():
     """The dtype set by the innermost :func:`activations` context, or ``None``."""
-    return getattr(_local, "dtype", None)
+    return getattr(_local, "dtypes", (None, None))[0]
+
+
+def output_dtype():
+    """The last layers' dtype set by the innermost :func:`activations` context, or ``None`` (that of the others)."""
+    return getattr(_local, "dtypes", (None, None))[1]
+
+
+def _last(module) -> Any:
+    """The dtype of ``module``'s last layer."""
+    return module.dtype if module.output_dtype is None else module.output_dtype
 
 
 class Encoder(nn.Module):
@@ -63,12 +76,13 @@ class Encoder(nn.Module):
     latent_dim: int
     linear_output: bool = False  # CONDOR ends with GELU; a linear output can reach negative latent values
     dtype: Any = None  # the layers' computation dtype (None: that of the inputs and parameters)
+    output_dtype: Any = None  # the last layer's (None: dtype)
 
     @nn.compact
     def __call__(self, x):
         for width in self.hidden:
             x = nn.gelu(nn.LayerNorm(dtype=self.dtype)(_dense(width, x.shape[-1], self.dtype)(x)))
-        y = _dense(self.latent_dim, x.shape[-1], self.dtype)(x)
+        y = _dense(self.latent_dim, x.shape[-1], _last(self))(x)
         return y if self.linear_output else nn.gelu(y)
 
 
@@ -78,13 +92,14 @@ class Decoder(nn.Module):
     hidden: Sequence[int]
     out_dim: int
     dtype: Any = None
+    output_dtype: Any = None
 
     @nn.compact
     def __call__(self, y):
         y = nn.LayerNorm(dtype=self.dtype)(y)
         for width in self.hidden:
             y = nn.gelu(nn.LayerNorm(dtype=self.dtype)(_dense(width, y.shape[-1], self.dtype)(y)))
-        return _dense(self.out_dim, y.shape[-1], self.dtype)(y)
+        return _dense(self.out_dim, y.shape[-1], _last(self))(y)
 
 
 class GainNet(nn.Module):
@@ -92,12 +107,13 @@ class GainNet(nn.Module):
 
     latent_dim: int
     dtype: Any = None
+    output_dtype: Any = None
 
     @nn.compact
     def __call__(self, y):
         y = nn.LayerNorm(dtype=self.dtype)(y)
         h = nn.gelu(nn.LayerNorm(dtype=self.dtype)(_dense(self.latent_dim, y.shape[-1], self.dtype)(y)))
-        return nn.sigmoid(_dense(self.latent_dim, h.shape[-1], self.dtype)(h))
+        return nn.sigmoid(_dense(self.latent_dim, h.shape[-1], _last(self))(h))
 
 
 class BetaNet(nn.Module):
@@ -140,7 +156,7 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
         if dtype is None:
             return module.apply({"params": params}, inputs)
         # The latent field, Euler steps and losses downstream stay float32.
-        out = module.clone(dtype=dtype).apply({"params": params}, inputs)
+        out = module.clone(dtype=dtype, output_dtype=output_dtype()).apply({"params": params}, inputs)
         return out.astype(jnp.result_type(inputs, jnp.float32))
 
     def encode(net, x):

@@ -105,7 +105,8 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
     algorithm = MATMUL_ALGORITHMS[config.matmul_precision]
     if config.matmul_precision == "bfloat16_emulated":
         grad_fn = round_dot_operands(grad_fn)
-    layers_dtype = None if config.activation_dtype == "float32" else jnp.dtype(config.activation_dtype)
+    layers_dtype = None if config.activation_dtype == "float32" else jnp.dtype(jnp.bfloat16)
+    last_layer_dtype = jnp.dtype(jnp.float32) if config.activation_dtype == "bfloat16_hidden" else None
 
     def one_step(state: TrainState, data, low: bool):
         # low: a step at config.activation_dtype (its float32 tail, see low_precision_chunks, has low=False).
@@ -116,7 +117,7 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
         # The precision and the layers' dtype are read when the networks are traced, so the contexts cover
         # forward and backward.
         with (jax.default_matmul_precision(matmuls) if matmuls else contextlib.nullcontext(),
-              nn.activations(dtype)):
+              nn.activations(dtype, last_layer_dtype)):
             grads, logs = grad_fn(state.net, stats_from_dataset(data), k_loss, data, state.step)
         updates, opt_state = optimizer.update(grads, state.opt_state, state.net)
         net = optax.apply_updates(state.net, updates)
