@@ -183,3 +183,26 @@ def test_commit_is_marked_dirty_when_tracked_code_differs(tmp_path, monkeypatch)
     (tmp_path / "code.py").write_text("b\n")
     assert _common._commit(tmp_path / "benchmarks") == head + "+dirty"
     assert _common._commit(tmp_path / "nowhere") == "unknown"
+
+
+def test_step_cost_counts_the_same_work_per_model_and_converts_measured_speeds(tmp_path):
+    rows = _run("step_cost.py", "--size", "tiny", "--seeds", "1,3")
+    assert [r["seeds"] for r in rows] == [1, 3]
+    flops = [r["flops_per_model_iteration"] for r in rows]
+    # The forward matmuls alone: about 160 states a step (4 imitation steps and 1 stability step of 32, the
+    # goals) through encoder, gain network and decoder (12.5 kFLOP a state at 32 wide) = 2 MFLOP.
+    assert flops[0] > 2e6 and flops[1] == pytest.approx(flops[0], rel=0.1)  # (0.1 % apart at the condor size)
+    assert all(r["bytes_per_model_iteration"] > 0 for r in rows)
+
+    sys.path.insert(0, str(BENCH))
+    try:
+        import step_cost
+    finally:
+        sys.path.remove(str(BENCH))
+    results = tmp_path / "results.jsonl"
+    rows = [{"benchmark": "seed_scaling", "method": "multi_condor", "seeds": 64, "device": "gpu:NVIDIA H200 x1",
+             "model_iterations_per_second": v, "activation_dtype": dtype, "commit": c}
+            for v, dtype, c in ((1.0, "float32", "a"), (2.0, "float32", "b"), (9.0, "bfloat16", "c"))]
+    results.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    assert step_cost.newest_rate("gpu:NVIDIA_H200", "multi_condor", 64, results)["commit"] == "b"
+    assert step_cost.newest_rate("gpu:NVIDIA_H100", "multi_condor", 64, results) is None
