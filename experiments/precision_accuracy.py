@@ -108,8 +108,8 @@ def markdown(table: dict) -> str:
              f"difference from `{ref}` (same seed, same data). `bfloat16_emulated`: every training matmul's "
              "operands rounded to bfloat16, float32 accumulation (`mamp_jax.emulate`), as on a GPU's bf16 "
              "matrix units; `bf16_layers`: bfloat16 layers (`activation_dtype`), `bf16_layers:F` for the first "
-             "share F of the iterations, float32 after; `bf16_hidden`: the same with every network's last layer at float32; "
-             "evaluation runs in float32 for every row.", "",
+             "share F of the iterations, float32 after; `bf16_hidden`: the same with every network's last layer "
+             "at float32; evaluation runs in float32 for every row.", "",
              "| precision | " + " | ".join(METRICS) + " | train s |", "|---|" + "---:|" * (len(METRICS) + 1)]
     for p, row in table["rows"].items():
         cells = [f"{np.mean(row[k]):.3f} ± {np.std(row[k]):.3f}" for k in METRICS]
