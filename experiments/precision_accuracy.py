@@ -64,7 +64,7 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--precisions", default="default,bfloat16_emulated",
                     help=f"comma-separated, the first is the reference (valid: {', '.join(MATMUL_ALGORITHMS)}, "
-                         "bf16_layers, bf16_hidden, and either as NAME:F with F in [0, 1])")
+                         f"{', '.join(LAYER_VARIANTS)}, and those as NAME:F with F in [0, 1])")
     ap.add_argument("--method", default="multi_condor")
     ap.add_argument("--data", default="synthetic:two_goals")
     ap.add_argument("--goals", type=int, default=None)
@@ -80,7 +80,7 @@ def parse_args(argv=None):
     unknown = [p for p in args.precisions if not _valid(p)]
     if unknown or len(args.precisions) < 2:
         ap.error(f"--precisions {','.join(args.precisions)}: need two or more of {', '.join(MATMUL_ALGORITHMS)}, "
-                 "bf16_layers, bf16_layers:F, bf16_hidden, bf16_hidden:F")
+                 f"{', '.join(LAYER_VARIANTS)}, or those as NAME:F")
     if args.seeds < 1:
         ap.error(f"--seeds {args.seeds}: must be >= 1")
     return args

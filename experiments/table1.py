@@ -289,6 +289,15 @@ class Stopped(Exception):
     pass
 
 
+def table_groups(text: str) -> list[str]:
+    """The groups named by ``--goals`` (comma-separated keys of :data:`DATASETS`)."""
+    groups = [g for g in text.split(",") if g]
+    unknown = [g for g in groups if g not in DATASETS]
+    if unknown:
+        raise SystemExit(f"--goals: unknown group {unknown[0]!r} (valid: {', '.join(DATASETS)})")
+    return groups
+
+
 def worker_jobs(groups: list[str], methods: list[str], n_workers: int) -> list[tuple[list[str], list[str]]]:
     """``(groups, methods)`` of each worker: groups dealt out over the workers; where there are more workers
     than groups, each group's methods dealt out over its share of them (none left without a cell)."""
@@ -332,11 +341,7 @@ def run_workers(args, methods: list[str]):
     """Runs the table's cells in ``args.workers`` processes at once, then merges their parts into ``--out``."""
     if args.scaling:
         raise SystemExit("--scaling runs in one process: leave out --workers, or run --scaling in a call of its own")
-    groups = [g for g in args.goals.split(",") if g]
-    unknown = [g for g in groups if g not in DATASETS]
-    if unknown:
-        raise SystemExit(f"--goals: unknown group {unknown[0]!r} (valid: {', '.join(DATASETS)})")
-    jobs = worker_jobs(groups, methods, args.workers)
+    jobs = worker_jobs(table_groups(args.goals), methods, args.workers)
     out = Path(args.out)
     env = dict(os.environ)
     env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{0.9 / len(jobs):.2f}")  # all of them fit on one GPU
@@ -679,9 +684,7 @@ def params_dir(out: Path, group: str, method: str) -> Path:
 
 
 def run_groups(args, overrides, methods, out: Path, table: dict, fields: dict):
-    for group in [g for g in args.goals.split(",") if g]:
-        if group not in DATASETS:
-            raise SystemExit(f"--goals: unknown group {group!r} (valid: {', '.join(DATASETS)})")
+    for group in table_groups(args.goals):
         n_goals, specs = DATASETS[group]
         specs = specs[args.datasets]
         if not specs:
@@ -781,7 +784,7 @@ def markdown(table: dict) -> str:
              + (f" Seeds run in parts ({', '.join(s['seed_parts'])}), one call each." if "seed_parts" in s else "")
              + (f" Total wall time {s['wall_seconds']:.0f} s" + (f" over {s['parts']} calls" if s.get("parts", 1) > 1
                                                                  else "")
-                + (f", {s['workers']} worker processes at once on one machine (each alone: "
+                + (f", {s['workers']} worker processes at once on one machine (each worker's own wall time: "
                    + ", ".join(f"{w:.0f}" for w in s["worker_wall_seconds"] if w is not None) + " s)"
                    if "workers" in s else "") + " (compiles included)."
                 if "wall_seconds" in s else ""), ""]
