@@ -34,6 +34,8 @@ MATMUL_ALGORITHMS: dict[str, str | None] = {"default": None, "float32": "F32_F32
                                             "bfloat16_emulated": None}
 # Config.activation_dtype values (the dtype the networks' layers compute in during training).
 ACTIVATION_DTYPES = ("float32", "bfloat16", "bfloat16_hidden")
+# Config.remat values (what the CONDOR-family rollouts keep of each step for the backward pass).
+REMAT_MODES = ("off", "step", "dots")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,6 +170,12 @@ class Config:
     # the rest train at float32, so the last stretch of training (where checkpoint selection mostly picks its
     # model) is at full precision. 1: all of them.
     activation_dtype_until: float = 1.0
+    # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
+    # stores every step's activations for the backward pass; "step" stores only each step's input and
+    # recomputes the networks' forward pass in the backward one; "dots" stores the matmul outputs and
+    # recomputes the rest. More arithmetic for less memory traffic: for many vmapped models the step is
+    # bound by that traffic, not by the matrix units. The same gradient. Not with the tape.
+    remat: str = "off"
     # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
     # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.
     select_every: int = 1000
@@ -227,6 +235,7 @@ class Config:
                             ("defer_weight_grads", ("auto", "on", "off")),
                             ("matmul_precision", tuple(MATMUL_ALGORITHMS)),
                             ("activation_dtype", ACTIVATION_DTYPES),
+                            ("remat", REMAT_MODES),
                             ("encoder_output", _VALID_ENCODER_OUTPUT)):
             if getattr(self, name) not in valid:
                 problems.append(f"{name}={getattr(self, name)!r} (valid: {', '.join(valid)})")
@@ -247,6 +256,9 @@ class Config:
                      "workspace_margin", "weight_decay", "fixed_gain", "correction_eps"):
             if getattr(self, name) < 0:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 0)")
+        if self.remat != "off" and self.defer_weight_grads == "on":
+            problems.append(f"remat={self.remat!r} with defer_weight_grads='on' (the tape records each layer "
+                            "once, a rematerialised step runs it twice)")
         if self.activation_dtype != "float32" and self.defer_weight_grads == "on":
             problems.append(f"activation_dtype={self.activation_dtype!r} with defer_weight_grads='on' (the tape "
                             "records float32 layers: use 'auto' or 'off')")

@@ -80,6 +80,8 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
         return False
     if config.activation_dtype != "float32":  # the tape's layers are float32 (Config forbids "on" with it)
         return False
+    if config.remat != "off":  # a rematerialised step would run each tapped layer twice
+        return False
     return config.defer_weight_grads == "on" or (jax.default_backend() != "cpu" and runs == 1)
 
 

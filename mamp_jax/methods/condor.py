@@ -54,6 +54,17 @@ def references(config: Config, n_goals: int):
     return jnp.abs(directions) * (config.mapping_distance / jnp.sqrt(2.0))
 
 
+_REMAT_POLICIES = {"step": jax.checkpoint_policies.nothing_saveable,
+                   "dots": jax.checkpoint_policies.dots_saveable}
+
+
+def rematerialised(fn: Callable, mode: str) -> Callable:
+    """``fn`` under ``jax.checkpoint`` with ``Config.remat``'s policy (``"off"``: ``fn`` itself)."""
+    if mode == "off":
+        return fn
+    return jax.checkpoint(fn, policy=_REMAT_POLICIES[mode])
+
+
 def make_condor(config: Config, dim: int) -> Method:
     """CONDOR, or Multi-Condor when ``config.latent_dynamics`` is a multi-goal field."""
     model = make_model(config, dim)
@@ -96,7 +107,8 @@ def make_condor(config: Config, dim: int) -> Method:
     def rollouts(params, windows, x0):
         """Imitation predictions ``(window - 1, B, dim)``, stability latents ``(horizon + 1, B, latent)`` and
         the latent goals ``(n_goals, latent)``. Skipped parts are ``None``."""
-        step = lambda z: model.step_normalized(params, z)
+        step = rematerialised(lambda z: model.step_normalized(params, z), config.remat)
+        step_with_latent = rematerialised(lambda z: model.step_with_latent(params, z), config.remat)
         goals = params.stats.goals
         if not use_stability:
             predicted = losses.imitation_rollout(step, windows, unroll=config.unroll)
@@ -115,7 +127,7 @@ def make_condor(config: Config, dim: int) -> Method:
         z = jnp.concatenate([windows[:, 0], x0, goals])
         head, y_task = [], []
         for k in range(horizon + 1):
-            y, z = model.step_with_latent(params, z)
+            y, z = step_with_latent(z)
             if k == 0:
                 latent_goals = y[2 * batch:]
                 y, z = y[:2 * batch], z[:2 * batch]
