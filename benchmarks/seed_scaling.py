@@ -38,7 +38,8 @@ def main():
         figures = measure(config, spec, args.chunk, seeds, args.repeats)
         one_seed = one_seed or (figures["seconds_per_chunk"] if seeds == 1 else None)
         row = {"method": args.method, "size": args.size, "data": spec, "seeds": seeds, "chunk": args.chunk,
-               "matmul_precision": config.matmul_precision, "activation_dtype": config.activation_dtype, **figures,
+               "matmul_precision": config.matmul_precision, "activation_dtype": config.activation_dtype,
+               "remat": config.remat, "overrides": args.set, **figures,
                "seconds_per_seed_per_iteration": figures["seconds_per_chunk"] / args.chunk / seeds,
                "cost_vs_one_seed": round(figures["seconds_per_chunk"] / one_seed, 2) if one_seed else None,
                # Training alone at this rate (no compile, no checkpoint selection): the upper bound of
@@ -47,7 +48,8 @@ def main():
                                                   / config.iterations, 1)}
         report("seed_scaling", row)
         rows.append(row)
-    append_table(f"Seed scaling (`seed_scaling.py`, `{args.method}` at size `{args.size}`, {spec})", rows,
+    settings = f", `--set {' '.join(args.set)}`" if args.set else ""
+    append_table(f"Seed scaling (`seed_scaling.py`, `{args.method}` at size `{args.size}`, {spec}{settings})", rows,
                  ["seeds", "compile_seconds", "seconds_per_chunk", "seconds_per_seed_per_iteration",
                   "cost_vs_one_seed", "model_iterations_per_second", "projected_models_per_hour"],
                  note=f"{args.chunk}-iteration chunks; cost_vs_one_seed = wall time of the S-seed call / the "

@@ -82,12 +82,13 @@ def main():
         row = {"method": method, "size": args.size, "axis": axis, "value": value, "batch_size": config.batch_size,
                "window": config.window, "latent_dim": config.latent_dim, "n_goals": config.n_goals, "data": spec,
                "seeds": args.seeds, "chunk": args.chunk, "matmul_precision": config.matmul_precision,
-               "activation_dtype": config.activation_dtype,
+               "activation_dtype": config.activation_dtype, "remat": config.remat, "overrides": args.set,
                **measure(config, spec, args.chunk, args.seeds, args.repeats)}
         report("train_sweep", row)
         rows.append(row)
     append_table(f"Training speed against batch, window, latent dimension and goals (`train_sweep.py`, size "
-                 f"`{args.size}`, {args.seeds} model(s) per call)", rows,
+                 f"`{args.size}`, {args.seeds} model(s) per call"
+                 f"{', `--set ' + ' '.join(args.set) + '`' if args.set else ''})", rows,
                  ["method", "axis", "value", "compile_seconds", "iterations_per_second",
                   "model_iterations_per_second"],
                  note=f"One axis moves at a time from batch 250, window 15, latent 300, 2 goals; {args.chunk}-"

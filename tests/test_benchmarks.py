@@ -35,8 +35,10 @@ def _json_objects(text):
 
 @pytest.mark.slow
 def test_seed_scaling_reports_each_seed_count():
-    rows = _run("seed_scaling.py", "--size", "tiny", "--seeds", "1,4", "--chunk", "5", "--repeats", "1")
+    rows = _run("seed_scaling.py", "--size", "tiny", "--seeds", "1,4", "--chunk", "5", "--repeats", "1",
+                "--set", "remat=dots")
     assert [r["seeds"] for r in rows] == [1, 4]
+    assert all(r["remat"] == "dots" and r["overrides"] == ["remat=dots"] for r in rows)  # the row says what ran
     assert rows[0]["cost_vs_one_seed"] == 1.0 and rows[1]["cost_vs_one_seed"] > 0
     for r in rows:
         assert r["compile_seconds"] > 0 and r["seconds_per_chunk"] > 0
