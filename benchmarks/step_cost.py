@@ -7,7 +7,10 @@ Usage: ``python benchmarks/step_cost.py [--method multi_condor] [--size condor] 
 For each seed count: the FLOPs and bytes that XLA's cost analysis counts for one vmapped training iteration
 (``Trainer.run`` over one iteration, the program that ``seed_scaling.py`` times) divided by the seeds. The
 FLOPs are the backend's count of the same arithmetic (matmuls as ``2 m n k``), so a CPU gives the GPU's
-figure too; the bytes depend on the backend's fusion and are only a guide. ``--rates DEVICE`` also reads
+figure too; the bytes depend on the backend's fusion and are only a guide. ``residual_bytes_per_model``:
+what the backward pass of one model's loss keeps from its forward pass (the residuals of ``jax.vjp``, before
+XLA; any backend), the stored activations that ``Config.remat`` trades for recomputation; the forward pass
+writes them and the backward pass reads them back. ``--rates DEVICE`` also reads
 the newest ``seed_scaling`` row of ``results.jsonl`` for each seed count on a device whose description
 contains ``DEVICE`` (spaces as ``_``) and prints the FLOP/s it implies. Prints JSON rows, appends them to
 ``results.jsonl`` and a table to ``RESULTS.md``.
@@ -25,6 +28,8 @@ from _common import append_table, benchmark_dataset, int_list, report
 from train_sweep import DEFAULT_DATA, GOAL_SETS
 
 from mamp_jax.config import parse_overrides, preset
+from mamp_jax.methods import make_method
+from mamp_jax.model import stats_from_dataset
 from mamp_jax.train import make_trainer, seed_keys
 
 
@@ -38,6 +43,19 @@ def step_cost(config, spec: str, seeds: int) -> dict:
     cost = cost[0] if isinstance(cost, list) else cost  # older JAX: one dict per program
     return {"flops_per_model_iteration": cost["flops"] / seeds,
             "bytes_per_model_iteration": cost.get("bytes accessed", float("nan")) / seeds}
+
+
+def residual_bytes(config, spec: str) -> int:
+    """Bytes of the residuals that ``jax.vjp`` of one model's loss keeps for its backward pass (traced only)."""
+    data = jax.tree.map(jnp.asarray, benchmark_dataset(config, spec).dataset)
+    method = make_method(config, data.demos.shape[-1])
+    stats = stats_from_dataset(data)
+    net = jax.eval_shape(lambda k: method.model.init(k, stats).net, jax.random.key(0))
+
+    def backward(net):  # the vjp closure is a pytree whose leaves are the residuals
+        return jax.vjp(lambda n: method.loss(n, stats, jax.random.key(1), data, 0)[0], net)[1]
+
+    return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree.leaves(jax.eval_shape(backward, net)))
 
 
 RESULTS = Path(__file__).with_name("results.jsonl")
@@ -65,20 +83,25 @@ def main():
 
     config = preset(args.size, args.method).replace(select_every=0, **parse_overrides(args.set))
     spec = args.data or DEFAULT_DATA.get(args.method, GOAL_SETS[2])
-    rows = []
+    rows, residuals = [], residual_bytes(config, spec)
     for seeds in args.seeds:
         row = {"method": args.method, "size": args.size, "data": spec, "seeds": seeds,
-               **step_cost(config, spec, seeds)}
+               "remat": config.remat, "activation_dtype": config.activation_dtype, "overrides": args.set,
+               **step_cost(config, spec, seeds), "residual_bytes_per_model": residuals}
         if args.rates and (rate := newest_rate(args.rates, args.method, seeds)):
             speed = rate["model_iterations_per_second"]
             row.update(rate_device=rate["device"], rate_commit=rate["commit"], model_iterations_per_second=speed,
                        achieved_tflops=round(row["flops_per_model_iteration"] * speed / 1e12, 2))
         report("step_cost", row)
         rows.append(row)
-    append_table(f"Work per training iteration (`step_cost.py`, `{args.method}` at size `{args.size}`, {spec})",
+    settings = f", `--set {' '.join(args.set)}`" if args.set else ""
+    append_table(f"Work per training iteration (`step_cost.py`, `{args.method}` at size `{args.size}`, {spec}"
+                 f"{settings})",
                  rows, ["seeds", "flops_per_model_iteration", "bytes_per_model_iteration",
-                        "model_iterations_per_second", "achieved_tflops"],
-                 note="XLA's cost analysis of one vmapped training iteration, per model; achieved_tflops = FLOPs "
+                        "residual_bytes_per_model", "model_iterations_per_second", "achieved_tflops"],
+                 note="XLA's cost analysis of one vmapped training iteration, per model; residual_bytes_per_model = "
+                      "what one model's backward pass keeps from its forward pass (jax.vjp's residuals, before "
+                      "XLA); achieved_tflops = FLOPs "
                       "x the newest float32 seed_scaling speed of the device given by --rates.")
 
 
