@@ -27,10 +27,11 @@ import jax.numpy as jnp
 from _common import append_table, benchmark_dataset, int_list, report
 from train_sweep import DEFAULT_DATA, GOAL_SETS
 
+from mamp_jax import nn
 from mamp_jax.config import parse_overrides, preset
 from mamp_jax.methods import make_method
 from mamp_jax.model import stats_from_dataset
-from mamp_jax.train import make_trainer, seed_keys
+from mamp_jax.train import layer_dtypes, make_trainer, seed_keys
 
 
 def step_cost(config, spec: str, seeds: int) -> dict:
@@ -55,7 +56,8 @@ def residual_bytes(config, spec: str) -> int:
     def backward(net):  # the vjp closure is a pytree whose leaves are the residuals
         return jax.vjp(lambda n: method.loss(n, stats, jax.random.key(1), data, 0)[0], net)[1]
 
-    return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree.leaves(jax.eval_shape(backward, net)))
+    with nn.activations(*layer_dtypes(config)):  # the layers' dtypes, as the training step sets them
+        return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree.leaves(jax.eval_shape(backward, net)))
 
 
 RESULTS = Path(__file__).with_name("results.jsonl")

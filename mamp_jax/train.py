@@ -85,6 +85,14 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
     return config.defer_weight_grads == "on" or (jax.default_backend() != "cpu" and runs == 1)
 
 
+def layer_dtypes(config: Config):
+    """``(layers, last layers)`` dtypes of ``config.activation_dtype`` for :func:`mamp_jax.nn.activations`
+    (``None``: float32, or the same as the other layers)."""
+    layers = None if config.activation_dtype == "float32" else jnp.dtype(jnp.bfloat16)
+    last = jnp.dtype(jnp.float32) if config.activation_dtype == "bfloat16_hidden" else None
+    return layers, last
+
+
 def runs_per_device(n_runs: int, n_devices: int) -> int:
     """How many of ``n_runs`` models the busiest of ``n_devices`` trains (a sharded fit pads the runs)."""
     return -(-n_runs // n_devices)
@@ -107,8 +115,7 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
     algorithm = MATMUL_ALGORITHMS[config.matmul_precision]
     if config.matmul_precision == "bfloat16_emulated":
         grad_fn = round_dot_operands(grad_fn)
-    layers_dtype = None if config.activation_dtype == "float32" else jnp.dtype(jnp.bfloat16)
-    last_layer_dtype = jnp.dtype(jnp.float32) if config.activation_dtype == "bfloat16_hidden" else None
+    layers_dtype, last_layer_dtype = layer_dtypes(config)
 
     def one_step(state: TrainState, data, low: bool):
         # low: a step at config.activation_dtype (its float32 tail, see low_precision_chunks, has low=False).

@@ -201,6 +201,8 @@ def test_step_cost_counts_the_same_work_per_model_and_converts_measured_speeds(t
     assert residuals > 4 * 32 * 32 * 4 and rows[1]["residual_bytes_per_model"] == residuals
     remat = _run("step_cost.py", "--size", "tiny", "--seeds", "1", "--set", "remat=step")[0]
     assert remat["remat"] == "step" and remat["residual_bytes_per_model"] < residuals / 2
+    bf16 = _run("step_cost.py", "--size", "tiny", "--seeds", "1", "--set", "activation_dtype=bfloat16")[0]
+    assert residuals / 2 <= bf16["residual_bytes_per_model"] < 0.75 * residuals  # bf16 activations, f32 states
 
     sys.path.insert(0, str(BENCH))
     try:
