@@ -116,3 +116,8 @@ def _cell(value) -> str:
 def int_list(text: str) -> list[int]:
     """``"1,4,16"`` -> ``[1, 4, 16]`` (empty string -> ``[]``)."""
     return [int(t) for t in text.split(",") if t.strip()]
+
+
+def settings_suffix(overrides: list[str]) -> str:
+    """``", `--set a=1 b=2`"`` for a table title (``""`` without overrides), so the table says what ran."""
+    return f", `--set {' '.join(overrides)}`" if overrides else ""

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from _common import append_table, int_list, report
+from _common import append_table, int_list, report, settings_suffix
 from train_sweep import DEFAULT_DATA, GOAL_SETS, measure
 
 from mamp_jax.config import parse_overrides, preset
@@ -48,8 +48,8 @@ def main():
                                                   / config.iterations, 1)}
         report("seed_scaling", row)
         rows.append(row)
-    settings = f", `--set {' '.join(args.set)}`" if args.set else ""
-    append_table(f"Seed scaling (`seed_scaling.py`, `{args.method}` at size `{args.size}`, {spec}{settings})", rows,
+    append_table(f"Seed scaling (`seed_scaling.py`, `{args.method}` at size `{args.size}`, {spec}"
+                 f"{settings_suffix(args.set)})", rows,
                  ["seeds", "compile_seconds", "seconds_per_chunk", "seconds_per_seed_per_iteration",
                   "cost_vs_one_seed", "model_iterations_per_second", "projected_models_per_hour"],
                  note=f"{args.chunk}-iteration chunks; cost_vs_one_seed = wall time of the S-seed call / the "

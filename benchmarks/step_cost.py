@@ -24,7 +24,7 @@ from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-from _common import append_table, benchmark_dataset, int_list, report
+from _common import append_table, benchmark_dataset, int_list, report, settings_suffix
 from train_sweep import DEFAULT_DATA, GOAL_SETS
 
 from mamp_jax import nn
@@ -96,9 +96,8 @@ def main():
                        achieved_tflops=round(row["flops_per_model_iteration"] * speed / 1e12, 2))
         report("step_cost", row)
         rows.append(row)
-    settings = f", `--set {' '.join(args.set)}`" if args.set else ""
     append_table(f"Work per training iteration (`step_cost.py`, `{args.method}` at size `{args.size}`, {spec}"
-                 f"{settings})",
+                 f"{settings_suffix(args.set)})",
                  rows, ["seeds", "flops_per_model_iteration", "bytes_per_model_iteration",
                         "residual_bytes_per_model", "model_iterations_per_second", "achieved_tflops"],
                  note="XLA's cost analysis of one vmapped training iteration, per model; residual_bytes_per_model = "

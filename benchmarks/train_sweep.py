@@ -18,7 +18,7 @@ import argparse
 
 import jax
 import jax.numpy as jnp
-from _common import append_table, benchmark_dataset, compile_and_time, int_list, report
+from _common import append_table, benchmark_dataset, compile_and_time, int_list, report, settings_suffix
 
 from mamp_jax.config import is_multi_goal, parse_overrides, preset
 from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads
@@ -88,7 +88,7 @@ def main():
         rows.append(row)
     append_table(f"Training speed against batch, window, latent dimension and goals (`train_sweep.py`, size "
                  f"`{args.size}`, {args.seeds} model(s) per call"
-                 f"{', `--set ' + ' '.join(args.set) + '`' if args.set else ''})", rows,
+                 f"{settings_suffix(args.set)})", rows,
                  ["method", "axis", "value", "compile_seconds", "iterations_per_second",
                   "model_iterations_per_second"],
                  note=f"One axis moves at a time from batch 250, window 15, latent 300, 2 goals; {args.chunk}-"
