@@ -10,10 +10,11 @@ FLOPs are the backend's count of the same arithmetic (matmuls as ``2 m n k``), s
 figure too; the bytes depend on the backend's fusion and are only a guide. ``residual_bytes_per_model``:
 what the backward pass of one model's loss keeps from its forward pass (the residuals of ``jax.vjp``, before
 XLA; any backend), the stored activations that ``Config.remat`` trades for recomputation; the forward pass
-writes them and the backward pass reads them back. ``--rates DEVICE`` also reads
-the newest ``seed_scaling`` row of ``results.jsonl`` for each seed count on a device whose description
-contains ``DEVICE`` (spaces as ``_``) and prints the FLOP/s it implies. Prints JSON rows, appends them to
-``results.jsonl`` and a table to ``RESULTS.md``.
+writes them and the backward pass reads them back. ``temp_bytes``: the compiled program's scratch memory
+(XLA's memory analysis, all seeds together; backend-dependent), the peak device memory beyond the inputs.
+``--rates DEVICE`` also reads the newest ``seed_scaling`` row of ``results.jsonl`` for each seed count on a
+device whose description contains ``DEVICE`` (spaces as ``_``) and prints the FLOP/s it implies. Prints JSON
+rows, appends them to ``results.jsonl`` and a table to ``RESULTS.md``.
 """
 
 from __future__ import annotations
@@ -40,10 +41,13 @@ def step_cost(config, spec: str, seeds: int) -> dict:
     trainer = make_trainer(config, data.demos.shape[-1], runs=seeds)
     state = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), seed_keys(0, seeds), data)
     run = jax.vmap(lambda s, d: trainer.run(s, d, 1), in_axes=(0, None))
-    cost = jax.jit(run).lower(state, data).compile().cost_analysis()
+    compiled = jax.jit(run).lower(state, data).compile()
+    cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost  # older JAX: one dict per program
+    memory = compiled.memory_analysis()  # None on backends that do not report it
     return {"flops_per_model_iteration": cost["flops"] / seeds,
-            "bytes_per_model_iteration": cost.get("bytes accessed", float("nan")) / seeds}
+            "bytes_per_model_iteration": cost.get("bytes accessed", float("nan")) / seeds,
+            "temp_bytes": getattr(memory, "temp_size_in_bytes", None)}
 
 
 def residual_bytes(config, spec: str) -> int:
@@ -99,10 +103,11 @@ def main():
     append_table(f"Work per training iteration (`step_cost.py`, `{args.method}` at size `{args.size}`, {spec}"
                  f"{settings_suffix(args.set)})",
                  rows, ["seeds", "flops_per_model_iteration", "bytes_per_model_iteration",
-                        "residual_bytes_per_model", "model_iterations_per_second", "achieved_tflops"],
+                        "residual_bytes_per_model", "temp_bytes", "model_iterations_per_second", "achieved_tflops"],
                  note="XLA's cost analysis of one vmapped training iteration, per model; residual_bytes_per_model = "
                       "what one model's backward pass keeps from its forward pass (jax.vjp's residuals, before "
-                      "XLA); achieved_tflops = FLOPs "
+                      "XLA); temp_bytes = the compiled program's scratch memory for all seeds (XLA's memory "
+                      "analysis; backend-dependent); achieved_tflops = FLOPs "
                       "x the newest float32 seed_scaling speed of the device given by --rates.")
 
 

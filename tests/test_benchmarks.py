@@ -195,6 +195,8 @@ def test_step_cost_counts_the_same_work_per_model_and_converts_measured_speeds(t
     # goals) through encoder, gain network and decoder (12.5 kFLOP a state at 32 wide) = 2 MFLOP.
     assert flops[0] > 2e6 and flops[1] == pytest.approx(flops[0], rel=0.1)  # (0.1 % apart at the condor size)
     assert all(r["bytes_per_model_iteration"] > 0 for r in rows)
+    # Scratch memory is for all seeds together: three models need more than one.
+    assert 0 < rows[0]["temp_bytes"] < rows[1]["temp_bytes"]
     # The stored activations: at least the 4 imitation steps' 32 x 32 hidden states of one layer, the same for
     # any seed count; recomputing each step in the backward pass (remat) keeps less.
     residuals = rows[0]["residual_bytes_per_model"]
