@@ -41,7 +41,8 @@ def curves(rows: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         s = [(r["seeds"], r["seconds_per_chunk"]) for r in rows
              if r["benchmark"] == "seed_scaling" and r.get("method") == method
              and r.get("matmul_precision", "default") == "default"
-             and r.get("activation_dtype", "float32") == "float32"]
+             and r.get("activation_dtype", "float32") == "float32"
+             and r.get("remat", "off") == "off"]  # rows before remat existed ran without it
         out[f"{method}: seeds per call"] = s
     for steps in sorted({r["steps"] for r in rows if r["benchmark"] == "grid_eval"}):
         out[f"grid: start states ({steps} steps)"] = [(r["grid_points"], r["seconds"]) for r in rows

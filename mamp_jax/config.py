@@ -173,8 +173,9 @@ class Config:
     # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
     # stores every step's activations for the backward pass; "step" stores only each step's input and
     # recomputes the networks' forward pass in the backward one; "dots" stores the matmul outputs and
-    # recomputes the rest. More arithmetic for less memory traffic: for many vmapped models the step is
-    # bound by that traffic, not by the matrix units. The same gradient. Not with the tape.
+    # recomputes the rest. More arithmetic for less stored activation memory; the same gradient; not with
+    # the tape. On one H100 it was 11-24 % slower (benchmarks/RESULTS.md), so it is for fitting more
+    # vmapped seeds into memory, not for speed.
     remat: str = "off"
     # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
     # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.

@@ -75,6 +75,8 @@ def test_cost_growth_fits_the_loglog_slope(tmp_path):
                  "seconds_per_chunk": 99.0})  # another device: ignored
     rows.append({"benchmark": "seed_scaling", "device": "cpu:test", "method": "condor", "seeds": 16,
                  "activation_dtype": "bfloat16", "seconds_per_chunk": 0.1})  # another precision: ignored
+    rows.append({"benchmark": "seed_scaling", "device": "cpu:test", "method": "condor", "seeds": 16,
+                 "remat": "step", "seconds_per_chunk": 30.0})  # rematerialised: another program, ignored
     results.write_text("\n".join(json.dumps(r) for r in rows))
     out = subprocess.run([sys.executable, str(BENCH / "cost_growth.py"), "--device", "cpu:test", "--results",
                           str(results), "--out", str(tmp_path / "growth.png")], cwd=BENCH, capture_output=True,
