@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import time
 from pathlib import Path
 
@@ -67,9 +68,12 @@ _OUTPUTS = ("benchmarks/results.jsonl", "benchmarks/RESULTS.md")
 def _commit(where: Path | None = None) -> str:
     """HEAD's short hash, with ``+dirty`` when tracked files (other than the benchmarks' outputs) differ from
     it: then HEAD does not name the code that ran (e.g. a device copy of a working tree whose git metadata
-    is older)."""
+    is older). ``MAMP_BENCH_COMMIT`` set: that, as the commit of the tree sent (the device's git metadata
+    lags the copied files, so the sender names the commit in the command)."""
     import subprocess
 
+    if os.environ.get("MAMP_BENCH_COMMIT"):
+        return os.environ["MAMP_BENCH_COMMIT"]
     where = where or Path(__file__).parent
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,

@@ -187,6 +187,8 @@ def test_commit_is_marked_dirty_when_tracked_code_differs(tmp_path, monkeypatch)
     (tmp_path / "code.py").write_text("b\n")
     assert _common._commit(tmp_path / "benchmarks") == head + "+dirty"
     assert _common._commit(tmp_path / "nowhere") == "unknown"
+    monkeypatch.setenv("MAMP_BENCH_COMMIT", "abc1234")  # the sender names the tree it sent
+    assert _common._commit(tmp_path / "benchmarks") == "abc1234"
 
 
 def test_step_cost_counts_the_same_work_per_model_and_converts_measured_speeds(tmp_path):
