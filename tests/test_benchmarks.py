@@ -170,6 +170,7 @@ def test_profile_step_profiles_the_vmapped_program():
 
 def test_commit_is_marked_dirty_when_tracked_code_differs(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(BENCH))
+    monkeypatch.delenv("MAMP_BENCH_COMMIT", raising=False)  # a caller's own setting would override HEAD
     import _common
 
     git = ["git", "-c", "user.email=t@t", "-c", "user.name=t"]
