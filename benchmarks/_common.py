@@ -15,7 +15,15 @@ from mamp_jax.xla_options import use_gpu_defaults
 # every row records the XLA_FLAGS it ran under.
 use_gpu_defaults()
 
-RESULTS = Path(__file__).with_name("RESULTS.md")
+
+
+def output_dir() -> Path:
+    """Where rows and tables go: ``benchmarks/``, or ``MAMP_BENCH_OUT`` when set (a background job on the
+    device sets it to a git-ignored folder: each device call re-copies the tracked files, which would
+    otherwise replace the ``results.jsonl`` that earlier parts of the job appended to)."""
+    out = Path(os.environ.get("MAMP_BENCH_OUT") or Path(__file__).parent)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
 
 
 def benchmark_dataset(config, spec: str = "lasa:Sshape"):
@@ -37,9 +45,7 @@ def timed(fn, *args, repeats: int = 3):
 
 
 def report(name: str, figures: dict) -> None:
-    """Prints ``figures`` as JSON and appends it to ``benchmarks/results.jsonl``."""
-    import os
-
+    """Prints ``figures`` as JSON and appends it to ``results.jsonl`` in :func:`output_dir`."""
     from mamp_jax.pipeline import device_description
 
     row = {"benchmark": name, "device": device_description(), "jax": jax.__version__,
@@ -48,7 +54,7 @@ def report(name: str, figures: dict) -> None:
     print(json.dumps(row, indent=2))
     if os.environ.get("MAMP_BENCH_NO_RECORD"):  # tests run the scripts without adding rows
         return
-    with open(Path(__file__).with_name("results.jsonl"), "a") as f:
+    with open(output_dir() / "results.jsonl", "a") as f:
         f.write(json.dumps(row) + "\n")
 
 
@@ -94,21 +100,30 @@ def versions(commit: str | None = None) -> str:
 
 def append_table(title: str, rows: list[dict], columns: list[str], note: str = "", commit: str | None = None) -> None:
     """Appends ``rows`` as a Markdown table to ``RESULTS.md`` under a heading that names the machine, the
-    device, the versions and the date (skipped under ``MAMP_BENCH_NO_RECORD``, as the tests run it)."""
-    import os
-
+    device, the versions and the date (skipped under ``MAMP_BENCH_NO_RECORD``, as the tests run it); it goes
+    to :func:`output_dir`."""
     from mamp_jax.pipeline import cpu_model, device_description
 
     if os.environ.get("MAMP_BENCH_NO_RECORD") or not rows:
         return
     cores = os.cpu_count()
+    extra = extra_xla_flags()  # a run under other XLA options is another program: the heading says so
+    flags = f" XLA_FLAGS beyond mamp's defaults: `{' '.join(extra)}`." if extra else ""
     lines = [f"\n### {title}\n", f"{device_description()}, {cores} CPU cores ({cpu_model()}), "
-             f"{versions(commit)}, {time.strftime('%Y-%m-%d')}.{' ' + note if note else ''}\n",
+             f"{versions(commit)}, {time.strftime('%Y-%m-%d')}.{flags}{' ' + note if note else ''}\n",
              "| " + " | ".join(columns) + " |", "|" + "---:|" * len(columns)]
     for row in rows:
         lines.append("| " + " | ".join(_cell(row.get(c, "")) for c in columns) + " |")
-    with open(RESULTS, "a") as f:
+    with open(output_dir() / "RESULTS.md", "a") as f:
         f.write("\n".join(lines) + "\n")
+
+
+def extra_xla_flags(environ=None) -> list[str]:
+    """The options in ``XLA_FLAGS`` other than mamp's GPU defaults (:data:`mamp_jax.xla_options.GPU_FLAGS`)."""
+    from mamp_jax.xla_options import GPU_FLAGS
+
+    flags = (os.environ if environ is None else environ).get("XLA_FLAGS", "").split()
+    return [f for f in flags if f not in GPU_FLAGS]
 
 
 def _cell(value) -> str:

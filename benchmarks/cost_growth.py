@@ -16,7 +16,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-from _common import append_table
+from _common import append_table, extra_xla_flags
 
 HERE = Path(__file__).parent
 
@@ -42,7 +42,9 @@ def curves(rows: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
              if r["benchmark"] == "seed_scaling" and r.get("method") == method
              and r.get("matmul_precision", "default") == "default"
              and r.get("activation_dtype", "float32") == "float32"
-             and r.get("remat", "off") == "off"]  # rows before remat existed ran without it
+             and r.get("remat", "off") == "off"  # rows before remat existed ran without it
+             # XLA options beyond mamp's defaults compile another program
+             and not extra_xla_flags({"XLA_FLAGS": r.get("xla_flags", "")})]
         out[f"{method}: seeds per call"] = s
     for steps in sorted({r["steps"] for r in rows if r["benchmark"] == "grid_eval"}):
         out[f"grid: start states ({steps} steps)"] = [(r["grid_points"], r["seconds"]) for r in rows

@@ -77,6 +77,8 @@ def test_cost_growth_fits_the_loglog_slope(tmp_path):
                  "activation_dtype": "bfloat16", "seconds_per_chunk": 0.1})  # another precision: ignored
     rows.append({"benchmark": "seed_scaling", "device": "cpu:test", "method": "condor", "seeds": 16,
                  "remat": "step", "seconds_per_chunk": 30.0})  # rematerialised: another program, ignored
+    rows.append({"benchmark": "seed_scaling", "device": "cpu:test", "method": "condor", "seeds": 16,
+                 "xla_flags": "--xla_gpu_enable_triton_gemm=false", "seconds_per_chunk": 20.0})  # other XLA options
     results.write_text("\n".join(json.dumps(r) for r in rows))
     out = subprocess.run([sys.executable, str(BENCH / "cost_growth.py"), "--device", "cpu:test", "--results",
                           str(results), "--out", str(tmp_path / "growth.png")], cwd=BENCH, capture_output=True,
@@ -190,6 +192,29 @@ def test_commit_is_marked_dirty_when_tracked_code_differs(tmp_path, monkeypatch)
     assert _common._commit(tmp_path / "nowhere") == "unknown"
     monkeypatch.setenv("MAMP_BENCH_COMMIT", "abc1234")  # the sender names the tree it sent
     assert _common._commit(tmp_path / "benchmarks") == "abc1234"
+
+
+def test_rows_and_tables_go_to_MAMP_BENCH_OUT_when_set(tmp_path, monkeypatch):
+    # A background job on the device writes outside the tracked tree, which each device call re-copies.
+    monkeypatch.syspath_prepend(str(BENCH))
+    monkeypatch.delenv("MAMP_BENCH_NO_RECORD", raising=False)
+    monkeypatch.setenv("MAMP_BENCH_COMMIT", "abc1234")
+    out = tmp_path / "bg" / "job"
+    monkeypatch.setenv("MAMP_BENCH_OUT", str(out))
+    monkeypatch.setenv("XLA_FLAGS", "--xla_gpu_graph_enable_concurrent_region=true --xla_gpu_enable_triton_gemm=false")
+    import _common
+
+    before = {name: (BENCH / name).read_bytes() for name in ("results.jsonl", "RESULTS.md")}
+    _common.report("probe", {"value": 1.5})
+    _common.append_table("Probe", [{"value": 1.5}], ["value"])
+    row = json.loads((out / "results.jsonl").read_text())
+    assert row["benchmark"] == "probe" and row["value"] == 1.5 and row["commit"] == "abc1234"
+    table = (out / "RESULTS.md").read_text()
+    assert "### Probe" in table and "| 1.5 |" in table
+    # The heading names the XLA options beyond mamp's defaults (here: one), not the defaults themselves.
+    assert "XLA_FLAGS beyond mamp's defaults: `--xla_gpu_enable_triton_gemm=false`." in table
+    assert "concurrent_region" not in table
+    assert {name: (BENCH / name).read_bytes() for name in before} == before  # the tracked files are untouched
 
 
 def test_step_cost_counts_the_same_work_per_model_and_converts_measured_speeds(tmp_path):

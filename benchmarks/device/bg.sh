@@ -13,7 +13,14 @@ dir=runs/bg/${NAME:?set NAME}
 case ${MODE:-start} in
   start)
     source benchmarks/device/_setup.sh
-    rm -rf $dir && mkdir -p $dir
+    rm -rf $dir && mkdir -p $dir/bench
+    # Benchmark rows and tables go to $dir/bench (only this job's rows): each later device call re-copies the
+    # tracked files, which would drop rows appended to benchmarks/results.jsonl (session 45 lost four so).
+    export MAMP_BENCH_OUT=$PWD/$dir/bench
+    # The job imports mamp_jax from a copy in the (git-ignored, so not re-copied) job folder: a process the
+    # job starts while a later call re-copies the tree would otherwise find the package half there (session
+    # 45: "No module named 'mamp_jax.config'").
+    mkdir -p $dir/code && cp -r mamp_jax $dir/code/ && export PYTHONPATH=$PWD/$dir/code:$PYTHONPATH
     date -u +%FT%TZ > $dir/started
     setsid nohup "$@" > $dir/log.txt 2>&1 &
     echo $! > $dir/pid ;;
@@ -27,7 +34,7 @@ while kill -0 $pid 2>/dev/null && [ $SECONDS -lt ${W:-540} ]; do sleep 5; done
 running=$(kill -0 $pid 2>/dev/null && echo 1)
 [ -n "$running" ] || date -u +%FT%TZ > $dir/ended
 # A call brings back at most 8 files: the log, and everything else packed in one archive.
-cp $dir/log.txt $OUT/ && tar czf $OUT/files.tgz -C $dir --exclude log.txt .
+cp $dir/log.txt $OUT/ && tar czf $OUT/files.tgz -C $dir --exclude log.txt --exclude code .
 if [ -n "$running" ]; then
   echo "still running at $SECONDS s: call again with MODE=wait within 30 s"
   tr '\r' '\n' < $dir/log.txt | grep -v "^ *$" | tail -${LINES_SHOWN:-6}

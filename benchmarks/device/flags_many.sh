@@ -19,6 +19,6 @@ for flags in "${sets[@]}"; do
       --set activation_dtype=bfloat16 2>&1 | tr -d '\n' | sed 's/  */ /g' \
     | grep -oE '"seeds": [0-9]+|"model_iterations_per_second": [0-9.]+|"cost_vs_one_seed": [0-9.a-z]+|[A-Za-z]*(Error|rror|nknown)[^"]{0,160}' \
     | tr '\n' ' '; echo
-  cp results.jsonl RESULTS.md $OUT/
+  cp ${MAMP_BENCH_OUT:-.}/{results.jsonl,RESULTS.md} $OUT/
 done 2>&1 | tee $OUT/flags.txt
 echo "flags done at $SECONDS s"

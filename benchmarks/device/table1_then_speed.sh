@@ -11,7 +11,7 @@ fg() { "$@" & child=$!; wait $child; }
 [ -n "$SKIP_TABLE" ] || fg python3 experiments/table1.py --goals 2,3 --seeds 5 --iterations ${I:-10000} \
   --workers ${WORKERS:-4} --lair .gl/lair --out $R/table1_gpu_full
 cd benchmarks
-speed() { echo "== seed_scaling.py $*"; fg python3 seed_scaling.py "$@"; cp results.jsonl RESULTS.md $R/; }
+speed() { echo "== seed_scaling.py $*"; fg python3 seed_scaling.py "$@"; cp ${MAMP_BENCH_OUT:-.}/{results.jsonl,RESULTS.md} $R/; }
 speed --method multi_condor --seeds 1,64 --set activation_dtype=bfloat16 remat=dots
 speed --method multi_condor --seeds 1,64 --set remat=dots
 speed --method condor --seeds 256 --set defer_weight_grads=off activation_dtype=bfloat16_hidden remat=dots
