@@ -7,7 +7,9 @@ the GPU's bf16 matrix units do (:mod:`mamp_jax.emulate`), so the accuracy side o
 can be measured without a GPU (its speed cannot: emulation is slower). ``bf16_layers`` trains with
 ``Config.activation_dtype="bfloat16"`` (bfloat16 layers, real on a CPU too), ``bf16_layers:F`` the same for
 the first share ``F`` of the iterations and float32 after (``activation_dtype_until=F``); ``bf16_hidden``
-(and ``bf16_hidden:F``) with ``"bfloat16_hidden"``, every network's last layer at float32.
+(and ``bf16_hidden:F``) with ``"bfloat16_hidden"``, every network's last layer at float32. ``bf16_stored``
+trains with ``Config.remat="bfloat16"``: float32 layers whose activations are stored in bfloat16 for the
+backward pass (the loss exact, the gradient rounded).
 
 Usage::
 
@@ -37,6 +39,8 @@ from mamp_jax.plot import save_figure
 
 # --precisions entries for Config.activation_dtype (each also as NAME:F, bf16 for the first share F).
 LAYER_VARIANTS = {"bf16_layers": "bfloat16", "bf16_hidden": "bfloat16_hidden"}
+# --precisions entries for other config fields (no NAME:F form).
+OTHER_VARIANTS = {"bf16_stored": {"remat": "bfloat16"}}
 METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance", "own_goal_pct")
 PLOTTED = ("rmse", "spurious_pct", "goal_distance")
 
@@ -46,6 +50,8 @@ def variant_overrides(name: str) -> dict:
     (``NAME`` or ``NAME:F``)."""
     if name in MATMUL_ALGORITHMS:
         return {"matmul_precision": name}
+    if name in OTHER_VARIANTS:
+        return dict(OTHER_VARIANTS[name])
     head, _, until = name.partition(":")
     if head not in LAYER_VARIANTS:
         raise ValueError(name)
@@ -64,7 +70,8 @@ def parse_args(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--precisions", default="default,bfloat16_emulated",
                     help=f"comma-separated, the first is the reference (valid: {', '.join(MATMUL_ALGORITHMS)}, "
-                         f"{', '.join(LAYER_VARIANTS)}, and those as NAME:F with F in [0, 1])")
+                         f"{', '.join(LAYER_VARIANTS)}, and those as NAME:F with F in [0, 1], "
+                         f"{', '.join(OTHER_VARIANTS)})")
     ap.add_argument("--method", default="multi_condor")
     ap.add_argument("--data", default="synthetic:two_goals")
     ap.add_argument("--goals", type=int, default=None)
@@ -80,7 +87,7 @@ def parse_args(argv=None):
     unknown = [p for p in args.precisions if not _valid(p)]
     if unknown or len(args.precisions) < 2:
         ap.error(f"--precisions {','.join(args.precisions)}: need two or more of {', '.join(MATMUL_ALGORITHMS)}, "
-                 f"{', '.join(LAYER_VARIANTS)}, or those as NAME:F")
+                 f"{', '.join(LAYER_VARIANTS)}, or those as NAME:F, or {', '.join(OTHER_VARIANTS)}")
     if args.seeds < 1:
         ap.error(f"--seeds {args.seeds}: must be >= 1")
     return args
@@ -88,7 +95,7 @@ def parse_args(argv=None):
 
 def base_config(args):
     overrides = parse_overrides(args.set)
-    for key in ("matmul_precision", "activation_dtype", "activation_dtype_until"):
+    for key in ("matmul_precision", "activation_dtype", "activation_dtype_until", "remat"):
         if key in overrides:
             raise SystemExit(f"--set {key}: the precisions come from --precisions")
     if args.goals is not None:
@@ -109,7 +116,8 @@ def markdown(table: dict) -> str:
              "operands rounded to bfloat16, float32 accumulation (`mamp_jax.emulate`), as on a GPU's bf16 "
              "matrix units; `bf16_layers`: bfloat16 layers (`activation_dtype`), `bf16_layers:F` for the first "
              "share F of the iterations, float32 after; `bf16_hidden`: the same with every network's last layer "
-             "at float32; evaluation runs in float32 for every row.", "",
+             "at float32; `bf16_stored`: float32 layers, activations stored in bfloat16 for the backward pass "
+             "(`remat=bfloat16`); evaluation runs in float32 for every row.", "",
              "| precision | " + " | ".join(METRICS) + " | train s |", "|---|" + "---:|" * (len(METRICS) + 1)]
     for p, row in table["rows"].items():
         cells = [f"{np.mean(row[k]):.3f} ± {np.std(row[k]):.3f}" for k in METRICS]

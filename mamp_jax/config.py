@@ -35,7 +35,7 @@ MATMUL_ALGORITHMS: dict[str, str | None] = {"default": None, "float32": "F32_F32
 # Config.activation_dtype values (the dtype the networks' layers compute in during training).
 ACTIVATION_DTYPES = ("float32", "bfloat16", "bfloat16_hidden")
 # Config.remat values (what the CONDOR-family rollouts keep of each step for the backward pass).
-REMAT_MODES = ("off", "step", "dots")
+REMAT_MODES = ("off", "step", "dots", "bfloat16")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -175,7 +175,9 @@ class Config:
     # recomputes the networks' forward pass in the backward one; "dots" stores the matmul outputs and
     # recomputes the rest. More arithmetic for less stored activation memory; the same gradient; not with
     # the tape. On one H100 it was 11-24 % slower (benchmarks/RESULTS.md), so it is for fitting more
-    # vmapped seeds into memory, not for speed.
+    # vmapped seeds into memory, not for speed. "bfloat16" stores every activation, rounded to bfloat16
+    # (the forward pass and the loss stay float32, the gradient is approximate): half the traffic between the
+    # passes, with no recomputation.
     remat: str = "off"
     # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
     # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.

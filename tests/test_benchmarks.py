@@ -233,6 +233,9 @@ def test_step_cost_counts_the_same_work_per_model_and_converts_measured_speeds(t
     assert residuals > 4 * 32 * 32 * 4 and rows[1]["residual_bytes_per_model"] == residuals
     remat = _run("step_cost.py", "--size", "tiny", "--seeds", "1", "--set", "remat=step")[0]
     assert remat["remat"] == "step" and remat["residual_bytes_per_model"] < residuals / 2
+    # Stored in bfloat16: the float32 activations at half their bytes (the parameters and integers as they are).
+    stored = _run("step_cost.py", "--size", "tiny", "--seeds", "1", "--set", "remat=bfloat16")[0]
+    assert residuals / 2 <= stored["residual_bytes_per_model"] < 0.6 * residuals
     bf16 = _run("step_cost.py", "--size", "tiny", "--seeds", "1", "--set", "activation_dtype=bfloat16")[0]
     assert residuals / 2 <= bf16["residual_bytes_per_model"] < 0.75 * residuals  # bf16 activations, f32 states
 

@@ -55,3 +55,10 @@ def test_bfloat16_layer_variants(script, capsys):
     assert "--precisions default,bf16_layers:2" in capsys.readouterr().err
     with pytest.raises(SystemExit, match="--set activation_dtype"):
         script.main(["--set", "activation_dtype=bfloat16"])
+
+
+def test_bfloat16_stored_activations_variant(script):
+    assert script.variant_overrides("bf16_stored") == {"remat": "bfloat16"}
+    assert not script._valid("bf16_stored:0.5")  # it has no until-share form
+    with pytest.raises(SystemExit, match="--set remat"):
+        script.main(["--set", "remat=bfloat16"])

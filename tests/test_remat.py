@@ -1,4 +1,5 @@
-"""Rematerialised rollout steps (Config.remat): the same loss and gradient, fewer stored activations."""
+"""Rematerialised rollout steps (Config.remat): the same loss and gradient, fewer stored activations; or all
+of them stored in bfloat16 (the same loss, a gradient within bf16 rounding)."""
 
 import jax
 import jax.numpy as jnp
@@ -44,6 +45,46 @@ def test_remat_gives_the_same_loss_and_gradient(method, n_goals, overrides, rema
     # keeps XLA from merging the recomputation back into the stored forward values).
     assert "optimization_barrier" not in hlo_ref and "optimization_barrier" in hlo
     assert all(float(jnp.max(jnp.abs(g))) > 0 for g in jax.tree.leaves(grad["encoder"]))
+
+
+@pytest.mark.parametrize("method,n_goals,overrides", [
+    ("condor", 1, {}),
+    ("multi_condor", 2, {}),
+    ("multi_condor", 2, {"shared_rollout": False}),
+])
+def test_bfloat16_storage_keeps_the_loss_and_rounds_only_the_gradient(method, n_goals, overrides):
+    loss_ref, grad_ref, hlo_ref = _loss_and_grad(method, n_goals, "off", **overrides)
+    loss, grad, hlo = _loss_and_grad(method, n_goals, "bfloat16", **overrides)
+    assert loss == pytest.approx(loss_ref, rel=1e-6)  # the forward pass is float32 as before
+    flat = lambda t: jnp.concatenate([x.ravel() for x in jax.tree.leaves(t)])  # noqa: E731
+    error = float(jnp.linalg.norm(flat(grad) - flat(grad_ref)) / jnp.linalg.norm(flat(grad_ref)))
+    # bf16 keeps 8 mantissa bits (relative rounding up to 2^-9 = 0.2 %); through the rollout's backward pass
+    # the whole gradient moves by a few percent at most (measured: 2.9 % for condor, 0.4 % for multi_condor;
+    # bfloat16 layers: 16 % and 1.2 %; without the shared rollout less, since more of the loss is outside
+    # the steps), and not by nothing.
+    assert 0 < error < 5e-2, error
+    assert "bf16" not in hlo_ref and "bf16" in hlo  # the activations cross from one pass to the other in bf16
+
+
+def test_bfloat16_storage_keeps_the_parameters_and_other_dtypes_as_they_are():
+    from mamp_jax.methods.condor import stored_in_bfloat16
+
+    def fn(params, z):
+        return jnp.tanh(z @ params["w"]) * params["scale"] + z.astype(jnp.float16).astype(jnp.float32).sum()
+
+    params = {"w": jnp.linspace(-1.0, 1.0, 12).reshape(3, 4), "scale": jnp.float32(2.0)}
+    z = jnp.linspace(0.1, 0.9, 6).reshape(2, 3)
+    out, pullback = jax.vjp(stored_in_bfloat16(fn), params, z)
+    assert jnp.array_equal(out, fn(params, z))
+    g_ref = jax.grad(lambda p, x: fn(p, x).sum(), argnums=(0, 1))(params, z)
+    g = pullback(jnp.ones_like(out))
+    assert all(a.dtype == b.dtype for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(g_ref)))
+    assert _max_rel_error(g_ref, g) < 1e-2
+    # Under vmap (seeds) and jit, as training runs it.
+    batched = jax.jit(jax.vmap(jax.grad(lambda p, x: stored_in_bfloat16(fn)(p, x).sum())))
+    stacked = jax.tree.map(lambda a: jnp.stack([a, 2 * a]), params)
+    grads = batched(stacked, jnp.stack([z, z]))
+    assert grads["w"].shape == (2, 3, 4) and bool(jnp.all(jnp.isfinite(grads["w"])))
 
 
 def test_remat_turns_the_tape_off_and_refuses_it_on():

@@ -9,6 +9,7 @@ The ablations of the thesis' Table 1 are the same loss with some weights at zero
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -58,11 +59,57 @@ _REMAT_POLICIES = {"step": jax.checkpoint_policies.nothing_saveable,
                    "dots": jax.checkpoint_policies.dots_saveable}
 
 
-def rematerialised(fn: Callable, mode: str) -> Callable:
-    """``fn`` under ``jax.checkpoint`` with ``Config.remat``'s policy (``"off"``: ``fn`` itself)."""
+def rematerialised(fn: Callable, params, mode: str) -> Callable:
+    """``z -> fn(params, z)`` with what ``Config.remat`` keeps of it for the backward pass: ``"off"`` all
+    activations, ``"step"``/``"dots"`` under ``jax.checkpoint``'s policies, ``"bfloat16"`` all of them stored
+    in bfloat16 (:func:`stored_in_bfloat16`)."""
+    if mode == "bfloat16":
+        return functools.partial(stored_in_bfloat16(fn), params)
+    step = functools.partial(fn, params)
     if mode == "off":
-        return fn
-    return jax.checkpoint(fn, policy=_REMAT_POLICIES[mode])
+        return step
+    return jax.checkpoint(step, policy=_REMAT_POLICIES[mode])
+
+
+@jax.tree_util.register_pytree_node_class
+class _Stored:
+    """A pullback's residuals as stored (``leaves``), with its structure and their own dtypes as static data."""
+
+    def __init__(self, leaves, treedef, dtypes: tuple):
+        self.leaves, self.treedef, self.dtypes = leaves, treedef, dtypes
+
+    def tree_flatten(self):
+        return self.leaves, (self.treedef, self.dtypes)
+
+    @classmethod
+    def tree_unflatten(cls, aux, leaves):
+        return cls(list(leaves), *aux)
+
+
+def stored_in_bfloat16(fn: Callable) -> Callable:
+    """``fn(params, z)`` with the same forward pass, whose backward pass reads its stored float32 activations
+    rounded to bfloat16: half the memory traffic between the passes, which is what bounds many vmapped
+    models on a GPU. The parameters themselves are kept as they are; the gradient is approximate (each
+    stored activation rounded to 8 mantissa bits), the loss exact."""
+
+    @jax.custom_vjp
+    def wrapped(params, z):
+        return fn(params, z)
+
+    def forward(params, z):
+        out, pullback = jax.vjp(fn, params, z)
+        kept = {id(leaf) for leaf in jax.tree.leaves(params)}
+        leaves, treedef = jax.tree.flatten(pullback)
+        stored = [leaf.astype(jnp.bfloat16) if leaf.dtype == jnp.float32 and leaf.ndim and id(leaf) not in kept
+                  else leaf for leaf in leaves]
+        return out, _Stored(stored, treedef, tuple(leaf.dtype for leaf in leaves))
+
+    def backward(stored, cotangent):
+        leaves = [leaf.astype(dtype) for leaf, dtype in zip(stored.leaves, stored.dtypes)]
+        return jax.tree.unflatten(stored.treedef, leaves)(cotangent)
+
+    wrapped.defvjp(forward, backward)
+    return wrapped
 
 
 def make_condor(config: Config, dim: int) -> Method:
@@ -107,8 +154,8 @@ def make_condor(config: Config, dim: int) -> Method:
     def rollouts(params, windows, x0):
         """Imitation predictions ``(window - 1, B, dim)``, stability latents ``(horizon + 1, B, latent)`` and
         the latent goals ``(n_goals, latent)``. Skipped parts are ``None``."""
-        step = rematerialised(lambda z: model.step_normalized(params, z), config.remat)
-        step_with_latent = rematerialised(lambda z: model.step_with_latent(params, z), config.remat)
+        step = rematerialised(model.step_normalized, params, config.remat)
+        step_with_latent = rematerialised(model.step_with_latent, params, config.remat)
         goals = params.stats.goals
         if not use_stability:
             predicted = losses.imitation_rollout(step, windows, unroll=config.unroll)

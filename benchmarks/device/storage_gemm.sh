@@ -1,0 +1,34 @@
+# Issue #8, after session 45: two levers on the bandwidth-bound many-model step, each A/B on one machine.
+# (1) XLA's cuBLAS GEMMs (--xla_gpu_enable_triton_gemm=false: +16 % at 64 multi_condor seeds with bf16 layers
+# in session 45) at TF32, the default precision, where it is not yet compared on one machine; (2)
+# Config.remat="bfloat16" (every stored activation kept in bfloat16, forward pass float32: half the traffic
+# between the passes). For each: 256 condor seeds (tape off) and 1 / 64 multi_condor seeds, with and without
+# the option, one after another; rows go to benchmarks/results.jsonl (or MAMP_BENCH_OUT), copied to $OUT after
+# each run. About 8 min; PARTS="gemm storage" to choose, T= seconds per run (default 110).
+#   MAMP_BENCH_COMMIT=<hash> bash benchmarks/device/storage_gemm.sh
+source benchmarks/device/_setup.sh
+cd benchmarks
+G=--xla_gpu_enable_triton_gemm=false
+run() {  # run "XLA flags" seed_scaling args...
+  local flags=$1; shift
+  echo "== XLA_FLAGS=$flags seed_scaling.py $*"
+  XLA_FLAGS="$flags" timeout ${T:-110} python3 seed_scaling.py "$@" 2>&1 | tr -d '\n' | sed 's/  */ /g' \
+    | grep -oE '"seeds": [0-9]+|"model_iterations_per_second": [0-9.]+|"cost_vs_one_seed": [0-9.a-z]+|"projected_models_per_hour": [0-9.]+|[A-Za-z]*(Error|rror|nknown)[^"]{0,160}' \
+    | tr '\n' ' '; echo
+  cp ${MAMP_BENCH_OUT:-.}/{results.jsonl,RESULTS.md} $OUT/
+}
+for part in ${PARTS:-gemm storage}; do
+  case $part in
+    gemm)
+      for flags in "" "$G"; do
+        run "$flags" --method condor --seeds 256 --set defer_weight_grads=off
+        run "$flags" --method multi_condor --seeds 1,64
+      done ;;
+    storage)
+      for flags in "" "$G"; do
+        run "$flags" --method condor --seeds 256 --set defer_weight_grads=off remat=bfloat16
+        run "$flags" --method multi_condor --seeds 1,64 --set remat=bfloat16
+      done ;;
+  esac
+done 2>&1 | tee $OUT/storage_gemm.txt
+echo "storage_gemm done at $SECONDS s"
