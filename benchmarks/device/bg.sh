@@ -20,7 +20,8 @@ case ${MODE:-start} in
     # The job imports mamp_jax from a copy in the (git-ignored, so not re-copied) job folder: a process the
     # job starts while a later call re-copies the tree would otherwise find the package half there (session
     # 45: "No module named 'mamp_jax.config'").
-    mkdir -p $dir/code && cp -r mamp_jax $dir/code/ && export PYTHONPATH=$PWD/$dir/code:$PYTHONPATH
+    mkdir -p $dir/code && cp -r mamp_jax $dir/code/ && export MAMP_BG_CODE=$PWD/$dir/code
+    export PYTHONPATH=$MAMP_BG_CODE:$PYTHONPATH  # (scripts that source _setup.sh again keep it first too)
     date -u +%FT%TZ > $dir/started
     setsid nohup "$@" > $dir/log.txt 2>&1 &
     echo $! > $dir/pid ;;
