@@ -100,6 +100,9 @@ def stored_in_bfloat16(fn: Callable) -> Callable:
         out, pullback = jax.vjp(fn, params, z)
         kept = {id(leaf) for leaf in jax.tree.leaves(params)}
         leaves, treedef = jax.tree.flatten(pullback)
+        if not all(hasattr(leaf, "dtype") for leaf in leaves):  # the pullback must expose its residuals
+            raise NotImplementedError(f"Config.remat='bfloat16' needs jax.vjp's pullback to be a pytree of its "
+                                      f"residual arrays, which it is not in JAX {jax.__version__}; use remat='off'")
         stored = [leaf.astype(jnp.bfloat16) if leaf.dtype == jnp.float32 and leaf.ndim and id(leaf) not in kept
                   else leaf for leaf in leaves]
         return out, _Stored(stored, treedef, tuple(leaf.dtype for leaf in leaves))
