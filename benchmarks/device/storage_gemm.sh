@@ -4,7 +4,7 @@
 # Config.remat="bfloat16" (every stored activation kept in bfloat16, forward pass float32: half the traffic
 # between the passes). For each: 256 condor seeds (tape off) and 1 / 64 multi_condor seeds, with and without
 # the option, one after another; rows go to benchmarks/results.jsonl (or MAMP_BENCH_OUT), copied to $OUT after
-# each run. About 8 min; PARTS="gemm storage" to choose, T= seconds per run (default 110).
+# each run. About 9 min; PARTS="gemm storage" to choose, T= seconds per run (default 110).
 #   MAMP_BENCH_COMMIT=<hash> bash benchmarks/device/storage_gemm.sh
 source benchmarks/device/_setup.sh
 cd benchmarks
@@ -28,7 +28,10 @@ for part in ${PARTS:-gemm storage}; do
       for flags in "" "$G"; do
         run "$flags" --method condor --seeds 256 --set defer_weight_grads=off remat=bfloat16
         run "$flags" --method multi_condor --seeds 1,64 --set remat=bfloat16
-      done ;;
+      done
+      # With bf16 layers most stored activations are bf16 already; this rounds the rest (LayerNorm statistics,
+      # Euler states, the latent field's values), on the best 64-seed setting so far (4.34x one seed).
+      run "$G" --method multi_condor --seeds 1,64 --set activation_dtype=bfloat16 remat=bfloat16 ;;
   esac
 done 2>&1 | tee $OUT/storage_gemm.txt
 echo "storage_gemm done at $SECONDS s"
