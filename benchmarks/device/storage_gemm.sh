@@ -4,7 +4,8 @@
 # Config.remat="bfloat16" (every stored activation kept in bfloat16, forward pass float32: half the traffic
 # between the passes). For each: 256 condor seeds (tape off) and 1 / 64 multi_condor seeds, with and without
 # the option, one after another; rows go to benchmarks/results.jsonl (or MAMP_BENCH_OUT), copied to $OUT after
-# each run. About 9 min; PARTS="gemm storage" to choose, T= seconds per run (default 110).
+# each run. About 9 min; PARTS="gemm storage" to choose, T= seconds per run (default 110); SIZE=tiny CHUNK=5
+# for a dry run of the script on a CPU.
 #   MAMP_BENCH_COMMIT=<hash> bash benchmarks/device/storage_gemm.sh
 source benchmarks/device/_setup.sh
 cd benchmarks
@@ -12,7 +13,7 @@ G=--xla_gpu_enable_triton_gemm=false
 run() {  # run "XLA flags" seed_scaling args...
   local flags=$1; shift
   echo "== XLA_FLAGS=$flags seed_scaling.py $*"
-  XLA_FLAGS="$flags" timeout ${T:-110} python3 seed_scaling.py "$@" 2>&1 | tr -d '\n' | sed 's/  */ /g' \
+  XLA_FLAGS="$flags" timeout ${T:-110} python3 seed_scaling.py --size ${SIZE:-condor} ${CHUNK:+--chunk $CHUNK} "$@" 2>&1 | tr -d '\n' | sed 's/  */ /g' \
     | grep -oE '"seeds": [0-9]+|"model_iterations_per_second": [0-9.]+|"cost_vs_one_seed": [0-9.a-z]+|"projected_models_per_hour": [0-9.]+|[A-Za-z]*(Error|rror|nknown)[^"]{0,160}' \
     | tr '\n' ' '; echo
   cp ${MAMP_BENCH_OUT:-.}/{results.jsonl,RESULTS.md} $OUT/
