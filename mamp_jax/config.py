@@ -260,8 +260,9 @@ class Config:
             if getattr(self, name) < 0:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 0)")
         if self.remat != "off" and self.defer_weight_grads == "on":
-            problems.append(f"remat={self.remat!r} with defer_weight_grads='on' (the tape records each layer "
-                            "once, a rematerialised step runs it twice)")
+            why = ("its own backward pass replaces the tape's" if self.remat == "bfloat16"
+                   else "the tape records each layer once, a rematerialised step runs it twice")
+            problems.append(f"remat={self.remat!r} with defer_weight_grads='on' ({why})")
         if self.activation_dtype != "float32" and self.defer_weight_grads == "on":
             problems.append(f"activation_dtype={self.activation_dtype!r} with defer_weight_grads='on' (the tape "
                             "records float32 layers: use 'auto' or 'off')")

@@ -92,5 +92,8 @@ def test_remat_turns_the_tape_off_and_refuses_it_on():
     assert not uses_deferred_grads(config, runs=1)
     with pytest.raises(ValueError, match="remat='step' with defer_weight_grads='on'"):
         config.replace(defer_weight_grads="on")
+    with pytest.raises(ValueError, match="remat='bfloat16' with defer_weight_grads='on' .its own backward"):
+        preset("tiny", "multi_condor").replace(remat="bfloat16", defer_weight_grads="on")
+    assert not uses_deferred_grads(preset("tiny", "multi_condor").replace(remat="bfloat16"), runs=1)
     with pytest.raises(ValueError, match="remat='every'"):
         config.replace(remat="every")
