@@ -87,7 +87,9 @@ def test_bfloat16_storage_keeps_the_parameters_and_other_dtypes_as_they_are():
     assert grads["w"].shape == (2, 3, 4) and bool(jnp.all(jnp.isfinite(grads["w"])))
 
 
-def test_remat_turns_the_tape_off_and_refuses_it_on():
+def test_remat_turns_the_tape_off_and_refuses_it_on(monkeypatch):
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")  # where "auto" would turn it on for one model
+    assert uses_deferred_grads(preset("tiny", "multi_condor"), runs=1)
     config = preset("tiny", "multi_condor").replace(remat="step")
     assert not uses_deferred_grads(config, runs=1)
     with pytest.raises(ValueError, match="remat='step' with defer_weight_grads='on'"):
