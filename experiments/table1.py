@@ -27,7 +27,9 @@ A merged row keeps each machine's training seconds (``train_seconds_by_device``)
 different machines, its train s cell is marked and a footnote names them.
 
 ``--workers N`` trains the table's cells in ``N`` processes at the same time on one machine (one GPU
-shared, each process given ``0.9 / N`` of its memory unless ``XLA_PYTHON_CLIENT_MEM_FRACTION`` is set):
+shared, each process given ``0.9 / N`` of its memory unless ``XLA_PYTHON_CLIENT_MEM_FRACTION`` is set;
+``--gpus G``: the workers dealt round-robin over the machine's first ``G`` GPUs, each process seeing only
+its own through ``CUDA_VISIBLE_DEVICES`` and given ``0.9 / (workers on that GPU)`` of its memory):
 the groups go to different workers, and where there are more workers than groups a group's methods are
 dealt out among its workers. The parts (``OUT_wK.{json,md}``, logs ``OUT_wK.log``) are merged into ``OUT``,
 whose wall time is that of the whole run, from the first worker's start to the merge. Compiles, data
@@ -220,6 +222,8 @@ def main(argv=None):
                          "r // seeds with seed SEED + r % seeds)")
     ap.add_argument("--workers", type=int, default=1,
                     help="train the cells in this many processes at once on this machine (see above)")
+    ap.add_argument("--gpus", type=int, default=1,
+                    help="with --workers: deal the workers over this many GPUs of the machine (see above)")
     ap.add_argument("--from-runs", nargs="+", default=None, metavar="RUN_DIR",
                     help="build the table from 'mamp train' run folders (one value per seed) into --out")
     args = ap.parse_args(argv)
@@ -260,6 +264,8 @@ def main(argv=None):
     signal.signal(signal.SIGTERM, _stop)
     overrides = parse_overrides(args.set)
     methods = [m for m in args.methods.split(",") if m]
+    if args.gpus != 1 and args.workers == 1:
+        raise SystemExit(f"--gpus {args.gpus}: deals out worker processes; add --workers N (N >= {args.gpus})")
     if args.workers != 1:
         return run_workers(args, methods)
     out = Path(args.out)
@@ -337,14 +343,38 @@ def _last_progress(log: Path) -> str:
     return states[-1][-120:] if states else "starting"
 
 
+def worker_envs(environ: dict, n_workers: int, n_gpus: int = 1) -> list[dict]:
+    """Each worker's environment: on one GPU (``n_gpus=1``) all share it, each given ``0.9 / n_workers`` of its
+    memory; on several, worker ``w`` sees only GPU ``w % n_gpus`` (``CUDA_VISIBLE_DEVICES``) and gets ``0.9 /``
+    the number of workers on that GPU. A memory fraction or device list the caller set is kept (with a
+    device list, its ``n_gpus`` first entries are dealt out)."""
+    if n_gpus < 1:
+        raise SystemExit(f"--gpus {n_gpus}: must be >= 1")
+    if n_gpus > 1 and n_workers < n_gpus:
+        raise SystemExit(f"--gpus {n_gpus} with {n_workers} worker(s): some GPUs would idle; use --workers >= "
+                         f"{n_gpus}")
+    visible = environ.get("CUDA_VISIBLE_DEVICES")
+    devices = visible.split(",") if visible else [str(g) for g in range(n_gpus)]
+    if len(devices) < n_gpus:
+        raise SystemExit(f"--gpus {n_gpus}: CUDA_VISIBLE_DEVICES={visible} names only {len(devices)}")
+    envs = []
+    for w in range(n_workers):
+        env = dict(environ)
+        sharing = len(range(w % n_gpus, n_workers, n_gpus))  # the workers on this worker's GPU
+        env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{0.9 / sharing:.2f}")  # all of them fit on it
+        if n_gpus > 1:
+            env["CUDA_VISIBLE_DEVICES"] = devices[w % n_gpus]
+        envs.append(env)
+    return envs
+
+
 def run_workers(args, methods: list[str]):
     """Runs the table's cells in ``args.workers`` processes at once, then merges their parts into ``--out``."""
     if args.scaling:
         raise SystemExit("--scaling runs in one process: leave out --workers, or run --scaling in a call of its own")
     jobs = worker_jobs(table_groups(args.goals), methods, args.workers)
     out = Path(args.out)
-    env = dict(os.environ)
-    env.setdefault("XLA_PYTHON_CLIENT_MEM_FRACTION", f"{0.9 / len(jobs):.2f}")  # all of them fit on one GPU
+    envs = worker_envs(dict(os.environ), len(jobs), args.gpus)
     started = time.perf_counter()
     procs, parts = [], []
     for w, (job_groups, job_methods) in enumerate(jobs):
@@ -353,9 +383,11 @@ def run_workers(args, methods: list[str]):
         with open(log, "w") as f:
             procs.append(subprocess.Popen([sys.executable, str(Path(__file__).resolve()),
                                            *_worker_argv(args, job_groups, job_methods, part)],
-                                          stdout=f, stderr=subprocess.STDOUT, env=env))
+                                          stdout=f, stderr=subprocess.STDOUT, env=envs[w]))
         parts.append(part)
-        print(f"worker {w}: groups {','.join(job_groups)}, methods {','.join(job_methods)} (log {log})", flush=True)
+        gpu = f", GPU {envs[w]['CUDA_VISIBLE_DEVICES']}" if args.gpus > 1 else ""
+        print(f"worker {w}: groups {','.join(job_groups)}, methods {','.join(job_methods)}{gpu} (log {log})",
+              flush=True)
     stopped, beat = False, 0.0
     try:
         while any(p.poll() is None for p in procs):
@@ -384,7 +416,7 @@ def run_workers(args, methods: list[str]):
                       for g, r in merged["rows"].items()}
     summary = merged["summary"]
     summary.pop("parts", None)
-    summary.update(wall_seconds=round(time.perf_counter() - started, 1), workers=len(jobs),
+    summary.update(wall_seconds=round(time.perf_counter() - started, 1), workers=len(jobs), gpus=args.gpus,
                    worker_wall_seconds=[t["summary"].get("wall_seconds") for t in tables])
     if stopped or any(t["summary"].get("stopped_early") for t in tables):
         summary["stopped_early"] = True
@@ -784,7 +816,8 @@ def markdown(table: dict) -> str:
              + (f" Seeds run in parts ({', '.join(s['seed_parts'])}), one call each." if "seed_parts" in s else "")
              + (f" Total wall time {s['wall_seconds']:.0f} s" + (f" over {s['parts']} calls" if s.get("parts", 1) > 1
                                                                  else "")
-                + (f", {s['workers']} worker processes at once on one machine (each worker's own wall time: "
+                + (f", {s['workers']} worker processes at once on one machine"
+                   + (f" over {s['gpus']} GPUs" if s.get("gpus", 1) > 1 else "") + " (each worker's own wall time: "
                    + ", ".join(f"{w:.0f}" for w in s["worker_wall_seconds"] if w is not None) + " s)"
                    if "workers" in s else "") + " (compiles included)."
                 if "wall_seconds" in s else ""), ""]

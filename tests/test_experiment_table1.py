@@ -415,6 +415,27 @@ def test_worker_jobs_deal_groups_then_methods_out_over_the_workers(experiment):
         jobs(["2"], methods, 0)
 
 
+def test_worker_envs_share_one_gpu_or_deal_the_workers_over_several(experiment):
+    envs = experiment("table1").worker_envs
+    one = envs({"A": "1"}, 4)
+    assert [e["XLA_PYTHON_CLIENT_MEM_FRACTION"] for e in one] == ["0.23"] * 4  # 0.9 / 4 each, one GPU
+    assert all("CUDA_VISIBLE_DEVICES" not in e and e["A"] == "1" for e in one)
+    # 5 workers over 2 GPUs: 0, 2, 4 on GPU 0 (a third each), 1, 3 on GPU 1 (half each).
+    five = envs({}, 5, 2)
+    assert [e["CUDA_VISIBLE_DEVICES"] for e in five] == ["0", "1", "0", "1", "0"]
+    assert [e["XLA_PYTHON_CLIENT_MEM_FRACTION"] for e in five] == ["0.30", "0.45", "0.30", "0.45", "0.30"]
+    # The caller's device list is dealt out, and a memory fraction the caller set is kept.
+    picked = envs({"CUDA_VISIBLE_DEVICES": "4,6", "XLA_PYTHON_CLIENT_MEM_FRACTION": "0.5"}, 2, 2)
+    assert [(e["CUDA_VISIBLE_DEVICES"], e["XLA_PYTHON_CLIENT_MEM_FRACTION"]) for e in picked] == [("4", "0.5"),
+                                                                                                  ("6", "0.5")]
+    with pytest.raises(SystemExit, match="CUDA_VISIBLE_DEVICES=3 names only 1"):
+        envs({"CUDA_VISIBLE_DEVICES": "3"}, 4, 2)
+    with pytest.raises(SystemExit, match="--gpus 4 with 2 worker"):
+        envs({}, 2, 4)
+    with pytest.raises(SystemExit, match="--gpus 2: deals out worker processes"):
+        experiment("table1").main(["--gpus", "2"])
+
+
 def test_workers_train_the_same_models_as_one_process_and_time_the_whole_run(tmp_path):
     """--workers 3 over two groups (group 2's methods split over two workers): the merged table equals the
     one-process table cell for cell, methods in the order asked for, and its wall time covers every worker's."""
