@@ -16,7 +16,6 @@ from mamp_jax.xla_options import use_gpu_defaults
 use_gpu_defaults()
 
 
-
 def output_dir() -> Path:
     """Where rows and tables go: ``benchmarks/``, or ``MAMP_BENCH_OUT`` when set (a background job on the
     device sets it to a git-ignored folder: each device call re-copies the tracked files, which would
@@ -118,12 +117,13 @@ def append_table(title: str, rows: list[dict], columns: list[str], note: str = "
         f.write("\n".join(lines) + "\n")
 
 
-def extra_xla_flags(environ=None) -> list[str]:
-    """The options in ``XLA_FLAGS`` other than mamp's GPU defaults (:data:`mamp_jax.xla_options.GPU_FLAGS`)."""
+def extra_xla_flags(flags: str | None = None) -> list[str]:
+    """The options in ``flags`` (default: this process's ``XLA_FLAGS``; a row's ``xla_flags``) other than
+    mamp's GPU defaults (:data:`mamp_jax.xla_options.GPU_FLAGS`)."""
     from mamp_jax.xla_options import GPU_FLAGS
 
-    flags = (os.environ if environ is None else environ).get("XLA_FLAGS", "").split()
-    return [f for f in flags if f not in GPU_FLAGS]
+    flags = os.environ.get("XLA_FLAGS", "") if flags is None else flags
+    return [f for f in flags.split() if f not in GPU_FLAGS]
 
 
 def _cell(value) -> str:

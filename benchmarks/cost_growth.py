@@ -44,7 +44,7 @@ def curves(rows: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray]]:
              and r.get("activation_dtype", "float32") == "float32"
              and r.get("remat", "off") == "off"  # rows before remat existed ran without it
              # XLA options beyond mamp's defaults compile another program
-             and not extra_xla_flags({"XLA_FLAGS": r.get("xla_flags", "")})]
+             and not extra_xla_flags(r.get("xla_flags", ""))]
         out[f"{method}: seeds per call"] = s
     for steps in sorted({r["steps"] for r in rows if r["benchmark"] == "grid_eval"}):
         out[f"grid: start states ({steps} steps)"] = [(r["grid_points"], r["seconds"]) for r in rows

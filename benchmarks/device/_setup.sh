@@ -7,3 +7,9 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
 export PYTHONPATH=${MAMP_BG_CODE:+$MAMP_BG_CODE:}/tmp/site:$PWD PYTHONUNBUFFERED=1
 python3 -m pip install -q --no-deps -e . >/dev/null 2>&1
 nvidia-smi --query-gpu=name --format=csv,noheader
+# seed_scaling.py's JSON rows (or its error) on one line: the figures the device scripts print.
+speed_summary() {
+  tr -d '\n' | sed 's/  */ /g' \
+    | grep -oE '"seeds": [0-9]+|"model_iterations_per_second": [0-9.]+|"cost_vs_one_seed": [0-9.a-z]+|"projected_models_per_hour": [0-9.]+|[A-Za-z]*(Error|rror|nknown)[^"]{0,160}' \
+    | tr '\n' ' '; echo
+}

@@ -16,9 +16,7 @@ cd benchmarks
 for flags in "${sets[@]}"; do
   echo "== XLA_FLAGS=$flags"
   XLA_FLAGS="$flags" timeout 150 python3 seed_scaling.py --method multi_condor --seeds ${ONE:+1,}64 \
-      --set activation_dtype=bfloat16 2>&1 | tr -d '\n' | sed 's/  */ /g' \
-    | grep -oE '"seeds": [0-9]+|"model_iterations_per_second": [0-9.]+|"cost_vs_one_seed": [0-9.a-z]+|[A-Za-z]*(Error|rror|nknown)[^"]{0,160}' \
-    | tr '\n' ' '; echo
+      --set activation_dtype=bfloat16 2>&1 | speed_summary
   cp ${MAMP_BENCH_OUT:-.}/{results.jsonl,RESULTS.md} $OUT/
 done 2>&1 | tee $OUT/flags.txt
 echo "flags done at $SECONDS s"

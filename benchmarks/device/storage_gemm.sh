@@ -13,9 +13,8 @@ G=--xla_gpu_enable_triton_gemm=false
 run() {  # run "XLA flags" seed_scaling args...
   local flags=$1; shift
   echo "== XLA_FLAGS=$flags seed_scaling.py $*"
-  XLA_FLAGS="$flags" timeout ${T:-110} python3 seed_scaling.py --size ${SIZE:-condor} ${CHUNK:+--chunk $CHUNK} "$@" 2>&1 | tr -d '\n' | sed 's/  */ /g' \
-    | grep -oE '"seeds": [0-9]+|"model_iterations_per_second": [0-9.]+|"cost_vs_one_seed": [0-9.a-z]+|"projected_models_per_hour": [0-9.]+|[A-Za-z]*(Error|rror|nknown)[^"]{0,160}' \
-    | tr '\n' ' '; echo
+  XLA_FLAGS="$flags" timeout ${T:-110} python3 seed_scaling.py --size ${SIZE:-condor} ${CHUNK:+--chunk $CHUNK} "$@" \
+    2>&1 | speed_summary
   cp ${MAMP_BENCH_OUT:-.}/{results.jsonl,RESULTS.md} $OUT/
 }
 for part in ${PARTS:-gemm storage}; do
