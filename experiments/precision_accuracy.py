@@ -7,7 +7,8 @@ the GPU's bf16 matrix units do (:mod:`mamp_jax.emulate`), so the accuracy side o
 can be measured without a GPU (its speed cannot: emulation is slower). ``bf16_layers`` trains with
 ``Config.activation_dtype="bfloat16"`` (bfloat16 layers, real on a CPU too), ``bf16_layers:F`` the same for
 the first share ``F`` of the iterations and float32 after (``activation_dtype_until=F``); ``bf16_hidden``
-(and ``bf16_hidden:F``) with ``"bfloat16_hidden"``, every network's last layer at float32. ``bf16_stored``
+(and ``bf16_hidden:F``) with ``"bfloat16_hidden"``, every network's last layer at float32; ``fp16_layers``
+and ``fp16_hidden`` the same in float16 (with its dynamic loss scale). ``bf16_stored``
 trains with ``Config.remat="bfloat16"``: float32 layers whose activations are stored in bfloat16 for the
 backward pass (the loss exact, the gradient rounded).
 
@@ -38,7 +39,8 @@ from mamp_jax.config import MATMUL_ALGORITHMS, parse_overrides, preset
 from mamp_jax.plot import save_figure
 
 # --precisions entries for Config.activation_dtype (each also as NAME:F, bf16 for the first share F).
-LAYER_VARIANTS = {"bf16_layers": "bfloat16", "bf16_hidden": "bfloat16_hidden"}
+LAYER_VARIANTS = {"bf16_layers": "bfloat16", "bf16_hidden": "bfloat16_hidden", "fp16_layers": "float16",
+                  "fp16_hidden": "float16_hidden"}
 # --precisions entries for other config fields (no NAME:F form).
 OTHER_VARIANTS = {"bf16_stored": {"remat": "bfloat16"}}
 METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance", "own_goal_pct")
@@ -116,7 +118,8 @@ def markdown(table: dict) -> str:
              "operands rounded to bfloat16, float32 accumulation (`mamp_jax.emulate`), as on a GPU's bf16 "
              "matrix units; `bf16_layers`: bfloat16 layers (`activation_dtype`), `bf16_layers:F` for the first "
              "share F of the iterations, float32 after; `bf16_hidden`: the same with every network's last layer "
-             "at float32; `bf16_stored`: float32 layers, activations stored in bfloat16 for the backward pass "
+             "at float32; `fp16_layers`, `fp16_hidden`: the same in float16, with a dynamic loss scale; "
+             "`bf16_stored`: float32 layers, activations stored in bfloat16 for the backward pass "
              "(`remat=bfloat16`); evaluation runs in float32 for every row.", "",
              "| precision | " + " | ".join(METRICS) + " | train s |", "|---|" + "---:|" * (len(METRICS) + 1)]
     for p, row in table["rows"].items():

@@ -33,7 +33,7 @@ MATMUL_ALGORITHMS: dict[str, str | None] = {"default": None, "float32": "F32_F32
                                             "tensorfloat32": "TF32_TF32_F32", "bfloat16": "BF16_BF16_F32",
                                             "bfloat16_emulated": None}
 # Config.activation_dtype values (the dtype the networks' layers compute in during training).
-ACTIVATION_DTYPES = ("float32", "bfloat16", "bfloat16_hidden")
+ACTIVATION_DTYPES = ("float32", "bfloat16", "bfloat16_hidden", "float16", "float16_hidden")
 # Config.remat values (what the CONDOR-family rollouts keep of each step for the backward pass).
 REMAT_MODES = ("off", "step", "dots", "bfloat16")
 
@@ -165,7 +165,13 @@ class Config:
     # the matmul outputs. Evaluation runs at float32. Not with the tape (defer_weight_grads="on"). Only the
     # encoder, decoder and gain networks (mamp_jax.nn); StableNODE's flow stays float32. "bfloat16_hidden":
     # the same, but each network's last layer at float32 (the latent state and the decoded output unrounded).
+    # "float16" / "float16_hidden": the same in float16, whose 11 significant bits match the TF32 matrix units'
+    # inputs (bfloat16 keeps 8), with dynamic loss scaling (mamp_jax.loss_scale) for its narrow range: the
+    # loss is multiplied by loss_scale (a power of two) before the backward pass, the scale halves after a
+    # gradient that overflowed (that step is skipped) and doubles after loss_scale_period good steps.
     activation_dtype: str = "float32"
+    loss_scale: float = 32768.0
+    loss_scale_period: int = 2000
     # The share of the iterations trained at activation_dtype, from the start (rounded down to whole chunks);
     # the rest train at float32, so the last stretch of training (where checkpoint selection mostly picks its
     # model) is at full precision. 1: all of them.
@@ -266,9 +272,20 @@ class Config:
         if self.activation_dtype != "float32" and self.defer_weight_grads == "on":
             problems.append(f"activation_dtype={self.activation_dtype!r} with defer_weight_grads='on' (the tape "
                             "records float32 layers: use 'auto' or 'off')")
-        if self.activation_dtype != "float32" and self.matmul_precision not in ("default", "bfloat16"):
+        if self.activation_dtype.startswith("bfloat16") and self.matmul_precision not in ("default", "bfloat16"):
             problems.append(f"activation_dtype={self.activation_dtype!r} with matmul_precision="
                             f"{self.matmul_precision!r} (bfloat16 layers multiply bfloat16 operands: use 'default')")
+        if self.activation_dtype.startswith("float16"):
+            if self.matmul_precision != "default":
+                problems.append(f"activation_dtype={self.activation_dtype!r} with matmul_precision="
+                                f"{self.matmul_precision!r} (float16 layers multiply float16 operands: use 'default')")
+            if self.remat == "bfloat16":
+                problems.append(f"activation_dtype={self.activation_dtype!r} with remat='bfloat16' (it would store "
+                                "the float16 activations rounded to bfloat16)")
+        if not (self.loss_scale >= 1.0 and math.frexp(self.loss_scale)[0] == 0.5):
+            problems.append(f"loss_scale={self.loss_scale} (must be a power of two >= 1, so that unscaling is exact)")
+        if self.loss_scale_period < 1:
+            problems.append(f"loss_scale_period={self.loss_scale_period} (must be >= 1)")
         if not 0.0 <= self.activation_dtype_until <= 1.0:
             problems.append(f"activation_dtype_until={self.activation_dtype_until} (must be in [0, 1])")
         if not 0.0 < self.mapping_decay <= 1.0:

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from . import loss_scale as loss_scaling
 from . import nn, tape
 from .config import MATMUL_ALGORITHMS, Config
 from .distributed import to_host
@@ -38,6 +39,9 @@ class TrainState(NamedTuple):
     best_net: Any  # the selected model so far (``net`` itself when selection is off)
     best_score: Score
     best_step: jax.Array
+    # float16 layers' dynamic loss scale (mamp_jax.loss_scale); None (no arrays) for any other precision, so
+    # the state of those configs is what it was before float16 layers existed.
+    loss_scale: Any = None
 
 
 class Trainer(NamedTuple):
@@ -88,8 +92,9 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
 def layer_dtypes(config: Config):
     """``(layers, last layers)`` dtypes of ``config.activation_dtype`` for :func:`mamp_jax.nn.activations`
     (``None``: float32, or the same as the other layers)."""
-    layers = None if config.activation_dtype == "float32" else jnp.dtype(jnp.bfloat16)
-    last = jnp.dtype(jnp.float32) if config.activation_dtype == "bfloat16_hidden" else None
+    kind = config.activation_dtype.removesuffix("_hidden")
+    layers = None if kind == "float32" else jnp.dtype(kind)
+    last = jnp.dtype(jnp.float32) if config.activation_dtype.endswith("_hidden") else None
     return layers, last
 
 
@@ -105,12 +110,15 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
     optimizer = make_optimizer(config)
     deferred = uses_deferred_grads(config, runs)
     grad_fn = (tape.deferred_grad if deferred else functools.partial(jax.grad, has_aux=True))(method.loss)
+    half = config.activation_dtype.startswith("float16")
+    scaled_grad_fn = jax.grad(loss_scaling.scaled(method.loss), has_aux=True)
 
     def init(key, data) -> TrainState:
         k_init, k_train = jax.random.split(key)
         net = method.model.init(k_init, stats_from_dataset(data)).net
         zero = jnp.zeros((), jnp.int32)
-        return TrainState(net, optimizer.init(net), k_train, zero, net, worst(), zero)
+        scale = loss_scaling.init(config.loss_scale) if half else None
+        return TrainState(net, optimizer.init(net), k_train, zero, net, worst(), zero, scale)
 
     algorithm = MATMUL_ALGORITHMS[config.matmul_precision]
     if config.matmul_precision == "bfloat16_emulated":
@@ -125,12 +133,22 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
         matmuls = None if dtype is not None else algorithm
         # The precision and the layers' dtype are read when the networks are traced, so the contexts cover
         # forward and backward.
+        args = (stats_from_dataset(data), k_loss, data, state.step)
         with (jax.default_matmul_precision(matmuls) if matmuls else contextlib.nullcontext(),
               nn.activations(dtype, last_layer_dtype)):
-            grads, logs = grad_fn(state.net, stats_from_dataset(data), k_loss, data, state.step)
+            if half and low:
+                grads, logs = scaled_grad_fn(state.net, state.loss_scale.scale, *args)
+                grads, finite = loss_scaling.unscale(grads, state.loss_scale.scale)
+            else:
+                grads, logs = grad_fn(state.net, *args)
         updates, opt_state = optimizer.update(grads, state.opt_state, state.net)
         net = optax.apply_updates(state.net, updates)
-        return state._replace(net=net, opt_state=opt_state, key=key, step=state.step + 1), logs
+        scale = state.loss_scale
+        if half and low:  # an overflowed gradient leaves the model and the optimizer as they were
+            keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(finite, a, b), new, old)  # noqa: E731
+            net, opt_state = keep(net, state.net), keep(opt_state, state.opt_state)
+            scale = loss_scaling.update(scale, finite, config.loss_scale_period)
+        return state._replace(net=net, opt_state=opt_state, key=key, step=state.step + 1, loss_scale=scale), logs
 
     def run(state: TrainState, data, n_iterations: int, low: bool = True):
         return jax.lax.scan(lambda s, _: one_step(s, data, low), state, None, length=n_iterations)

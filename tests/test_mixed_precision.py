@@ -11,8 +11,8 @@ from mamp_jax.train import chunk_lengths, fit, low_precision_chunks, make_train,
 
 
 def test_bad_combinations_are_named():
-    with pytest.raises(ValueError, match="activation_dtype='float16'"):
-        Config(activation_dtype="float16")
+    with pytest.raises(ValueError, match="activation_dtype='float64'"):
+        Config(activation_dtype="float64")
     with pytest.raises(ValueError, match="defer_weight_grads='on'"):
         Config(activation_dtype="bfloat16", defer_weight_grads="on")
     with pytest.raises(ValueError, match="matmul_precision='tensorfloat32'"):
