@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 from jax.extend import core as jcore
 
-__all__ = ["round_dot_operands"]
+__all__ = ["round_dot_operands", "round_to_tf32"]
 
 # Primitives whose sub-computation is evaluated in place (calls, and custom-derivative wrappers whose
 # rule is no longer needed once the derivative has been traced).
@@ -32,7 +32,9 @@ _INLINED = {"pjit": "jaxpr", "jit": "jaxpr", "closed_call": "call_jaxpr", "core_
 
 
 def round_dot_operands(fun: Callable, dtype=jnp.bfloat16) -> Callable:
-    """``fun`` with the float32 operands of every matmul rounded to ``dtype`` (results stay float32)."""
+    """``fun`` with the float32 operands of every matmul rounded to ``dtype`` (results stay float32).
+    ``dtype="tensorfloat32"``: to TF32 (float32's exponent, 10 stored mantissa bits, round to nearest even), what
+    an NVIDIA GPU's default matmul precision does to its operands since Ampere."""
 
     def wrapped(*args):
         closed, out_shape = jax.make_jaxpr(fun, return_shape=True)(*args)
@@ -44,9 +46,20 @@ def round_dot_operands(fun: Callable, dtype=jnp.bfloat16) -> Callable:
 
 
 def _round(x, dtype):
-    if hasattr(x, "dtype") and x.dtype == jnp.float32:
-        return x.astype(dtype).astype(jnp.float32)
-    return x
+    if not (hasattr(x, "dtype") and x.dtype == jnp.float32):
+        return x
+    if isinstance(dtype, str) and dtype == "tensorfloat32":
+        return round_to_tf32(x)
+    return x.astype(dtype).astype(jnp.float32)
+
+
+def round_to_tf32(x: jax.Array) -> jax.Array:
+    """float32 ``x`` rounded to TF32's 10 stored mantissa bits (to nearest, ties to even; the exponent kept)."""
+    bits = jax.lax.bitcast_convert_type(x, jnp.uint32)
+    dropped = 13  # of float32's 23 stored mantissa bits
+    bits = bits + jnp.uint32((1 << (dropped - 1)) - 1) + ((bits >> dropped) & jnp.uint32(1))
+    rounded = jax.lax.bitcast_convert_type(bits & jnp.uint32(~((1 << dropped) - 1) & 0xFFFFFFFF), jnp.float32)
+    return jnp.where(jnp.isfinite(x), rounded, x)  # infinities and NaNs as they are
 
 
 def _rewrite_closed(closed: jcore.ClosedJaxpr, dtype) -> jcore.ClosedJaxpr:

@@ -251,3 +251,15 @@ def test_step_cost_counts_the_same_work_per_model_and_converts_measured_speeds(t
     results.write_text("\n".join(json.dumps(r) for r in rows) + "\n")
     assert step_cost.newest_rate("gpu:NVIDIA_H200", "multi_condor", 64, results)["commit"] == "b"
     assert step_cost.newest_rate("gpu:NVIDIA_H100", "multi_condor", 64, results) is None
+
+
+def test_gradient_error_ranks_the_precision_options():
+    row = _run("gradient_error.py", "--size", "tiny", "--after", "0",
+               "--variants", "tf32_matmuls,bf16_layers,fp16_layers,fp16_unscaled")[0]
+    assert row["after_iterations"] == 0 and row["loss_scale"] == 2.0**15
+    # TF32 rounds only the matmul operands; bfloat16 layers round every activation to 8 significant bits;
+    # float16 to 11, and its loss scale keeps the cotangents out of its subnormals.
+    assert 0 < row["tf32_matmuls"] < row["fp16_layers"] < row["fp16_unscaled"] < row["bf16_layers"] < 0.5, row
+    bad = subprocess.run([sys.executable, str(BENCH / "gradient_error.py"), "--variants", "fp8"], cwd=BENCH,
+                         capture_output=True, text=True, env={**os.environ, "MAMP_BENCH_NO_RECORD": "1"})
+    assert bad.returncode != 0 and "unknown fp8" in bad.stderr

@@ -85,3 +85,29 @@ def test_training_rounds_every_matmul_operand(tiny_config, two_goal_data):
     emulated = runs["bfloat16_emulated"]
     assert np.isfinite(emulated).all() and emulated[-20:].mean() < 0.5 * emulated[:20].mean()
     assert not np.allclose(emulated, runs["default"])  # it is not float32 training under another name
+
+
+def test_tf32_rounding_keeps_ten_mantissa_bits_to_nearest_even():
+    from mamp_jax.emulate import round_to_tf32
+
+    ulp = 2.0**-10
+    x = jnp.array([1.0 + ulp / 2, 1.0 + 3 * ulp / 2, 1.0 + ulp / 2 + 2.0**-20, -3.14159265, jnp.inf, -jnp.inf])
+    got = np.asarray(round_to_tf32(x))
+    # Ties go to the even mantissa (1 and 1 + 2 ulp), anything above a tie up; the sign and infinities kept.
+    np.testing.assert_array_equal(got[:3], [1.0, 1.0 + 2 * ulp, 1.0 + ulp])
+    assert got[3] == -3.140625 and got[4] == np.inf and got[5] == -np.inf
+    assert np.isnan(np.asarray(round_to_tf32(jnp.array([jnp.nan])))[0])
+    y = jax.random.normal(jax.random.key(0), (10_000,)) * 1e3
+    r = np.asarray(round_to_tf32(y))
+    assert np.all(r.view(np.uint32) & 0x1FFF == 0)  # the 13 dropped bits are zero
+    rel = np.abs(r - np.asarray(y)) / np.abs(np.asarray(y))
+    assert rel.max() <= 2.0**-11 and rel.max() > 2.0**-12  # half an ulp at most, and it does round
+
+
+def test_tf32_operands_in_a_matmul(arrays):
+    from mamp_jax.emulate import round_to_tf32
+
+    x, w = arrays
+    got = round_dot_operands(lambda a, b: a @ b, "tensorfloat32")(x, w)
+    np.testing.assert_allclose(got, _hp(round_to_tf32(x), round_to_tf32(w)), rtol=1e-5, atol=1e-5)
+    assert not np.allclose(got, _hp(x, w), rtol=1e-6, atol=1e-6)
