@@ -31,14 +31,7 @@ for flags in "" "$G"; do
 done
 step "$G" --method multi_condor --seeds 1,64 --set activation_dtype=bfloat16 remat=bfloat16
 # The fastest condor setting of the four above, from this job's rows.
-read best_remat best_gemm < <(python3 - "$MAMP_BENCH_OUT/results.jsonl" <<'PY'
-import json, sys
-rows = [json.loads(line) for line in open(sys.argv[1])]
-rows = [r for r in rows if r["benchmark"] == "seed_scaling" and r["method"] == "condor" and r["seeds"] == 256]
-best = max(rows, key=lambda r: r["model_iterations_per_second"])
-print(best["remat"], int("triton_gemm=false" in best["xla_flags"]))
-PY
-)
+read best_dtype best_remat best_gemm < <(python3 benchmarks/device/fastest.py "$MAMP_BENCH_OUT/results.jsonl")
 flags=$([ "$best_gemm" = 1 ] && echo $G)
 echo "== $(date -u +%T) headline: remat=$best_remat XLA_FLAGS=$flags, ${K:-3} seeds per shape"
 XLA_FLAGS="$flags" fg python3 experiments/lasa_condor.py --shapes ${SHAPES:-all} --seeds ${K:-3} \
