@@ -96,6 +96,8 @@ def main():
         "models_per_hour": n_runs * 3600 / (result.seconds + eval_seconds),
         "train_seconds": result.seconds, "eval_seconds": eval_seconds, "grid": config.grid,
         "select_every": config.select_every, "overrides": args.set,
+        **({} if result.skipped_steps is None else {"skipped_steps": int(np.sum(result.skipped_steps)),
+                                                    "max_skipped_steps_per_model": int(np.max(result.skipped_steps))}),
         "grid_steps": config.grid_steps, "threshold_mm": config.threshold,
         "date": time.strftime("%Y-%m-%d"),
     })
@@ -151,7 +153,9 @@ def markdown(rows, summary) -> str:
         f"{summary['eval_seconds']:.1f} s{rate}. Reproductions from the 7 demo starts; grid of "
         f"{summary['grid']}x{summary['grid']} starts, {summary['grid_steps']} Euler steps, spurious if "
         f"farther than {summary['threshold_mm']} mm from the goal. Distances in mm. Checkpoint selection every "
-        f"{summary['select_every']} iterations (0: last iterate); overrides: {summary['overrides'] or 'none'}.",
+        f"{summary['select_every']} iterations (0: last iterate); overrides: {summary['overrides'] or 'none'}."
+        + (f" float16 loss scale: {summary['skipped_steps']} steps skipped for an overflow in all (at most "
+           f"{summary['max_skipped_steps_per_model']} in one model)." if "skipped_steps" in summary else ""),
         "",
         "| shape | RMSE | DTWD | FD | % spurious | goal dist. | selected it. |",
         "|---|---:|---:|---:|---:|---:|---:|",

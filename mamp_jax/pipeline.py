@@ -245,6 +245,7 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
         "iterations_per_second": config.iterations / max(result.seconds, 1e-9), "device": device_description(),
         "grid": config.grid, "grid_steps": config.grid_steps, "threshold": config.threshold,
         "selected_iteration": [int(v) for v in result.selected_step],
+        **({} if result.skipped_steps is None else {"skipped_steps": [int(v) for v in result.skipped_steps]}),
         "resumed_from_iteration": resume.iterations_done if resume is not None else None,
     }
     if crossings is not None:

@@ -226,6 +226,8 @@ class FitResult(NamedTuple):
     seconds: float  # wall time of the training loop, compilation included
     compile_seconds: float  # wall time of the first chunk (compilation + one chunk)
     selected_step: np.ndarray  # (n_runs,) iteration at which each returned model was taken
+    # (n_runs,) steps skipped for an overflowed gradient (float16 layers' loss scale); None at other precisions
+    skipped_steps: np.ndarray | None = None
 
 
 class Progress(NamedTuple):
@@ -334,11 +336,13 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
     if jax.process_count() > 1:  # every process gets every run's params, as in a single-process run
         params = jax.tree.map(jnp.asarray, to_host(params))
     best_step = to_host(state.best_step).reshape(-1)
+    skipped = None if state.loss_scale is None else to_host(state.loss_scale.skipped).reshape(-1)
     if keys.shape[0] > n_runs:  # padding runs of a sharded fit
         params = jax.tree.map(lambda a: a[:n_runs], params)
         history = {k: v[:n_runs] for k, v in history.items()}
         best_step = best_step[:n_runs]
-    return FitResult(params, history, seconds, first or 0.0, best_step)
+        skipped = None if skipped is None else skipped[:n_runs]
+    return FitResult(params, history, seconds, first or 0.0, best_step, skipped)
 
 
 RUN_AXIS = "runs"
@@ -484,7 +488,8 @@ def fit_method(config: Config, data, keys, *, data_axis: int | None = None, prog
     # Logs and selected iterations per run: averaged / earliest over the run's goals.
     logs = {k: v.reshape((n_runs, n_goals) + v.shape[1:]).mean(axis=1) for k, v in result.logs.items()}
     selected = result.selected_step.reshape(n_runs, n_goals).min(axis=1)
-    return FitResult(Params(net, stats), logs, result.seconds, result.compile_seconds, selected)
+    skipped = None if result.skipped_steps is None else result.skipped_steps.reshape(n_runs, n_goals).sum(axis=1)
+    return FitResult(Params(net, stats), logs, result.seconds, result.compile_seconds, selected, skipped)
 
 
 def _over_runs(fn, data_axis):

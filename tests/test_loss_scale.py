@@ -105,3 +105,13 @@ def test_other_precisions_keep_their_state_and_float16_validates():
         Config(activation_dtype="float16", matmul_precision="bfloat16")
     with pytest.raises(ValueError, match="loss_scale_period=0"):
         Config(loss_scale_period=0)
+
+
+def test_fit_reports_the_skipped_steps_of_each_run():
+    from mamp_jax.train import fit, seed_keys
+
+    config = preset("tiny", "condor").replace(iterations=40, chunk=20, select_every=0)
+    data = prepare_spec("lasa:Sshape", config).dataset
+    half = fit(config.replace(activation_dtype="float16", loss_scale=2.0**40), data, seed_keys(0, 2), progress=False)
+    assert half.skipped_steps.shape == (2,) and all(5 < int(n) < 35 for n in half.skipped_steps)
+    assert fit(config, data, seed_keys(0, 2), progress=False).skipped_steps is None
