@@ -6,9 +6,9 @@ vanish. The loss is therefore multiplied by a power of two before the backward p
 by it after (exact in binary), the standard remedy: the scale halves after a gradient with an overflow (that
 step is skipped: parameters and optimizer state unchanged) and doubles after ``period`` good steps in a row.
 
-Measured at the ``condor`` size (``lasa:Sshape``, one gradient at initialisation, against float32 on the CPU):
-float16 layers are within 1.4 % of the float32 gradient with any scale from 2^8 to 2^18 and 30 % off without
-one; bfloat16 layers 8.3 %, TF32-rounded matmul operands 0.43 % (``benchmarks/RESULTS.md``).
+Measured at the ``condor`` size after 2 000 float32 iterations (``benchmarks/gradient_error.py``, against
+float32): float16 layers move CONDOR's gradient by 60 % and Multi-Condor's by 3.8 % (TF32 matmuls: 40 % and
+2.1 %; bfloat16 layers: 119 % and 50 %), and by 83 % and 67 % without the scale.
 """
 
 from __future__ import annotations

@@ -13,3 +13,13 @@ speed_summary() {
     | grep -oE '"seeds": [0-9]+|"model_iterations_per_second": [0-9.]+|"cost_vs_one_seed": [0-9.a-z]+|"projected_models_per_hour": [0-9.]+|[A-Za-z]*(Error|rror|nknown)[^"]{0,160}' \
     | tr '\n' ' '; echo
 }
+# A command in the foreground that a script's TERM trap (kill -TERM $child) can stop: fg CMD ARGS...
+fg() { "$@" & child=$!; wait $child; }
+# One seed_scaling.py run under extra XLA flags, its figures on one line (T= seconds at most, default 110;
+# SIZE= and CHUNK= for a dry run): seed_step "FLAGS" ARGS...
+seed_step() {
+  local flags=$1; shift
+  echo "== $(date -u +%T) XLA_FLAGS=$flags seed_scaling.py $*"
+  (cd benchmarks && XLA_FLAGS="$flags" timeout ${T:-110} python3 seed_scaling.py --size ${SIZE:-condor} \
+    ${CHUNK:+--chunk $CHUNK} "$@" 2>&1 | speed_summary)
+}

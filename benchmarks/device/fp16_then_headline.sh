@@ -14,19 +14,12 @@
 source benchmarks/device/_setup.sh
 R=$PWD/runs/bg/fp16
 trap 'kill -TERM $child 2>/dev/null; wait $child; exit 143' TERM
-fg() { "$@" & child=$!; wait $child; }
 G=--xla_gpu_enable_triton_gemm=false
-step() {  # step "XLA flags" seed_scaling args...
-  local flags=$1; shift
-  echo "== $(date -u +%T) XLA_FLAGS=$flags seed_scaling.py $*"
-  (cd benchmarks && XLA_FLAGS="$flags" timeout ${T:-110} python3 seed_scaling.py --size ${SIZE:-condor} \
-    ${CHUNK:+--chunk $CHUNK} "$@" 2>&1 | speed_summary)
-}
-step "" --method condor --seeds 256 --set defer_weight_grads=off
-step "" --method condor --seeds 256 --set defer_weight_grads=off activation_dtype=float16
-step "$G" --method condor --seeds 256 --set defer_weight_grads=off activation_dtype=float16
-step "$G" --method condor --seeds 256 --set defer_weight_grads=off activation_dtype=float16_hidden
-step "$G" --method multi_condor --seeds 1,64 --set activation_dtype=float16
+seed_step "" --method condor --seeds 256 --set defer_weight_grads=off
+seed_step "" --method condor --seeds 256 --set defer_weight_grads=off activation_dtype=float16
+seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off activation_dtype=float16
+seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off activation_dtype=float16_hidden
+seed_step "$G" --method multi_condor --seeds 1,64 --set activation_dtype=float16
 read best_dtype best_remat best_gemm < <(python3 benchmarks/device/fastest.py "$MAMP_BENCH_OUT/results.jsonl" float16)
 flags=$([ "$best_gemm" = 1 ] && echo $G)
 echo "== $(date -u +%T) headline: activation_dtype=$best_dtype XLA_FLAGS=$flags, ${K:-4} seeds per shape"

@@ -12,24 +12,17 @@
 source benchmarks/device/_setup.sh
 R=$PWD/runs/bg/storage
 trap 'kill -TERM $child 2>/dev/null; wait $child; exit 143' TERM
-fg() { "$@" & child=$!; wait $child; }
 G=--xla_gpu_enable_triton_gemm=false
-step() {  # step "XLA flags" seed_scaling args...
-  local flags=$1; shift
-  echo "== $(date -u +%T) XLA_FLAGS=$flags seed_scaling.py $*"
-  (cd benchmarks && XLA_FLAGS="$flags" timeout ${T:-110} python3 seed_scaling.py --size ${SIZE:-condor} \
-    ${CHUNK:+--chunk $CHUNK} "$@" 2>&1 | speed_summary)
-}
 for flags in "" "$G"; do
-  step "$flags" --method condor --seeds 256 --set defer_weight_grads=off
-  step "$flags" --method condor --seeds 256 --set defer_weight_grads=off remat=bfloat16
+  seed_step "$flags" --method condor --seeds 256 --set defer_weight_grads=off
+  seed_step "$flags" --method condor --seeds 256 --set defer_weight_grads=off remat=bfloat16
 done
 for flags in "" "$G"; do
   echo "== $(date -u +%T) XLA_FLAGS=$flags train_step.py (one model)"
   (cd benchmarks && XLA_FLAGS="$flags" timeout ${T:-110} python3 train_step.py --preset ${SIZE:-condor} \
     --repeats 2 ${CHUNK:+--chunk $CHUNK} 2>&1 | speed_summary)
 done
-step "$G" --method multi_condor --seeds 1,64 --set activation_dtype=bfloat16 remat=bfloat16
+seed_step "$G" --method multi_condor --seeds 1,64 --set activation_dtype=bfloat16 remat=bfloat16
 # The fastest condor setting of the four above, from this job's rows.
 read best_dtype best_remat best_gemm < <(python3 benchmarks/device/fastest.py "$MAMP_BENCH_OUT/results.jsonl")
 flags=$([ "$best_gemm" = 1 ] && echo $G)
