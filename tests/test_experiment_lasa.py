@@ -59,3 +59,13 @@ def test_lasa_experiment_trains_several_seeds_per_shape(two_shapes, tmp_path):
     one = json.loads(two_shapes.with_suffix(".json").read_text())
     assert table["shapes"][0]["shape"] == "Line" and table["shapes"][0]["rmse"] != one["shapes"][0]["rmse"]
     assert "2 seeds (models) per shape (4 models)" in (tmp_path / "s.md").read_text()
+
+
+def test_lasa_experiment_reports_float16_skipped_steps(two_shapes, tmp_path):
+    # A scale of 2^40 overflows float16's cotangents for the first steps: those are skipped, and counted.
+    _run("--shapes", "Line", "--out", str(tmp_path / "h"), *COMMON, "activation_dtype=float16",
+         "loss_scale=1099511627776")
+    summary = json.loads((tmp_path / "h.json").read_text())["summary"]
+    assert 0 < summary["skipped_steps"] == summary["max_skipped_steps_per_model"] <= 20
+    assert f"{summary['skipped_steps']} steps skipped for an overflow" in (tmp_path / "h.md").read_text()
+    assert "skipped_steps" not in json.loads(two_shapes.with_suffix(".json").read_text())["summary"]
