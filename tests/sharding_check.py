@@ -24,6 +24,14 @@ out["max_difference"] = max(float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
                             for a, b in zip(jax.tree.leaves(plain.params.net), leaves))
 out["loss_difference"] = max(float(np.max(np.abs(plain.logs[k] - sharded.logs[k]))) for k in plain.logs)
 out["logs_shape"] = list(next(iter(sharded.logs.values())).shape)
+# float16 layers: the loss scale's state is sharded with the runs, and the skipped steps come back per run
+half = config.replace(activation_dtype="float16", loss_scale=2.0**40)
+half_plain = fit(half, data, keys, progress=False)
+half_sharded = fit(half, data, keys, progress=False, devices="all")
+out["half_max_difference"] = max(float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+                                 for a, b in zip(jax.tree.leaves(half_plain.params.net),
+                                                 jax.tree.leaves(half_sharded.params.net)))
+out["half_skipped"] = [half_plain.skipped_steps.tolist(), half_sharded.skipped_steps.tolist()]
 # datasets batched over runs (data_axis=0), as table1.py trains them
 stacked = jax.tree.map(lambda a: np.stack([a] * 4), data)
 per_data = fit(config, stacked, seed_keys(0, 4), data_axis=0, progress=False, devices=2)

@@ -27,8 +27,12 @@ def _leaves_equal(a, b):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
-def test_interrupted_fit_resumes_to_the_uninterrupted_result_bit_for_bit(tmp_path, two_goal_data):
-    config = preset("tiny", "multi_condor").replace(**SMALL)
+# float16 layers with a scale that overflows at first: the loss scale's state (scale, good steps, skipped
+# steps) must come back from the checkpoint too.
+@pytest.mark.parametrize("precision", [{}, {"activation_dtype": "float16", "loss_scale": 2.0**40,
+                                            "loss_scale_period": 25}])
+def test_interrupted_fit_resumes_to_the_uninterrupted_result_bit_for_bit(tmp_path, two_goal_data, precision):
+    config = preset("tiny", "multi_condor").replace(**SMALL, **precision)
     data, keys = two_goal_data.dataset, seed_keys(4, 2)
     whole = fit(config, data, keys, progress=False)
 
@@ -46,6 +50,9 @@ def test_interrupted_fit_resumes_to_the_uninterrupted_result_bit_for_bit(tmp_pat
     for name in whole.logs:
         np.testing.assert_array_equal(whole.logs[name], resumed.logs[name])
     np.testing.assert_array_equal(whole.selected_step, resumed.selected_step)
+    if precision:
+        assert np.all(whole.skipped_steps > 0)
+        np.testing.assert_array_equal(whole.skipped_steps, resumed.skipped_steps)
 
 
 def test_resume_with_another_config_is_a_clear_error(tmp_path, two_goal_data):

@@ -31,6 +31,14 @@ def test_sharded_training_equals_unsharded(check):
     assert check["max_difference"] < 1e-5 and check["loss_difference"] < 1e-5
 
 
+def test_sharded_float16_training_equals_unsharded(check):
+    plain, sharded = check["half_skipped"]
+    assert len(sharded) == 6 and plain == sharded and min(plain) > 0  # per run, the padding runs dropped
+    # The two programs differ in float32's last bits (as above, < 1e-5), which float16 layers can round to
+    # neighbouring float16 values (a relative step of 2^-11): measured 4.3e-5 after 40 iterations.
+    assert check["half_max_difference"] < 5e-4
+
+
 def test_too_many_devices_is_a_clear_error(check):
     assert "devices=9" in check["too_many"] and "JAX_NUM_CPU_DEVICES" in check["too_many"]
 
