@@ -68,7 +68,7 @@ def trained_net(config, data, iterations: int):
     trainer = make_trainer(config.replace(activation_dtype="float32", remat="off"), data.demos.shape[-1])
     state = trainer.init(jax.random.key(0), data)
     if iterations:
-        state, _ = jax.jit(lambda s: trainer.run(s, data, iterations, False))(state)
+        state, _ = jax.jit(lambda s: trainer.run(s, data, iterations))(state)
     return state.net
 
 

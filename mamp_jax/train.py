@@ -133,10 +133,11 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
         matmuls = None if dtype is not None else algorithm
         # The precision and the layers' dtype are read when the networks are traced, so the contexts cover
         # forward and backward.
+        scaling = half and low  # float16 layers' loss scale (their float32 tail needs none)
         args = (stats_from_dataset(data), k_loss, data, state.step)
         with (jax.default_matmul_precision(matmuls) if matmuls else contextlib.nullcontext(),
               nn.activations(dtype, last_layer_dtype)):
-            if half and low:
+            if scaling:
                 grads, logs = scaled_grad_fn(state.net, state.loss_scale.scale, *args)
                 grads, finite = loss_scaling.unscale(grads, state.loss_scale.scale)
             else:
@@ -144,9 +145,9 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
         updates, opt_state = optimizer.update(grads, state.opt_state, state.net)
         net = optax.apply_updates(state.net, updates)
         scale = state.loss_scale
-        if half and low:  # an overflowed gradient leaves the model and the optimizer as they were
-            keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(finite, a, b), new, old)  # noqa: E731
-            net, opt_state = keep(net, state.net), keep(opt_state, state.opt_state)
+        if scaling:  # an overflowed gradient leaves the model and the optimizer as they were
+            net, opt_state = jax.tree.map(lambda new, old: jnp.where(finite, new, old), (net, opt_state),
+                                          (state.net, state.opt_state))
             scale = loss_scaling.update(scale, finite, config.loss_scale_period)
         return state._replace(net=net, opt_state=opt_state, key=key, step=state.step + 1, loss_scale=scale), logs
 
