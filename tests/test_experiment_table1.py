@@ -437,27 +437,29 @@ def test_worker_envs_share_one_gpu_or_deal_the_workers_over_several(experiment):
 
 
 def test_workers_train_the_same_models_as_one_process_and_time_the_whole_run(tmp_path):
-    """--workers 3 over two groups (group 2's methods split over two workers): the merged table equals the
-    one-process table cell for cell, methods in the order asked for, and its wall time covers every worker's."""
+    """--workers 2 on one group (its methods split over the two workers; how groups are dealt out is
+    test_worker_jobs_...'s): the merged table equals the one-process table cell for cell, methods in the order
+    asked for, and its wall time covers every worker's."""
     common = [sys.executable, str(ROOT / "experiments" / "table1.py"), "--preset", "tiny", "--seeds", "1",
-              "--goals", "2,3", "--datasets", "1", "--methods", "stable_node,multi_condor", "--iterations", "20",
+              "--goals", "2", "--datasets", "1", "--methods", "stable_node,multi_condor", "--iterations", "20",
               "--grid", "5", "--grid-steps", "10", "--set", "chunk=10"]
     one, many = tmp_path / "one", tmp_path / "many"
     subprocess.run([*common, "--out", str(one)], capture_output=True, text=True, check=True, cwd=ROOT)
-    done = subprocess.run([*common, "--out", str(many), "--workers", "3"], capture_output=True, text=True,
+    done = subprocess.run([*common, "--out", str(many), "--workers", "2"], capture_output=True, text=True,
                           check=True, cwd=ROOT)
-    assert "worker 2: groups 3, methods stable_node,multi_condor" in done.stdout
+    assert "worker 0: groups 2, methods stable_node" in done.stdout
+    assert "worker 1: groups 2, methods multi_condor" in done.stdout
     a, b = (json.loads(p.with_suffix(".json").read_text()) for p in (one, many))
-    assert list(b["rows"]) == ["2", "3"]
-    for group in ("2", "3"):
+    assert list(b["rows"]) == ["2"]
+    for group in ("2",):
         assert list(b["rows"][group]) == list(a["rows"][group])  # datasets, units, then methods as asked
         for method in ("stable_node", "multi_condor"):
             for d, per in a["rows"][group][method]["per_dataset"].items():
                 for key in ("rmse", "spurious_pct", "goal_distance"):
                     assert b["rows"][group][method]["per_dataset"][d][key] == per[key], (group, method, key)
     s = b["summary"]
-    assert s["workers"] == 3 and len(s["worker_wall_seconds"]) == 3 and "parts" not in s
+    assert s["workers"] == 2 and len(s["worker_wall_seconds"]) == 2 and "parts" not in s
     assert s["wall_seconds"] >= max(s["worker_wall_seconds"])
-    assert "3 worker processes at once on one machine" in many.with_suffix(".md").read_text()
+    assert "2 worker processes at once on one machine" in many.with_suffix(".md").read_text()
     assert (tmp_path / "many_fields.png").stat().st_size > 10_000
-    assert all((tmp_path / f"many_w{w}.log").is_file() for w in range(3))
+    assert all((tmp_path / f"many_w{w}.log").is_file() for w in range(2))
