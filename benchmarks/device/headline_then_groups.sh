@@ -6,14 +6,16 @@
 #   MAMP_BENCH_COMMIT=<hash> MODE=start NAME=hg W=540 bash benchmarks/device/bg.sh \
 #     bash benchmarks/device/headline_then_groups.sh
 # then MODE=wait NAME=hg W=560 bash benchmarks/device/bg.sh at once after each call (about 25 min).
-# A dry run on a CPU: SIZE=tiny CHUNK=5 SHAPES=Sshape K=1 I=20 in front.
+# SKIP_HEADLINE=1: the A/B alone (about 8 min). A dry run on a CPU: SIZE=tiny CHUNK=5 SHAPES=Sshape K=1 I=20 in front.
 source benchmarks/device/_setup.sh
 R=$PWD/runs/bg/hg
 trap 'kill -TERM $child 2>/dev/null; wait $child; exit 143' TERM
 G=--xla_gpu_enable_triton_gemm=false
-echo "== $(date -u +%T) headline: activation_dtype=float16 XLA_FLAGS=$G, ${K:-5} seeds per shape"
-XLA_FLAGS="$G" fg python3 experiments/lasa_condor.py --shapes ${SHAPES:-all} --seeds ${K:-5} \
-  ${I:+--iterations $I} --set activation_dtype=float16 --out $R/lasa_condor_float16_gemm1_k${K:-5}
+if [ -z "$SKIP_HEADLINE" ]; then
+  echo "== $(date -u +%T) headline: activation_dtype=float16 XLA_FLAGS=$G, ${K:-5} seeds per shape"
+  XLA_FLAGS="$G" fg python3 experiments/lasa_condor.py --shapes ${SHAPES:-all} --seeds ${K:-5} \
+    ${I:+--iterations $I} --set activation_dtype=float16 --out $R/lasa_condor_float16_gemm1_k${K:-5}
+fi
 seed_step "$G" --method multi_condor --seeds 1,64 --set activation_dtype=float16
 T=${T:-240} seed_step "$G" --method multi_condor --seeds 64 --set activation_dtype=float16 run_groups=2
 T=${T:-300} seed_step "$G" --method multi_condor --seeds 64 --set activation_dtype=float16 run_groups=4
