@@ -187,7 +187,8 @@ class Config:
     remat: str = "off"
     # Runs vmapped in one call (seeds, datasets) are split into this many groups whose steps are traced side
     # by side in one loop body (mamp_jax.train.chunk_program): independent, smaller kernel chains that a GPU's
-    # CUDA graph with concurrent regions may overlap. The same models; 1: one vmapped group.
+    # CUDA graph with concurrent regions may overlap. The same models; 1: one vmapped group (on an H100 2 and
+    # 4 groups were slower, 0.92x and 0.74x at 64 multi_condor seeds: benchmarks/RESULTS.md, session 48).
     run_groups: int = 1
     # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
     # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.

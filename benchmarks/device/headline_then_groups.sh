@@ -6,7 +6,7 @@
 #   MAMP_BENCH_COMMIT=<hash> MODE=start NAME=hg W=540 bash benchmarks/device/bg.sh \
 #     bash benchmarks/device/headline_then_groups.sh
 # then MODE=wait NAME=hg W=560 bash benchmarks/device/bg.sh at once after each call (about 25 min).
-# SKIP_HEADLINE=1: the A/B alone (about 8 min). A dry run on a CPU: SIZE=tiny CHUNK=5 SHAPES=Sshape K=1 I=20 in front.
+# SKIP_HEADLINE=1: the A/B alone (about 8 min; ran in session 48: 365 s); SKIP_AB=1: the headline alone. A dry run on a CPU: SIZE=tiny CHUNK=5 SHAPES=Sshape K=1 I=20 in front.
 source benchmarks/device/_setup.sh
 R=$PWD/runs/bg/hg
 trap 'kill -TERM $child 2>/dev/null; wait $child; exit 143' TERM
@@ -16,6 +16,7 @@ if [ -z "$SKIP_HEADLINE" ]; then
   XLA_FLAGS="$G" fg python3 experiments/lasa_condor.py --shapes ${SHAPES:-all} --seeds ${K:-5} \
     ${I:+--iterations $I} --set activation_dtype=float16 --out $R/lasa_condor_float16_gemm1_k${K:-5}
 fi
+[ -n "$SKIP_AB" ] && { echo "== chain done at $(date -u +%T)"; exit 0; }
 seed_step "$G" --method multi_condor --seeds 1,64 --set activation_dtype=float16
 T=${T:-240} seed_step "$G" --method multi_condor --seeds 64 --set activation_dtype=float16 run_groups=2
 T=${T:-300} seed_step "$G" --method multi_condor --seeds 64 --set activation_dtype=float16 run_groups=4
