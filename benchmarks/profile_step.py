@@ -38,7 +38,7 @@ from _common import benchmark_dataset, report  # noqa: E402
 from train_sweep import DEFAULT_DATA, GOAL_SETS  # noqa: E402
 
 from mamp_jax.config import parse_overrides, preset  # noqa: E402
-from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads  # noqa: E402
+from mamp_jax.train import chunk_program, make_trainer, seed_keys, uses_deferred_grads  # noqa: E402
 
 # First match wins: a GEMM fused with its epilogue is a matmul (so is the CPU's YNNPACK fusion, a dot with
 # the elementwise work around it), a concatenation feeding a reduction is counted as the concatenation (the
@@ -159,7 +159,9 @@ def main():
     data = jax.tree.map(jnp.asarray, benchmark_dataset(config, spec).dataset)
     trainer = make_trainer(config, data.demos.shape[-1], runs=args.seeds)
     state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(seed_keys(0, args.seeds), data)
-    run = jax.jit(jax.vmap(lambda s, d: trainer.run(s, d, args.chunk), in_axes=(0, None))).lower(state, data).compile()
+    # The program fit and seed_scaling run (with --set run_groups=G, the grouped one; session 48 profiled the
+    # ungrouped program under run_groups=2 because this line vmapped trainer.run itself).
+    run = jax.jit(chunk_program(trainer, args.chunk, groups=config.run_groups)).lower(state, data).compile()
     jax.block_until_ready(run(state, data))  # warm-up: first-run allocations stay out of the trace
     start = time.perf_counter()
     jax.block_until_ready(run(state, data))
@@ -183,7 +185,7 @@ def main():
         "method": args.method, "size": args.size, "data": spec, "seeds": args.seeds, "chunk": args.chunk,
         "matmul_precision": config.matmul_precision,
         "activation_dtype": config.activation_dtype, "deferred_weight_grads": uses_deferred_grads(config, args.seeds),
-        "overrides": args.set, "ms_per_iteration": round(wall / args.chunk * 1e3, 4),
+        "run_groups": config.run_groups, "overrides": args.set, "ms_per_iteration": round(wall / args.chunk * 1e3, 4),
         "ms_per_iteration_profiled": round(wall_profiled / args.chunk * 1e3, 4), "trace": path,
         **summarize(events, args.chunk, args.top), "hlo_loop_body": hlo_census(run.as_text())})
 

@@ -185,7 +185,12 @@ def test_profile_step_profiles_the_vmapped_program():
     assert row["seeds"] == 2 and row["module"] and len(row["top_kernels"]) == 5
     assert row["kernels_per_iteration"] > 10 and row["ms_per_iteration"] > 0
     assert sum(row["ms_per_iteration_by_kind"].values()) == pytest.approx(row["kernel_ms_per_iteration"], rel=1e-2)
-    assert sum(row["hlo_loop_body"]["ops"].values()) > 10
+    assert sum(row["hlo_loop_body"]["ops"].values()) > 10 and row["run_groups"] == 1
+    # --set run_groups=2 profiles the grouped program: its loop body holds the step twice
+    (grouped,) = _run("profile_step.py", "--size", "tiny", "--seeds", "2", "--chunk", "3", "--top", "5", "--set",
+                      "run_groups=2")
+    assert grouped["run_groups"] == 2
+    assert grouped["hlo_loop_body"]["ops"]["fusion"] >= 1.5 * row["hlo_loop_body"]["ops"]["fusion"]
 
 
 def test_commit_is_marked_dirty_when_tracked_code_differs(tmp_path, monkeypatch):
