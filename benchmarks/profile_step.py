@@ -159,8 +159,7 @@ def main():
     data = jax.tree.map(jnp.asarray, benchmark_dataset(config, spec).dataset)
     trainer = make_trainer(config, data.demos.shape[-1], runs=args.seeds)
     state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(seed_keys(0, args.seeds), data)
-    # The program fit and seed_scaling run (with --set run_groups=G, the grouped one; session 48 profiled the
-    # ungrouped program under run_groups=2 because this line vmapped trainer.run itself).
+    # The program fit and seed_scaling run (with --set run_groups=G, the grouped one).
     run = jax.jit(chunk_program(trainer, args.chunk, groups=config.run_groups)).lower(state, data).compile()
     jax.block_until_ready(run(state, data))  # warm-up: first-run allocations stay out of the trace
     start = time.perf_counter()

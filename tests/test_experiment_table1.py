@@ -451,12 +451,12 @@ def test_workers_train_the_same_models_as_one_process_and_time_the_whole_run(tmp
     assert "worker 1: groups 2, methods multi_condor" in done.stdout
     a, b = (json.loads(p.with_suffix(".json").read_text()) for p in (one, many))
     assert list(b["rows"]) == ["2"]
-    for group in ("2",):
-        assert list(b["rows"][group]) == list(a["rows"][group])  # datasets, units, then methods as asked
-        for method in ("stable_node", "multi_condor"):
-            for d, per in a["rows"][group][method]["per_dataset"].items():
-                for key in ("rmse", "spurious_pct", "goal_distance"):
-                    assert b["rows"][group][method]["per_dataset"][d][key] == per[key], (group, method, key)
+    rows_a, rows_b = a["rows"]["2"], b["rows"]["2"]
+    assert list(rows_b) == list(rows_a)  # datasets, units, then methods as asked
+    for method in ("stable_node", "multi_condor"):
+        for d, per in rows_a[method]["per_dataset"].items():
+            for key in ("rmse", "spurious_pct", "goal_distance"):
+                assert rows_b[method]["per_dataset"][d][key] == per[key], (method, key)
     s = b["summary"]
     assert s["workers"] == 2 and len(s["worker_wall_seconds"]) == 2 and "parts" not in s
     assert s["wall_seconds"] >= max(s["worker_wall_seconds"])

@@ -14,11 +14,7 @@ source benchmarks/device/_setup.sh
 R=$PWD/runs/bg/groups
 trap 'kill -TERM $child 2>/dev/null; wait $child; exit 143' TERM
 G=--xla_gpu_enable_triton_gemm=false
-seed_step "$G" --method multi_condor --seeds 1,64 --set activation_dtype=float16
-T=${T:-240} seed_step "$G" --method multi_condor --seeds 64 --set activation_dtype=float16 run_groups=2
-T=${T:-300} seed_step "$G" --method multi_condor --seeds 64 --set activation_dtype=float16 run_groups=4
-seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off activation_dtype=float16
-T=${T:-240} seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off activation_dtype=float16 run_groups=2
+SKIP_HEADLINE=1 fg bash benchmarks/device/headline_then_groups.sh  # the A/B (its rows to $MAMP_BENCH_OUT)
 read best_dtype best_remat best_gemm best_groups < <(python3 benchmarks/device/fastest.py \
   "$MAMP_BENCH_OUT/results.jsonl" float16 groups)
 flags=$([ "$best_gemm" = 1 ] && echo $G)
