@@ -1,7 +1,7 @@
 """Is one hand-written kernel per hidden layer faster than XLA's two? A probe for issue #8's 64-seed target.
 
 Usage: ``python benchmarks/fused_layer.py [--seeds 1,32,64] [--rows 250] [--width 300] [--layers 14]
-[--block-rows 32] [--block-k 32]``.
+[--blocks 32x32,64x32x8]``.
 
 The networks' hidden layer is Dense -> LayerNorm -> GELU. XLA compiles it to two kernels (the GEMM, then
 one fusion of bias, normalisation, GELU and padding), and the profiles of the 64-seed ``multi_condor`` step
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import traceback
 
 import jax
 import jax.numpy as jnp
@@ -118,6 +119,16 @@ def _weight_grad_kernel(x_ref, dh_ref, dw_ref, *, block_rows: int):
     dw_ref[...] = acc.astype(dw_ref.dtype)
 
 
+def _call_options(interpret):
+    """``pallas_call``'s keywords: ``interpret`` is ``True`` (Pallas' interpreter), ``False`` (Triton's
+    defaults) or a number of warps per program (Triton)."""
+    if interpret is True or interpret is False:
+        return {"interpret": interpret}
+    from jax.experimental.pallas import triton as plgpu
+
+    return {"compiler_params": plgpu.CompilerParams(num_warps=int(interpret))}
+
+
 def _check_blocks(x, w, block_rows: int, block_k: int):
     seeds, rows, k_total = x.shape
     width = w.shape[-1]
@@ -140,7 +151,7 @@ def _forward(n_valid, block_rows, block_k, interpret, x, w, b, gamma, beta):
         in_specs=[pl.BlockSpec((None, block_rows, k_total), lambda s, r: (s, r, 0)),
                   pl.BlockSpec((None, k_total, width), lambda s, r: (s, 0, 0))] + [_vector_spec(width)] * 3,
         out_specs=pl.BlockSpec((None, block_rows, width), lambda s, r: (s, r, 0)),
-        interpret=interpret,
+        **_call_options(interpret),
     )(x, w, b, gamma, beta)
 
 
@@ -160,7 +171,7 @@ def _backward(n_valid, block_rows, block_k, interpret, residuals, dy):
         in_specs=[rows_spec(k_total), pl.BlockSpec((None, k_total, width), lambda s, r: (s, 0, 0))]
         + [_vector_spec(width)] * 3 + [rows_spec(width)],
         out_specs=(rows_spec(k_total), rows_spec(width), partial_spec, partial_spec),
-        interpret=interpret,
+        **_call_options(interpret),
     )(x, w, b, gamma, beta, dy)
     dw = pl.pallas_call(
         functools.partial(_weight_grad_kernel, block_rows=block_rows),
@@ -169,7 +180,7 @@ def _backward(n_valid, block_rows, block_k, interpret, residuals, dy):
         in_specs=[pl.BlockSpec((None, rows, block_k), lambda s, k: (s, 0, k)),
                   pl.BlockSpec((None, rows, width), lambda s, k: (s, 0, 0))],
         out_specs=pl.BlockSpec((None, block_k, width), lambda s, k: (s, k, 0)),
-        interpret=interpret,
+        **_call_options(interpret),
     )(x, dh)
     db = jnp.sum(dh.astype(jnp.float32), axis=1, keepdims=True)
     return (dx, dw, db.astype(b.dtype), jnp.sum(dg, axis=1).astype(gamma.dtype),
@@ -181,12 +192,13 @@ _fused.defvjp(lambda *args: (_forward(*args), args[4:]), _backward)
 
 
 def fused_layer(x, w, b, gamma, beta, *, n_valid: int, block_rows: int = 32, block_k: int = 32,
-                interpret: bool = False):
+                interpret: bool | int = False):
     """:func:`reference_layer` on padded shapes as Pallas kernels: ``x (S, R, K)`` with ``R`` a multiple of
     ``block_rows`` and ``K`` of ``block_k``, ``w (S, K, N)``, ``b, gamma, beta (S, 1, N)``; ``N`` a power of
     two holding the ``n_valid`` real columns. Forward: one kernel (one program per seed and block of rows).
     Backward (``jax.custom_vjp``): one kernel per block of rows that recomputes the layer and gives ``dx``,
-    the pre-activation cotangent and the LayerNorm parameters' partial sums, and one for ``dw``."""
+    the pre-activation cotangent and the LayerNorm parameters' partial sums, and one for ``dw``. ``interpret``:
+    ``True`` for Pallas' interpreter, or on a GPU the number of warps per program (``False``: Triton's 4)."""
     _check_blocks(x, w, block_rows, block_k)
     return _fused(n_valid, block_rows, block_k, interpret, x, w, b, gamma, beta)
 
@@ -232,54 +244,85 @@ def chain_gradient(layer, layers: int):
     return jax.jit(jax.grad(lambda *inputs: jnp.sum(run(*inputs).astype(jnp.float32)), argnums=(0, 1, 2, 3, 4)))
 
 
+def block_configs(text: str):
+    """``"32x32,64x32x8"`` -> ``[(32, 32, False), (64, 32, 8)]``: rows x K per block [x warps per program]."""
+    configs = []
+    for item in text.split(","):
+        parts = [int(v) for v in item.lower().split("x")]
+        if len(parts) not in (2, 3) or min(parts) < 1:
+            raise argparse.ArgumentTypeError(f"--blocks {item!r}: want ROWSxK or ROWSxKxWARPS")
+        configs.append((parts[0], parts[1], parts[2] if len(parts) == 3 else False))
+    return configs
+
+
+def _timed(row, name, layer, given, layers, repeats):
+    """Forward and train timings of one variant into ``row``; a kernel that does not compile (Triton's
+    lowering) is reported as ``{name}_failure`` and the other variants still run."""
+    try:
+        compile_s, run_s = compile_and_time(chain(layer, layers), *given, repeats=repeats)
+        _, train_s = compile_and_time(chain_gradient(layer, layers), *given, repeats=repeats)
+    except Exception as error:  # noqa: BLE001 - the probe reports what failed and goes on
+        traceback.print_exc()  # the whole message to stderr; its first line in the row
+        row[f"{name}_failure"] = f"{type(error).__name__}: {str(error).strip().splitlines()[0][:300]}"
+        return False
+    row[f"{name}_us_per_layer"] = round(run_s / layers * 1e6, 2)
+    row[f"{name}_compile_s"] = round(compile_s, 2)
+    row[f"{name}_train_us_per_layer"] = round(train_s / layers * 1e6, 2)
+    return True
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int_list, default=[1, 32, 64])
     ap.add_argument("--rows", type=int, default=250, help="states per layer call (the condor batch is 250)")
     ap.add_argument("--width", type=int, default=300, help="hidden width (the condor preset's 300)")
     ap.add_argument("--layers", type=int, default=14, help="dependent layers in one timed call")
-    ap.add_argument("--block-rows", type=int, default=32)
-    ap.add_argument("--block-k", type=int, default=32)
+    ap.add_argument("--blocks", type=block_configs, default=block_configs("32x32"),
+                    help="kernel blocks to try, ROWSxK[xWARPS] comma-separated; the fastest is reported")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
-    interpret = jax.default_backend() == "cpu"
+    interpreted = jax.default_backend() == "cpu"
     width = next_power_of_two(args.width)
-    rows = -(-args.rows // args.block_rows) * args.block_rows
-    kernel = functools.partial(fused_layer, n_valid=args.width, block_rows=args.block_rows, block_k=args.block_k,
-                               interpret=interpret)
-    variants = {"xla": (reference_layer, False),
-                "xla_padded": (functools.partial(reference_layer, n_valid=args.width), True),
-                "pallas": (kernel, True)}
+    step = int(np.lcm.reduce([r for r, _, _ in args.blocks]))
+    rows = -(-args.rows // step) * step
+    kernels = {f"pallas_{r}x{k}" + (f"x{warps}" if warps else ""):
+               functools.partial(fused_layer, n_valid=args.width, block_rows=r, block_k=k,
+                                 interpret=True if interpreted else warps)
+               for r, k, warps in args.blocks}
     table = []
     for seeds in args.seeds:
         inputs = layer_inputs(jax.random.key(seeds), seeds, args.rows, args.width)
         padded = pad_inputs(inputs, rows, width)
         row = {"seeds": seeds, "rows": args.rows, "width": args.width, "padded_rows": rows, "padded_width": width,
-               "layers": args.layers, "block_rows": args.block_rows, "block_k": args.block_k,
-               "interpreted": interpret}
-        for name, (layer, on_padded) in variants.items():
-            given = padded if on_padded else inputs
-            compile_s, run_s = compile_and_time(chain(layer, args.layers), *given, repeats=args.repeats)
-            row[f"{name}_us_per_layer"] = round(run_s / args.layers * 1e6, 2)
-            row[f"{name}_compile_s"] = round(compile_s, 2)
-            _, train_s = compile_and_time(chain_gradient(layer, args.layers), *given, repeats=args.repeats)
-            row[f"{name}_train_us_per_layer"] = round(train_s / args.layers * 1e6, 2)
-        # One layer, not the chain: float16 rounding compounds over a chain of random layers.
-        one = {name: np.asarray(layer(*(padded if on_padded else inputs)), np.float32)[:, :args.rows, :args.width]
-               for name, (layer, on_padded) in variants.items()}
-        row["pallas_max_error"] = float(np.max(np.abs(one["pallas"] - one["xla"])))
-        row["pallas_speedup"] = round(row["xla_us_per_layer"] / row["pallas_us_per_layer"], 3)
-        row["pallas_train_speedup"] = round(row["xla_train_us_per_layer"] / row["pallas_train_us_per_layer"], 3)
+               "layers": args.layers, "interpreted": interpreted}
+        _timed(row, "xla", reference_layer, inputs, args.layers, args.repeats)
+        _timed(row, "xla_padded", functools.partial(reference_layer, n_valid=args.width), padded, args.layers,
+               args.repeats)
+        ran = [name for name, kernel in kernels.items()
+               if _timed(row, name, kernel, padded, args.layers, args.repeats)]
+        if ran and "xla_us_per_layer" in row:
+            for kind in ("", "train_"):
+                best = min(ran, key=lambda name: row[f"{name}_{kind}us_per_layer"])
+                row[f"pallas_{kind}best"] = best
+                row[f"pallas_{kind}us_per_layer"] = row[f"{best}_{kind}us_per_layer"]
+                row[f"pallas_{kind}speedup"] = round(row[f"xla_{kind}us_per_layer"] / row[f"pallas_{kind}us_per_layer"],
+                                                     3)
+            # One layer, not the chain: float16 rounding compounds over a chain of random layers.
+            want = np.asarray(reference_layer(*inputs), np.float32)
+            got = np.asarray(kernels[row["pallas_best"]](*padded), np.float32)[:, :args.rows, :args.width]
+            row["pallas_max_error"] = float(np.max(np.abs(got - want)))
         report("fused_layer", row)
         table.append(row)
     append_table("One hidden layer as Pallas kernels (`fused_layer.py`, float16)", table,
                  ["seeds", "rows", "width", "layers", "xla_us_per_layer", "xla_padded_us_per_layer",
-                  "pallas_us_per_layer", "pallas_speedup", "xla_train_us_per_layer", "pallas_train_us_per_layer",
-                  "pallas_train_speedup", "pallas_max_error", "interpreted"],
+                  "pallas_best", "pallas_us_per_layer", "pallas_speedup", "xla_train_us_per_layer",
+                  "pallas_train_best", "pallas_train_us_per_layer", "pallas_train_speedup", "pallas_max_error",
+                  "interpreted"],
                  note="us per layer in a chain of dependent layers (jit, best of the repeats; train: forward "
-                      "and backward, the gradient of the summed output); the kernels on "
-                      "shapes padded to powers of two; pallas_max_error: one layer against XLA's, float16. "
-                      "interpreted: Pallas' interpreter (CPU), not a timing.")
+                      "and backward, the gradient of the summed output); the kernels on shapes padded to powers "
+                      "of two, the fastest of the block configurations tried (pallas_best: rows x K [x warps]); "
+                      "pallas_max_error: one layer against XLA's, float16. interpreted: Pallas' interpreter "
+                      "(CPU), not a timing.")
 
 
 if __name__ == "__main__":

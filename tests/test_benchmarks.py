@@ -342,7 +342,10 @@ def test_fused_layer_kernel_is_the_padded_reference_layer(tmp_path):
         np.testing.assert_allclose(got_d, want_d, rtol=1e-5, atol=1e-5 * float(jnp.abs(want_d).max()))
     with pytest.raises(ValueError, match="fused_layer: x"):
         fl.fused_layer(*fl.pad_inputs(inputs, 24, 24), n_valid=24, block_rows=8, block_k=8, interpret=True)
-    row = _run("fused_layer.py", "--seeds", "2", "--rows", "20", "--width", "24", "--layers", "2", "--block-rows",
-               "8", "--block-k", "8", "--repeats", "1")[0]
-    assert row["interpreted"] and row["padded_width"] == 32 and row["pallas_max_error"] < 1e-2
-    assert row["pallas_us_per_layer"] > 0 and row["xla_us_per_layer"] > 0 and row["pallas_train_us_per_layer"] > 0
+    row = _run("fused_layer.py", "--seeds", "2", "--rows", "20", "--width", "24", "--layers", "2", "--blocks",
+               "8x8,16x8", "--repeats", "1")[0]
+    assert row["interpreted"] and row["padded_width"] == 32 and row["padded_rows"] == 32
+    assert row["pallas_max_error"] < 1e-2 and row["pallas_best"] in ("pallas_8x8", "pallas_16x8")
+    assert row["pallas_8x8_us_per_layer"] > 0 and row["pallas_16x8_train_us_per_layer"] > 0
+    assert row["pallas_us_per_layer"] == min(row["pallas_8x8_us_per_layer"], row["pallas_16x8_us_per_layer"])
+    assert row["xla_us_per_layer"] > 0 and not any(key.endswith("_failure") for key in row)
