@@ -176,6 +176,11 @@ class Config:
     # the rest train at float32, so the last stretch of training (where checkpoint selection mostly picks its
     # model) is at full precision. 1: all of them.
     activation_dtype_until: float = 1.0
+    # With a 16-bit activation_dtype: the networks pad their rows (states per call) and widths to multiples
+    # of align_layers once per call and slice their outputs (mamp_jax.nn), the same function; XLA otherwise
+    # pads both operands of every float16 / bfloat16 GEMM whose dimensions are not multiples of 8 (the
+    # condor preset's width 300 and 250 states) for the tensor cores, one kernel each. 1: off.
+    align_layers: int = 1
     # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
     # stores every step's activations for the backward pass; "step" stores only each step's input and
     # recomputes the networks' forward pass in the backward one; "dots" stores the matmul outputs and
@@ -291,6 +296,8 @@ class Config:
             problems.append(f"loss_scale={self.loss_scale} (must be a power of two >= 1, so that unscaling is exact)")
         if self.run_groups < 1:
             problems.append(f"run_groups={self.run_groups} (must be >= 1)")
+        if self.align_layers < 1:
+            problems.append(f"align_layers={self.align_layers} (must be >= 1)")
         if self.loss_scale_period < 1:
             problems.append(f"loss_scale_period={self.loss_scale_period} (must be >= 1)")
         if not 0.0 <= self.activation_dtype_until <= 1.0:

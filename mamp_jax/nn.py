@@ -8,6 +8,7 @@ normalise the latent state they read.
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 from collections.abc import Sequence
 from typing import Any
@@ -129,8 +130,14 @@ class BetaNet(nn.Module):
 
 
 def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains: bool, linear_output: bool = False,
-          beta_net: bool = False):
-    """Returns ``(init, encode, decode, gains, beta)`` pure functions over a dict of Flax variables."""
+          beta_net: bool = False, align: int = 1):
+    """Returns ``(init, encode, decode, gains, beta)`` pure functions over a dict of Flax variables.
+
+    ``align`` > 1: inside an :func:`activations` context (mixed-precision training) each network pads its
+    input's rows and every layer's width to multiples of ``align`` once, computes on the padded shapes and
+    slices its output (:func:`_run_aligned`): the same function, but float16 / bfloat16 GEMMs whose
+    dimensions are multiples of 8 need no pad kernel around each of them (XLA adds one for the tensor
+    cores; the condor preset's width 300 and 250 states are not multiples of 8)."""
     encoder = Encoder(hidden=(hidden,) * (n_layers - 1), latent_dim=latent_dim, linear_output=linear_output)
     decoder = Decoder(hidden=(hidden,) * (n_layers - 1), out_dim=dim)
     gain_net = GainNet(latent_dim=latent_dim)
@@ -151,28 +158,32 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
 
     # While a tape records (mamp_jax.tape: deferred weight gradients in training) the networks run as the
     # plain functions below, the same arithmetic as the Flax modules with every layer tapped.
-    def apply(module, params, inputs):
+    def apply(module, layers, params, inputs):
         dtype = activation_dtype()
         if dtype is None:
             return module.apply({"params": params}, inputs)
         # The latent field, Euler steps and losses downstream stay float32.
-        out = module.clone(dtype=dtype, output_dtype=output_dtype()).apply({"params": params}, inputs)
+        if align > 1:
+            out = _run_aligned(layers, params, inputs, align, dtype, output_dtype() or dtype)
+        else:
+            out = module.clone(dtype=dtype, output_dtype=output_dtype()).apply({"params": params}, inputs)
         return out.astype(jnp.result_type(inputs, jnp.float32))
 
     def encode(net, x):
         if tape.active():
             return _encoder_tapped(net["encoder"], x, n_layers, encoder.linear_output)
-        return apply(encoder, net["encoder"], x)
+        layers = functools.partial(_encoder, n_layers=n_layers, linear_output=encoder.linear_output)
+        return apply(encoder, layers, net["encoder"], x)
 
     def decode(net, y):
         if tape.active():
             return _decoder_tapped(net["decoder"], y, n_layers)
-        return apply(decoder, net["decoder"], y)
+        return apply(decoder, functools.partial(_decoder, n_layers=n_layers), net["decoder"], y)
 
     def gains(net, y):
         if tape.active():
             return _gains_tapped(net["gains"], y)
-        return apply(gain_net, net["gains"], y)
+        return apply(gain_net, _gains, net["gains"], y)
 
     def beta(net, y):
         return beta_module.apply({"params": net["beta"]}, y)
@@ -191,25 +202,88 @@ def _norm(p, x, path):
     return tape.affine(p, _normalize(x), path)
 
 
-def _encoder_tapped(p, x, n_layers: int, linear_output: bool):
+def _tapped_dense(p, x, path, last=False):
+    return tape.dense(p, x, path)
+
+
+# The networks' layer sequences, written once over two layer functions: ``dense(p, x, path, last)`` (``last``:
+# the network's output layer) and ``norm(p, x, path)`` (LayerNorm). The tape binds tape.dense and _norm; the
+# aligned path (_run_aligned) its padded layers.
+def _encoder(p, x, dense, norm, n_layers: int, linear_output: bool):
     for i in range(n_layers - 1):
-        x = nn.gelu(_norm(p[f"LayerNorm_{i}"], tape.dense(p[f"Dense_{i}"], x, ("encoder", f"Dense_{i}")),
-                          ("encoder", f"LayerNorm_{i}")))
+        x = nn.gelu(norm(p[f"LayerNorm_{i}"], dense(p[f"Dense_{i}"], x, ("encoder", f"Dense_{i}")),
+                         ("encoder", f"LayerNorm_{i}")))
     last = n_layers - 1
-    y = tape.dense(p[f"Dense_{last}"], x, ("encoder", f"Dense_{last}"))
+    y = dense(p[f"Dense_{last}"], x, ("encoder", f"Dense_{last}"), last=True)
     return y if linear_output else nn.gelu(y)
 
 
-def _decoder_tapped(p, y, n_layers: int):
-    y = _norm(p["LayerNorm_0"], y, ("decoder", "LayerNorm_0"))
+def _decoder(p, y, dense, norm, n_layers: int):
+    y = norm(p["LayerNorm_0"], y, ("decoder", "LayerNorm_0"))
     for i in range(n_layers - 1):
-        y = nn.gelu(_norm(p[f"LayerNorm_{i + 1}"], tape.dense(p[f"Dense_{i}"], y, ("decoder", f"Dense_{i}")),
-                          ("decoder", f"LayerNorm_{i + 1}")))
+        y = nn.gelu(norm(p[f"LayerNorm_{i + 1}"], dense(p[f"Dense_{i}"], y, ("decoder", f"Dense_{i}")),
+                         ("decoder", f"LayerNorm_{i + 1}")))
     last = n_layers - 1
-    return tape.dense(p[f"Dense_{last}"], y, ("decoder", f"Dense_{last}"))
+    return dense(p[f"Dense_{last}"], y, ("decoder", f"Dense_{last}"), last=True)
+
+
+def _gains(p, y, dense, norm):
+    y = norm(p["LayerNorm_0"], y, ("gains", "LayerNorm_0"))
+    h = nn.gelu(norm(p["LayerNorm_1"], dense(p["Dense_0"], y, ("gains", "Dense_0")), ("gains", "LayerNorm_1")))
+    return nn.sigmoid(dense(p["Dense_1"], h, ("gains", "Dense_1"), last=True))
+
+
+def _encoder_tapped(p, x, n_layers: int, linear_output: bool):
+    return _encoder(p, x, _tapped_dense, _norm, n_layers, linear_output)
+
+
+def _decoder_tapped(p, y, n_layers: int):
+    return _decoder(p, y, _tapped_dense, _norm, n_layers)
 
 
 def _gains_tapped(p, y):
-    y = _norm(p["LayerNorm_0"], y, ("gains", "LayerNorm_0"))
-    h = nn.gelu(_norm(p["LayerNorm_1"], tape.dense(p["Dense_0"], y, ("gains", "Dense_0")), ("gains", "LayerNorm_1")))
-    return nn.sigmoid(tape.dense(p["Dense_1"], h, ("gains", "Dense_1")))
+    return _gains(p, y, _tapped_dense, _norm)
+
+
+def _round_up(n: int, multiple: int) -> int:
+    return -(-n // multiple) * multiple
+
+
+def _pad_to(a, shape):
+    return jnp.pad(a, [(0, n - m) for m, n in zip(a.shape, shape)])
+
+
+def _run_aligned(layers, params, x, align: int, dtype, last_dtype):
+    """``layers`` (:func:`_encoder`, ...) on ``x (..., features)`` with its rows (the leading axes flattened,
+    when there are any) and all widths zero-padded to multiples of ``align``; the output sliced back.
+
+    Zero padding keeps the function: padded weight rows and columns, biases and LayerNorm scales and offsets
+    are zero, so the padded columns stay 0 through every layer (GELU(0) = 0) and LayerNorm takes its
+    statistics over the real columns only; padded rows are sliced off. The parameters are padded inside the
+    traced function, so their gradients are those of the unpadded ones."""
+    lead, features = x.shape[:-1], x.shape[-1]
+    rows = x.reshape(-1, features) if lead else x
+    n_rows = rows.shape[0] if lead else None
+    rows = _pad_to(rows, ((_round_up(n_rows, align),) if lead else ()) + (_round_up(features, align),))
+    out_width = []
+
+    def dense(p, h, path, last=False):
+        kernel = _pad_to(p["kernel"], (h.shape[-1], _round_up(p["kernel"].shape[1], align)))
+        bias = _pad_to(p["bias"], kernel.shape[1:])
+        layer_dtype = last_dtype if last else dtype
+        if last:
+            out_width.append(p["kernel"].shape[1])
+        return h.astype(layer_dtype) @ kernel.astype(layer_dtype) + bias.astype(layer_dtype)
+
+    def norm(p, h, path):
+        # Flax LayerNorm's arithmetic (float32 statistics, fast variance), over the real columns only.
+        n_valid = p["scale"].shape[0]
+        h32 = h.astype(jnp.float32)
+        mean = jnp.sum(h32, axis=-1, keepdims=True) / n_valid
+        var = jnp.maximum(0.0, jnp.sum(h32 * h32, axis=-1, keepdims=True) / n_valid - mean * mean)
+        scale = _pad_to(p["scale"], h.shape[-1:]).astype(jnp.float32)
+        offset = _pad_to(p["bias"], h.shape[-1:]).astype(jnp.float32)
+        return ((h32 - mean) * (jax.lax.rsqrt(var + 1e-6) * scale) + offset).astype(dtype)
+
+    out = layers(params, rows, dense, norm)[..., :out_width[-1]]
+    return out[:n_rows].reshape(lead + out.shape[-1:]) if lead else out

@@ -1,0 +1,108 @@
+"""Config.align_layers: the networks on rows and widths padded to multiples of 8 compute the same function,
+with the same parameter gradients, and every GEMM they trace has dimensions that are multiples of 8."""
+
+import jax
+import jax.extend.core
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mamp_jax import nn
+from mamp_jax.config import Config, preset
+from mamp_jax.model import make_model, stats_from_dataset
+
+WIDTH, LATENT = 20, 12  # neither a multiple of 8
+
+
+def _networks(align):
+    return nn.build(hidden=WIDTH, n_layers=3, latent_dim=LATENT, dim=2, adaptive_gains=True, align=align)
+
+
+def _forward(networks, dtype):
+    _, encode, decode, gains, _ = networks
+
+    def run(net, x):
+        with nn.activations(dtype):
+            y = encode(net, x)
+            return y, decode(net, y), gains(net, y)
+
+    return run
+
+
+@pytest.mark.parametrize("shape", [(13, 2), (3, 5, 2), (2,)])
+def test_aligned_networks_compute_the_same_function_and_gradients(shape):
+    plain, aligned = _networks(1), _networks(8)
+    net = plain[0](jax.random.key(0))
+    x = jax.random.normal(jax.random.key(1), shape)
+    want = _forward(plain, jnp.float32)(net, x)
+    got = _forward(aligned, jnp.float32)(net, x)
+    for a, b in zip(want, got):
+        assert a.shape == b.shape and b.dtype == jnp.float32
+        assert float(jnp.max(jnp.abs(a))) > 0.05  # not a function of zeros
+        np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-5)
+
+    def summed(forward):
+        return lambda net: sum(jnp.sum(jnp.sin(out)) for out in forward(net, x))
+
+    grads_want = jax.grad(summed(_forward(plain, jnp.float32)))(net)
+    grads_got = jax.grad(summed(_forward(aligned, jnp.float32)))(net)
+    flat_want, flat_got = jax.tree.leaves(grads_want), jax.tree.leaves(grads_got)
+    assert jax.tree.structure(grads_want) == jax.tree.structure(grads_got)
+    for a, b in zip(flat_want, flat_got):
+        assert a.shape == b.shape  # the gradients are of the unpadded parameters
+        np.testing.assert_allclose(b, a, rtol=1e-4, atol=1e-5 * float(jnp.max(jnp.abs(a))) + 1e-7)
+
+
+def _dot_shapes(fn, *args):
+    """The operand shapes of every dot_general in ``fn``'s jaxpr (sub-jaxprs included)."""
+    shapes = []
+
+    def visit(jaxpr):
+        for eqn in jaxpr.eqns:
+            if eqn.primitive.name == "dot_general":
+                shapes.append(tuple(v.aval.shape for v in eqn.invars))
+            for sub in jax.extend.core.jaxprs_in_params(eqn.params):
+                visit(sub)
+
+    visit(jax.make_jaxpr(fn)(*args).jaxpr)
+    return shapes
+
+
+def test_aligned_float16_gemms_have_dimensions_that_are_multiples_of_8():
+    plain, aligned = _networks(1), _networks(8)
+    net = plain[0](jax.random.key(0))
+    x = jax.random.normal(jax.random.key(1), (250, 2))
+    want = _forward(plain, jnp.float16)(net, x)
+    got = _forward(aligned, jnp.float16)(net, x)
+    for a, b in zip(want, got):  # float16 rounding, summed in another order: close, not equal
+        np.testing.assert_allclose(b, a, rtol=2e-2, atol=2e-2 * float(jnp.max(jnp.abs(a))))
+    loss = lambda net: sum(jnp.sum(out) for out in _forward(aligned, jnp.float16)(net, x))  # noqa: E731
+    shapes = _dot_shapes(jax.grad(loss), net)
+    assert len(shapes) >= 3 * 7  # 7 Dense layers forward, and two GEMMs each backward
+    assert all(d % 8 == 0 for pair in shapes for shape in pair for d in shape), shapes
+    plain_loss = lambda net: sum(jnp.sum(out) for out in _forward(plain, jnp.float16)(net, x))  # noqa: E731
+    assert any(d % 8 for pair in _dot_shapes(jax.grad(plain_loss), net) for shape in pair for d in shape)
+
+
+def test_outside_mixed_precision_the_networks_are_the_flax_modules():
+    """Evaluation (float32, no activations context) runs the Flax modules even with align_layers: the
+    padded path is for the 16-bit training step only."""
+    aligned = _networks(8)
+    net = aligned[0](jax.random.key(0))
+    x = jnp.ones((13, 2))
+    shapes = _dot_shapes(lambda n: aligned[1](n, x), net)
+    assert shapes and all(lhs[0] == 13 for lhs, _ in shapes)  # 13 rows, not padded to 16
+
+
+def test_config_passes_align_layers_to_the_model(two_goal_data):
+    with pytest.raises(ValueError, match="align_layers=0"):
+        Config(align_layers=0)
+    config = preset("tiny").replace(align_layers=8, hidden=20, latent_dim=12)
+    model, plain = make_model(config, 2), make_model(config.replace(align_layers=1), 2)
+    params = plain.init(jax.random.key(0), stats_from_dataset(two_goal_data.dataset))
+    z = jax.random.uniform(jax.random.key(1), (10, 2), minval=-1, maxval=1)
+    with nn.activations(jnp.float32):
+        np.testing.assert_allclose(model.step_normalized(params, z), plain.step_normalized(params, z), atol=1e-6)
+        shapes = _dot_shapes(lambda p: model.step_normalized(p, z), params)
+    assert shapes and all(d % 8 == 0 for pair in shapes for shape in pair for d in shape)
+
