@@ -106,3 +106,20 @@ def test_config_passes_align_layers_to_the_model(two_goal_data):
         shapes = _dot_shapes(lambda p: model.step_normalized(p, z), params)
     assert shapes and all(d % 8 == 0 for pair in shapes for shape in pair for d in shape)
 
+
+
+def test_float16_training_with_aligned_layers_follows_the_unaligned_one(tiny_config, two_goal_data):
+    """The same iterations: float16 rounding in another summation order only, so the losses stay close,
+    and the trained parameters keep their unpadded shapes."""
+    from mamp_jax.train import fit, seed_keys
+
+    config = tiny_config.replace(iterations=40, chunk=20, select_every=0, activation_dtype="float16",
+                                 hidden=20, latent_dim=12)
+    keys, data = seed_keys(0, 2), two_goal_data.dataset
+    plain = fit(config, data, keys, progress=False)
+    aligned = fit(config.replace(align_layers=8), data, keys, progress=False)
+    assert jax.tree.map(jnp.shape, aligned.params) == jax.tree.map(jnp.shape, plain.params)
+    assert np.all(np.isfinite(aligned.logs["loss"]))
+    np.testing.assert_allclose(aligned.logs["loss"][:, :5], plain.logs["loss"][:, :5], rtol=2e-2)
+    np.testing.assert_allclose(aligned.logs["loss"][:, -5:].mean(), plain.logs["loss"][:, -5:].mean(), rtol=0.1)
+    assert aligned.logs["loss"][:, -5:].mean() < aligned.logs["loss"][:, :5].mean()
