@@ -15,8 +15,8 @@ F="activation_dtype=float16"
 for part in ${PARTS:-preset aligned by_hand profile condor256}; do
   case $part in
     preset) seed_step "$G" --method multi_condor --seeds 1,64 --set $F ;;
-    aligned) seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 ;;
-    by_hand) seed_step "$G" --method multi_condor --seeds 1,64 --set $F hidden=304 latent_dim=304 batch_size=256 ;;
+    aligned) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 ;;
+    by_hand) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F hidden=304 latent_dim=304 batch_size=256 ;;
     profile)
       echo "== $(date -u +%T) profile_step.py 64 seeds, align_layers=8"
       (cd benchmarks && XLA_FLAGS="$G" timeout ${T:-150} python3 profile_step.py --method multi_condor \
