@@ -6,7 +6,8 @@
 # multiples of 8 by hand (hidden = latent_dim = 304, 256 states: no pads at all, an upper bound); then the
 # 64-seed kernel profile with align_layers=8, and 256 condor seeds (the headline's batch) without and with it.
 # One call, about 8 min:   MAMP_BENCH_COMMIT=<hash> bash benchmarks/device/pad_width.sh
-# PARTS= picks and orders them (default: preset aligned by_hand profile condor256).
+# PARTS= picks and orders them (default: preset aligned by_hand profile condor256; also aligned_triton:
+# align_layers=8 with XLA's Triton GEMMs, which fuse the LayerNorm/GELU work into the GEMMs at TF32).
 # Rows: $OUT/bench/results.jsonl. A dry run on a CPU: SIZE=tiny CHUNK=5 OUT=/tmp/o PARTS="preset aligned".
 source benchmarks/device/_setup.sh
 mkdir -p $OUT/bench && export MAMP_BENCH_OUT=$OUT/bench
@@ -16,6 +17,7 @@ for part in ${PARTS:-preset aligned by_hand profile condor256}; do
   case $part in
     preset) seed_step "$G" --method multi_condor --seeds 1,64 --set $F ;;
     aligned) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 ;;
+    aligned_triton) T=${T:-150} seed_step "" --method multi_condor --seeds 1,64 --set $F align_layers=8 ;;
     by_hand) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F hidden=304 latent_dim=304 batch_size=256 ;;
     profile)
       echo "== $(date -u +%T) profile_step.py 64 seeds, align_layers=8"
