@@ -7,15 +7,15 @@
 #     bash benchmarks/device/headline_then_groups.sh
 # then MODE=wait NAME=hg W=560 bash benchmarks/device/bg.sh at once after each call (about 25 min).
 # SKIP_HEADLINE=1: the A/B alone (about 8 min; ran in session 48: 365 s; groups_then_headline.sh runs it so);
-# SKIP_AB=1: the headline alone. A dry run on a CPU: SIZE=tiny CHUNK=5 SHAPES=Sshape K=1 I=20 in front.
+# SKIP_AB=1: the headline alone; SET= more config overrides for it (e.g. SET=align_layers=8, also in its file name). A dry run on a CPU: SIZE=tiny CHUNK=5 SHAPES=Sshape K=1 I=20 in front.
 source benchmarks/device/_setup.sh
 R=$PWD/runs/bg/hg
 trap 'kill -TERM $child 2>/dev/null; wait $child; exit 143' TERM
 G=--xla_gpu_enable_triton_gemm=false
 if [ -z "$SKIP_HEADLINE" ]; then
-  echo "== $(date -u +%T) headline: activation_dtype=float16 XLA_FLAGS=$G, ${K:-5} seeds per shape"
+  echo "== $(date -u +%T) headline: activation_dtype=float16 $SET XLA_FLAGS=$G, ${K:-5} seeds per shape"
   XLA_FLAGS="$G" fg python3 experiments/lasa_condor.py --shapes ${SHAPES:-all} --seeds ${K:-5} \
-    ${I:+--iterations $I} --set activation_dtype=float16 --out $R/lasa_condor_float16_gemm1_k${K:-5}
+    ${I:+--iterations $I} --set activation_dtype=float16 $SET --out $R/lasa_condor_float16_gemm1_k${K:-5}${SET:+_${SET//[= ]/_}}
 fi
 [ -n "$SKIP_AB" ] && { echo "== chain done at $(date -u +%T)"; exit 0; }
 seed_step "$G" --method multi_condor --seeds 1,64 --set activation_dtype=float16
