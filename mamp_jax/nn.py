@@ -191,10 +191,15 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
     return init, encode, decode, gains, beta
 
 
-def _normalize(x, epsilon: float = 1e-6):
-    """Flax ``LayerNorm``'s statistics (fast variance, clipped at zero) without its scale and bias."""
-    mean = jnp.mean(x, axis=-1, keepdims=True)
-    var = jnp.maximum(0.0, jnp.mean(x * x, axis=-1, keepdims=True) - mean * mean)
+def _normalize(x, epsilon: float = 1e-6, n_valid: int | None = None):
+    """Flax ``LayerNorm``'s statistics (fast variance, clipped at zero) without its scale and bias; with
+    ``n_valid``, over the first ``n_valid`` columns (the rest zero padding, which adds nothing to the sums)."""
+    if n_valid is None:
+        mean = jnp.mean(x, axis=-1, keepdims=True)
+        var = jnp.maximum(0.0, jnp.mean(x * x, axis=-1, keepdims=True) - mean * mean)
+    else:
+        mean = jnp.sum(x, axis=-1, keepdims=True) / n_valid
+        var = jnp.maximum(0.0, jnp.sum(x * x, axis=-1, keepdims=True) / n_valid - mean * mean)
     return (x - mean) * jax.lax.rsqrt(var + epsilon)
 
 
@@ -265,25 +270,21 @@ def _run_aligned(layers, params, x, align: int, dtype, last_dtype):
     rows = x.reshape(-1, features) if lead else x
     n_rows = rows.shape[0] if lead else None
     rows = _pad_to(rows, ((_round_up(n_rows, align),) if lead else ()) + (_round_up(features, align),))
-    out_width = []
 
     def dense(p, h, path, last=False):
-        kernel = _pad_to(p["kernel"], (h.shape[-1], _round_up(p["kernel"].shape[1], align)))
+        width = p["kernel"].shape[1]
+        kernel = _pad_to(p["kernel"], (h.shape[-1], _round_up(width, align)))
         bias = _pad_to(p["bias"], kernel.shape[1:])
         layer_dtype = last_dtype if last else dtype
-        if last:
-            out_width.append(p["kernel"].shape[1])
-        return h.astype(layer_dtype) @ kernel.astype(layer_dtype) + bias.astype(layer_dtype)
+        out = h.astype(layer_dtype) @ kernel.astype(layer_dtype) + bias.astype(layer_dtype)
+        return out[..., :width] if last else out  # what follows the last layer is elementwise
 
     def norm(p, h, path):
-        # Flax LayerNorm's arithmetic (float32 statistics, fast variance), over the real columns only.
-        n_valid = p["scale"].shape[0]
-        h32 = h.astype(jnp.float32)
-        mean = jnp.sum(h32, axis=-1, keepdims=True) / n_valid
-        var = jnp.maximum(0.0, jnp.sum(h32 * h32, axis=-1, keepdims=True) / n_valid - mean * mean)
-        scale = _pad_to(p["scale"], h.shape[-1:]).astype(jnp.float32)
-        offset = _pad_to(p["bias"], h.shape[-1:]).astype(jnp.float32)
-        return ((h32 - mean) * (jax.lax.rsqrt(var + 1e-6) * scale) + offset).astype(dtype)
+        # Flax LayerNorm's arithmetic (float32 statistics), over the real columns only; the padded scale
+        # and offset are 0, so the padded columns stay 0.
+        normalized = _normalize(h.astype(jnp.float32), n_valid=p["scale"].shape[0])
+        scale, offset = (_pad_to(p[name], h.shape[-1:]).astype(jnp.float32) for name in ("scale", "bias"))
+        return (normalized * scale + offset).astype(dtype)
 
-    out = layers(params, rows, dense, norm)[..., :out_width[-1]]
+    out = layers(params, rows, dense, norm)
     return out[:n_rows].reshape(lead + out.shape[-1:]) if lead else out

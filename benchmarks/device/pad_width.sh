@@ -19,13 +19,7 @@ for part in ${PARTS:-preset aligned by_hand profile condor256}; do
     aligned) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 ;;
     aligned_triton) T=${T:-150} seed_step "" --method multi_condor --seeds 1,64 --set $F align_layers=8 ;;
     by_hand) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F hidden=304 latent_dim=304 batch_size=256 ;;
-    profile)
-      echo "== $(date -u +%T) profile_step.py 64 seeds, align_layers=8"
-      (cd benchmarks && XLA_FLAGS="$G" timeout ${T:-150} python3 profile_step.py --method multi_condor \
-        --size ${SIZE:-condor} --seeds 64 --chunk ${CHUNK:-10} --top 15 --set $F align_layers=8 \
-        > $OUT/profile_aligned.json 2> $OUT/profile_aligned.err)
-      python3 -c "import json,sys; d=json.load(open(sys.argv[1])); keys=('ms_per_iteration', 'kernel_ms_per_iteration', 'kernels_per_iteration', 'ms_per_iteration_by_kind', 'hlo_loop_body'); print({k: d.get(k) for k in keys}); [print(' ', t['name'], t['kind'], t['ms_per_iteration'], t['per_iteration']) for t in d['top_kernels'][:10]]" $OUT/profile_aligned.json \
-        || tail -3 $OUT/profile_aligned.err ;;
+    profile) prof aligned "$G" 64 --set $F align_layers=8 ;;
     condor256)
       seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F
       seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F align_layers=8 ;;
