@@ -1,14 +1,17 @@
 """Where a training step's time goes: a kernel profile of S vmapped models of one preset.
 
 Usage: ``python benchmarks/profile_step.py [--method condor] [--size condor] [--seeds 64] [--chunk 10]
-[--top 25] [--trace DIR] [--set KEY=VALUE ...]``.
+[--top 25] [--trace DIR] [--graphs] [--set KEY=VALUE ...]``.
 
 Compiles one ``--chunk``-iteration call of the training program that ``seed_scaling.py`` times, runs it
 once, then profiles one more run with ``jax.profiler`` (Python tracer off; CUDA graphs off through
-``XLA_FLAGS``, since kernels inside a graph do not show one by one). Prints one JSON row: wall
+``XLA_FLAGS``; ``--graphs`` keeps them, through ``--xla_enable_command_buffers_during_profiling``, for
+the gaps between kernels as the timed runs have them). Prints one JSON row: wall
 milliseconds per iteration (unprofiled, and under the profiler), kernels per iteration, the time by kind
 (matmul, concatenate, reduction, elementwise, copy, other) and the ``--top`` kernels by time, each per
-iteration, and what the compiled loop body holds (``hlo_loop_body``: fusions by kind, custom calls).
+iteration, the timeline (``busy_ms_per_iteration``: the time some kernel runs, the union over streams;
+``span_ms_per_iteration``: first kernel start to last kernel end; the idle gaps between busy stretches by
+length), and what the compiled loop body holds (``hlo_loop_body``: fusions by kind, custom calls).
 The trace (``perfetto_trace.json.gz``) stays in ``--trace`` for ui.perfetto.dev. On a CPU the "kernels"
 are XLA's thunks, run on several threads, so their sum can exceed the wall time. Appended to
 ``results.jsonl`` only (a diagnostic, no RESULTS.md table).
@@ -17,11 +20,14 @@ are XLA's thunks, run on several threads, so their sum can exceed the wall time.
 from __future__ import annotations
 
 import os
+import sys
 
 from mamp_jax.xla_options import add_xla_flags
 
-# Before JAX starts: kernels inside CUDA graphs would show as one graph launch each.
-add_xla_flags(["--xla_gpu_enable_command_buffer="])
+# Before JAX starts. XLA turns CUDA graphs off while a profiler runs unless told otherwise; without graphs
+# every kernel is launched from the host, so the gaps between kernels are not those of a timed run.
+add_xla_flags(["--xla_enable_command_buffers_during_profiling=true"] if "--graphs" in sys.argv
+              else ["--xla_gpu_enable_command_buffer="])
 
 import argparse  # noqa: E402
 import collections  # noqa: E402
@@ -77,16 +83,52 @@ def _leaves(events: list[dict]) -> list[dict]:
     return leaves
 
 
-def summarize(events: list[dict], iterations: int, top: int) -> dict:
+# Upper bounds (microseconds) of the idle-gap classes that ``timeline`` counts; the last class is open.
+GAP_BOUNDS_US = (2, 5, 20, 100)
+
+
+def timeline(kernels: list[dict], iterations: int) -> dict:
+    """When the GPU (or, on a CPU, some thread) is busy: the union of the kernels' intervals over all
+    streams, the span from the first start to the last end, and the idle gaps between busy stretches,
+    counted and summed by length class (``GAP_BOUNDS_US``), each per iteration."""
+    stretches = []  # merged [start, end] of overlapping kernels, in start order
+    for e in sorted(kernels, key=lambda e: e["ts"]):
+        end = e["ts"] + e["dur"]
+        if stretches and e["ts"] <= stretches[-1][1]:
+            stretches[-1][1] = max(stretches[-1][1], end)
+        else:
+            stretches.append([e["ts"], end])
+    busy = sum(end - start for start, end in stretches)
+    gaps = [b[0] - a[1] for a, b in zip(stretches, stretches[1:])]
+    names = [f"<{bound}us" for bound in GAP_BOUNDS_US] + [f">={GAP_BOUNDS_US[-1]}us"]
+    counts, sums = dict.fromkeys(names, 0), dict.fromkeys(names, 0.0)
+    for gap in gaps:
+        name = next((n for n, bound in zip(names, GAP_BOUNDS_US) if gap < bound), names[-1])
+        counts[name] += 1
+        sums[name] += gap
+    return {
+        "busy_ms_per_iteration": round(busy / iterations / 1e3, 4),
+        "span_ms_per_iteration": round((stretches[-1][1] - stretches[0][0]) / iterations / 1e3, 4),
+        "streams": len({(e["pid"], e.get("tid")) for e in kernels}),
+        "gaps_per_iteration": {n: round(c / iterations, 1) for n, c in counts.items()},
+        "gap_ms_per_iteration": {n: round(t / iterations / 1e3, 4) for n, t in sums.items()},
+    }
+
+
+def summarize(events: list[dict], iterations: int, top: int, device_pids=()) -> dict:
     """Per-iteration figures of the profiled program: the HLO module with the most kernel time.
 
     ``events``: the trace's complete events (``ph == "X"``); kernels are those naming an ``hlo_module``.
+    Where none does (kernels launched inside a CUDA graph may carry no annotation), the events of the
+    processes ``device_pids`` (the trace's GPU timelines) count as one module, ``"(unannotated)"``.
     """
     by_module = collections.defaultdict(list)
     for e in events:
         if e.get("args", {}).get("hlo_module") and not e["name"].startswith("end: "):
             by_module[e["args"]["hlo_module"]].append(e)
-    if not by_module:
+    if not by_module and device_pids:
+        by_module["(unannotated)"] = [e for e in events if e["pid"] in set(device_pids)]
+    if not any(by_module.values()):
         raise RuntimeError("the trace has no kernel events (no event names an hlo_module)")
     by_module = {module: _leaves(kernels) for module, kernels in by_module.items()}
     module, kernels = max(by_module.items(), key=lambda kv: sum(e["dur"] for e in kv[1]))
@@ -107,6 +149,7 @@ def summarize(events: list[dict], iterations: int, top: int) -> dict:
         "top_kernels": [{"name": name[:120], "kind": kind_of(name), "ms_per_iteration": round(us / iterations / 1e3, 4),
                          "per_iteration": round(n / iterations, 2), "mean_us": round(us / n, 2)}
                         for name, (us, n) in rows],
+        **timeline(kernels, iterations),
     }
 
 
@@ -149,6 +192,8 @@ def main():
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--data", default=None, help="dataset spec (default: LASA Sshape for condor, two_goals else)")
     ap.add_argument("--trace", default=None, help="folder for the trace (default: a temporary one)")
+    ap.add_argument("--graphs", action="store_true",
+                    help="profile with CUDA graphs on (read before JAX starts; see the module's docstring)")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE")
     args = ap.parse_args()
     if args.seeds < 1 or args.chunk < 1:
@@ -180,13 +225,16 @@ def main():
     with gzip.open(path) as f:
         trace = json.load(f)
     events = [e for e in trace["traceEvents"] if e.get("ph") == "X" and "dur" in e]
+    device_pids = [e["pid"] for e in trace["traceEvents"] if e.get("ph") == "M" and e.get("name") == "process_name"
+                   and "gpu" in str(e.get("args", {}).get("name", "")).lower()]
     report("profile_step", {
         "method": args.method, "size": args.size, "data": spec, "seeds": args.seeds, "chunk": args.chunk,
         "matmul_precision": config.matmul_precision,
         "activation_dtype": config.activation_dtype, "deferred_weight_grads": uses_deferred_grads(config, args.seeds),
-        "run_groups": config.run_groups, "overrides": args.set, "ms_per_iteration": round(wall / args.chunk * 1e3, 4),
+        "run_groups": config.run_groups, "overrides": args.set, "graphs": args.graphs,
+        "ms_per_iteration": round(wall / args.chunk * 1e3, 4),
         "ms_per_iteration_profiled": round(wall_profiled / args.chunk * 1e3, 4), "trace": path,
-        **summarize(events, args.chunk, args.top), "hlo_loop_body": hlo_census(run.as_text())})
+        **summarize(events, args.chunk, args.top, device_pids), "hlo_loop_body": hlo_census(run.as_text())})
 
 
 if __name__ == "__main__":

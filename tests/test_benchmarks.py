@@ -162,6 +162,25 @@ def test_profile_summary_counts_each_kernel_once_per_iteration(profile_step):
         profile_step.summarize(events[-1:], iterations=1, top=1)
 
 
+def test_profile_timeline_merges_streams_and_classes_the_gaps(profile_step):
+    kernels = [_event("a", 0, 10), _event("b", 5, 10, tid=2),  # overlapping on two streams: busy 0-15
+               _event("c", 16, 4),  # a 1 us gap
+               _event("d", 23, 2),  # 3 us
+               _event("e", 225, 25)]  # 200 us
+    line = profile_step.timeline(kernels, iterations=2)
+    assert line["busy_ms_per_iteration"] == pytest.approx(46 / 2 / 1e3)
+    assert line["span_ms_per_iteration"] == pytest.approx(250 / 2 / 1e3)
+    assert line["streams"] == 2
+    assert line["gaps_per_iteration"] == {"<2us": 0.5, "<5us": 0.5, "<20us": 0, "<100us": 0, ">=100us": 0.5}
+    assert line["gap_ms_per_iteration"][">=100us"] == pytest.approx(0.1)
+    assert sum(line["gap_ms_per_iteration"].values()) == pytest.approx(
+        line["span_ms_per_iteration"] - line["busy_ms_per_iteration"])
+    # with no event naming a module, the GPU timelines' events count as one
+    unnamed = [{**e, "args": {}} for e in kernels]
+    summary = profile_step.summarize(unnamed, iterations=2, top=1, device_pids=[1])
+    assert summary["module"] == "(unannotated)" and summary["kernels_per_iteration"] == 2.5
+
+
 def test_hlo_census_reads_the_compiled_loop_body(profile_step):
     import jax
     import jax.numpy as jnp
@@ -186,6 +205,7 @@ def test_profile_step_profiles_the_vmapped_program():
     assert row["kernels_per_iteration"] > 10 and row["ms_per_iteration"] > 0
     assert sum(row["ms_per_iteration_by_kind"].values()) == pytest.approx(row["kernel_ms_per_iteration"], rel=1e-2)
     assert sum(row["hlo_loop_body"]["ops"].values()) > 10 and row["run_groups"] == 1
+    assert 0 < row["busy_ms_per_iteration"] <= row["span_ms_per_iteration"] and not row["graphs"]
     # --set run_groups=2 profiles the grouped program: its loop body holds the step twice
     (grouped,) = _run("profile_step.py", "--size", "tiny", "--seeds", "2", "--chunk", "3", "--top", "5", "--set",
                       "run_groups=2")

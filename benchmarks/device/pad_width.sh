@@ -5,21 +5,27 @@
 # multi_condor at 1 and 64 seeds, float16 layers, cuBLAS: the preset; align_layers=8; the shapes made
 # multiples of 8 by hand (hidden = latent_dim = 304, 256 states: no pads at all, an upper bound); then the
 # 64-seed kernel profile with align_layers=8, and 256 condor seeds (the headline's batch) without and with it.
-# One call, about 8 min:   MAMP_BENCH_COMMIT=<hash> bash benchmarks/device/pad_width.sh
-# PARTS= picks and orders them (default: preset aligned by_hand profile condor256; also aligned_triton:
+# "graphs": kernel profiles of the preset at 1 and 64 seeds with CUDA graphs on (profile_step.py --graphs):
+# the idle gaps between kernels as the timed runs have them (sessions 47-49's profiles, graphs off, summed
+# 6.5 ms of kernels in a 9.85 ms H100 step at 64 seeds, 2.4 ms in 2.1 ms at 1 seed).
+# About 10 min:   MAMP_BENCH_COMMIT=<hash> bash benchmarks/device/pad_width.sh
+# PARTS= picks and orders them (default: preset aligned graphs by_hand profile condor256; also aligned_triton:
 # align_layers=8 with XLA's Triton GEMMs, which fuse the LayerNorm/GELU work into the GEMMs at TF32).
 # Rows: $OUT/bench/results.jsonl. A dry run on a CPU: SIZE=tiny CHUNK=5 OUT=/tmp/o PARTS="preset aligned".
 source benchmarks/device/_setup.sh
 mkdir -p $OUT/bench && export MAMP_BENCH_OUT=$OUT/bench
 G=--xla_gpu_enable_triton_gemm=false
 F="activation_dtype=float16"
-for part in ${PARTS:-preset aligned by_hand profile condor256}; do
+for part in ${PARTS:-preset aligned graphs by_hand profile condor256}; do
   case $part in
     preset) seed_step "$G" --method multi_condor --seeds 1,64 --set $F ;;
     aligned) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 ;;
     aligned_triton) T=${T:-150} seed_step "" --method multi_condor --seeds 1,64 --set $F align_layers=8 ;;
     by_hand) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F hidden=304 latent_dim=304 batch_size=256 ;;
     profile) prof aligned "$G" 64 --set $F align_layers=8 ;;
+    graphs)
+      prof graphs64 "$G" 64 --graphs --set $F
+      prof graphs1 "$G" 1 --graphs --set $F ;;
     condor256)
       seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F
       seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F align_layers=8 ;;
