@@ -11,7 +11,9 @@ milliseconds per iteration (unprofiled, and under the profiler), kernels per ite
 (matmul, concatenate, reduction, elementwise, copy, other) and the ``--top`` kernels by time, each per
 iteration, the timeline (``busy_ms_per_iteration``: the time some kernel runs, the union over streams;
 ``span_ms_per_iteration``: first kernel start to last kernel end; the idle gaps between busy stretches by
-length), and what the compiled loop body holds (``hlo_loop_body``: fusions by kind, custom calls).
+length, and the kernel pairs the longer gaps sit between), the CUDA calls the host makes per iteration
+(``host_calls_per_iteration``), and what the compiled loop body holds (``hlo_loop_body``: fusions by
+kind, custom calls).
 The trace (``perfetto_trace.json.gz``) stays in ``--trace`` for ui.perfetto.dev. On a CPU the "kernels"
 are XLA's thunks, run on several threads, so their sum can exceed the wall time. Appended to
 ``results.jsonl`` only (a diagnostic, no RESULTS.md table).
@@ -87,32 +89,50 @@ def _leaves(events: list[dict]) -> list[dict]:
 GAP_BOUNDS_US = (2, 5, 20, 100)
 
 
-def timeline(kernels: list[dict], iterations: int) -> dict:
+def timeline(kernels: list[dict], iterations: int, top: int = 8) -> dict:
     """When the GPU (or, on a CPU, some thread) is busy: the union of the kernels' intervals over all
     streams, the span from the first start to the last end, and the idle gaps between busy stretches,
-    counted and summed by length class (``GAP_BOUNDS_US``), each per iteration."""
-    stretches = []  # merged [start, end] of overlapping kernels, in start order
+    counted and summed by length class (``GAP_BOUNDS_US``), each per iteration. ``gaps_between``: the
+    ``top`` kernel pairs (the last to end before a gap of at least ``GAP_BOUNDS_US[1]`` us, the first after
+    it) with the most gap time, which tells what the idle time sits between."""
+    stretches = []  # [start, end, name of the first kernel, name of the kernel that ends last], in start order
     for e in sorted(kernels, key=lambda e: e["ts"]):
         end = e["ts"] + e["dur"]
         if stretches and e["ts"] <= stretches[-1][1]:
-            stretches[-1][1] = max(stretches[-1][1], end)
+            if end > stretches[-1][1]:
+                stretches[-1][1], stretches[-1][3] = end, e["name"]
         else:
-            stretches.append([e["ts"], end])
-    busy = sum(end - start for start, end in stretches)
-    gaps = [b[0] - a[1] for a, b in zip(stretches, stretches[1:])]
+            stretches.append([e["ts"], end, e["name"], e["name"]])
+    busy = sum(s[1] - s[0] for s in stretches)
     names = [f"<{bound}us" for bound in GAP_BOUNDS_US] + [f">={GAP_BOUNDS_US[-1]}us"]
     counts, sums = dict.fromkeys(names, 0), dict.fromkeys(names, 0.0)
-    for gap in gaps:
+    between = collections.defaultdict(lambda: [0, 0.0])
+    for a, b in zip(stretches, stretches[1:]):
+        gap = b[0] - a[1]
         name = next((n for n, bound in zip(names, GAP_BOUNDS_US) if gap < bound), names[-1])
         counts[name] += 1
         sums[name] += gap
+        if gap >= GAP_BOUNDS_US[1]:
+            between[(a[3][:80], b[2][:80])][0] += 1
+            between[(a[3][:80], b[2][:80])][1] += gap
     return {
         "busy_ms_per_iteration": round(busy / iterations / 1e3, 4),
         "span_ms_per_iteration": round((stretches[-1][1] - stretches[0][0]) / iterations / 1e3, 4),
         "streams": len({(e["pid"], e.get("tid")) for e in kernels}),
         "gaps_per_iteration": {n: round(c / iterations, 1) for n, c in counts.items()},
         "gap_ms_per_iteration": {n: round(t / iterations / 1e3, 4) for n, t in sums.items()},
+        "gaps_between": [{"after": a, "before": b, "per_iteration": round(n / iterations, 2),
+                          "ms_per_iteration": round(t / iterations / 1e3, 4)}
+                         for (a, b), (n, t) in sorted(between.items(), key=lambda kv: -kv[1][1])[:top]],
     }
+
+
+def host_calls(events: list[dict], device_pids, iterations: int, top: int = 10) -> dict:
+    """The CUDA driver / runtime calls on the host (events named ``cu...`` outside the GPU timelines) per
+    iteration, the ``top`` most frequent: e.g. how many graph launches (``cuGraphLaunch``) an iteration takes."""
+    calls = collections.Counter(e["name"] for e in events
+                                if e["pid"] not in set(device_pids) and e["name"].startswith("cu"))
+    return {name: round(n / iterations, 1) for name, n in calls.most_common(top)}
 
 
 def summarize(events: list[dict], iterations: int, top: int, device_pids=()) -> dict:
@@ -234,7 +254,9 @@ def main():
         "run_groups": config.run_groups, "overrides": args.set, "graphs": args.graphs,
         "ms_per_iteration": round(wall / args.chunk * 1e3, 4),
         "ms_per_iteration_profiled": round(wall_profiled / args.chunk * 1e3, 4), "trace": path,
-        **summarize(events, args.chunk, args.top, device_pids), "hlo_loop_body": hlo_census(run.as_text())})
+        **summarize(events, args.chunk, args.top, device_pids),
+        "host_calls_per_iteration": host_calls(events, device_pids, args.chunk),
+        "hlo_loop_body": hlo_census(run.as_text())})
 
 
 if __name__ == "__main__":

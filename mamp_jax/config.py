@@ -179,8 +179,10 @@ class Config:
     # With a 16-bit activation_dtype: the networks pad their rows (states per call) and widths to multiples
     # of align_layers once per call and slice their outputs (mamp_jax.nn), the same function; XLA otherwise
     # pads both operands of every float16 / bfloat16 GEMM whose dimensions are not multiples of 8 (the
-    # condor preset's width 300 and 250 states) for the tensor cores, one kernel each. 1: off.
-    align_layers: int = 1
+    # condor preset's width 300 and 250 states) for the tensor cores, one kernel each. 1: off. On an H200
+    # (session 51, float16, cuBLAS) 8 made 64 multi_condor seeds 1.08x faster (3.77x one seed's cost, against
+    # 4.14x), one seed 0.98x: benchmarks/RESULTS.md. Without a 16-bit activation_dtype it changes nothing.
+    align_layers: int = 8
     # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
     # stores every step's activations for the backward pass; "step" stores only each step's input and
     # recomputes the networks' forward pass in the backward one; "dots" stores the matmul outputs and

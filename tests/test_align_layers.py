@@ -116,7 +116,8 @@ def test_float16_training_with_aligned_layers_follows_the_unaligned_one(tiny_con
     config = tiny_config.replace(iterations=40, chunk=20, select_every=0, activation_dtype="float16",
                                  hidden=20, latent_dim=12)
     keys, data = seed_keys(0, 2), two_goal_data.dataset
-    plain = fit(config, data, keys, progress=False)
+    assert config.align_layers == 8  # the default
+    plain = fit(config.replace(align_layers=1), data, keys, progress=False)
     aligned = fit(config.replace(align_layers=8), data, keys, progress=False)
     assert jax.tree.map(jnp.shape, aligned.params) == jax.tree.map(jnp.shape, plain.params)
     assert np.all(np.isfinite(aligned.logs["loss"]))

@@ -175,6 +175,11 @@ def test_profile_timeline_merges_streams_and_classes_the_gaps(profile_step):
     assert line["gap_ms_per_iteration"][">=100us"] == pytest.approx(0.1)
     assert sum(line["gap_ms_per_iteration"].values()) == pytest.approx(
         line["span_ms_per_iteration"] - line["busy_ms_per_iteration"])
+    # gaps of 5 us or more, by the kernel ending last before them ("b" outlasts "a") and the next one
+    assert line["gaps_between"] == [{"after": "d", "before": "e", "per_iteration": 0.5, "ms_per_iteration": 0.1}]
+    assert profile_step.timeline(kernels[:4], iterations=1)["gaps_between"] == []
+    host = [{"ph": "X", "pid": 9, "tid": 1, "name": n, "ts": 0, "dur": 1} for n in ("cuGraphLaunch",) * 3 + ("x",)]
+    assert profile_step.host_calls(host + kernels, device_pids=[1], iterations=2) == {"cuGraphLaunch": 1.5}
     # with no event naming a module, the GPU timelines' events count as one
     unnamed = [{**e, "args": {}} for e in kernels]
     summary = profile_step.summarize(unnamed, iterations=2, top=1, device_pids=[1])

@@ -9,25 +9,31 @@
 # the idle gaps between kernels as the timed runs have them (sessions 47-49's profiles, graphs off, summed
 # 6.5 ms of kernels in a 9.85 ms H100 step at 64 seeds, 2.4 ms in 2.1 ms at 1 seed).
 # About 10 min:   MAMP_BENCH_COMMIT=<hash> bash benchmarks/device/pad_width.sh
+# Config.align_layers is 8 by default since session 51, so the unaligned parts pass align_layers=1.
+# graphs_while (not in the default list): align_layers=8 with the whole scan in one CUDA graph.
 # PARTS= picks and orders them (default: preset aligned graphs by_hand profile condor256; also aligned_triton:
 # align_layers=8 with XLA's Triton GEMMs, which fuse the LayerNorm/GELU work into the GEMMs at TF32).
 # Rows: $OUT/bench/results.jsonl. A dry run on a CPU: SIZE=tiny CHUNK=5 OUT=/tmp/o PARTS="preset aligned".
 source benchmarks/device/_setup.sh
 mkdir -p $OUT/bench && export MAMP_BENCH_OUT=$OUT/bench
 G=--xla_gpu_enable_triton_gemm=false
+CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,DYNAMIC_SLICE_FUSION,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1"
 F="activation_dtype=float16"
 for part in ${PARTS:-preset aligned graphs by_hand profile condor256}; do
   case $part in
-    preset) seed_step "$G" --method multi_condor --seeds 1,64 --set $F ;;
+    preset) seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=1 ;;
     aligned) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 ;;
     aligned_triton) T=${T:-150} seed_step "" --method multi_condor --seeds 1,64 --set $F align_layers=8 ;;
-    by_hand) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F hidden=304 latent_dim=304 batch_size=256 ;;
+    by_hand) T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=1 hidden=304 latent_dim=304 batch_size=256 ;;
     profile) prof aligned "$G" 64 --set $F align_layers=8 ;;
     graphs)
-      prof graphs64 "$G" 64 --graphs --set $F
-      prof graphs1 "$G" 1 --graphs --set $F ;;
+      prof graphs64 "$G" 64 --graphs --set $F align_layers=1
+      prof graphs1 "$G" 1 --graphs --set $F align_layers=1 ;;
+    graphs_while)  # the whole scan in one CUDA graph (WHILE, CONDITIONAL commands), aligned layers
+      T=${T:-150} seed_step "$G $CB" --method multi_condor --seeds 1,64 --set $F align_layers=8
+      prof graphs_while64 "$G $CB" 64 --graphs --set $F align_layers=8 ;;
     condor256)
-      seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F
+      seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F align_layers=1
       seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F align_layers=8 ;;
     *) echo "unknown part $part" && exit 2 ;;
   esac
