@@ -10,7 +10,8 @@
 # 6.5 ms of kernels in a 9.85 ms H100 step at 64 seeds, 2.4 ms in 2.1 ms at 1 seed).
 # About 10 min:   MAMP_BENCH_COMMIT=<hash> bash benchmarks/device/pad_width.sh
 # Config.align_layers is 8 by default since session 51, so the unaligned parts pass align_layers=1.
-# graphs_while (not in the default list): align_layers=8 with the whole scan in one CUDA graph.
+# Not in the default list: graphs_while, align_layers=8 with the whole scan in one CUDA graph; cublas_legacy,
+# align_layers=8 with the GEMMs through cuBLAS rather than cuBLASLt; each with a --graphs profile at 64 seeds.
 # PARTS= picks and orders them (default: preset aligned graphs by_hand profile condor256; also aligned_triton:
 # align_layers=8 with XLA's Triton GEMMs, which fuse the LayerNorm/GELU work into the GEMMs at TF32).
 # Rows: $OUT/bench/results.jsonl. A dry run on a CPU: SIZE=tiny CHUNK=5 OUT=/tmp/o PARTS="preset aligned".
@@ -29,6 +30,9 @@ for part in ${PARTS:-preset aligned graphs by_hand profile condor256}; do
     graphs)
       prof graphs64 "$G" 64 --graphs --set $F align_layers=1
       prof graphs1 "$G" 1 --graphs --set $F align_layers=1 ;;
+    cublas_legacy)  # GEMMs through cuBLAS instead of cuBLASLt (the preset's 257 __cublas$lt$matmul calls)
+      seed_step "$G --xla_gpu_enable_cublaslt=false" --method multi_condor --seeds 1,64 --set $F align_layers=8
+      prof graphs_legacy64 "$G --xla_gpu_enable_cublaslt=false" 64 --graphs --set $F align_layers=8 ;;
     graphs_while)  # the whole scan in one CUDA graph (WHILE, CONDITIONAL commands), aligned layers
       T=${T:-150} seed_step "$G $CB" --method multi_condor --seeds 1,64 --set $F align_layers=8
       prof graphs_while64 "$G $CB" 64 --graphs --set $F align_layers=8 ;;
