@@ -30,7 +30,12 @@ prof() {
   local tag=$1 flags=$2 seeds=$3; shift 3
   echo "== $(date -u +%T) $tag: XLA_FLAGS=$flags profile_step.py --method multi_condor --seeds $seeds $*"
   (cd benchmarks && XLA_FLAGS="$flags" timeout ${T:-150} python3 profile_step.py --method multi_condor \
-    --size ${SIZE:-condor} --seeds $seeds --chunk ${CHUNK:-10} --top 15 "$@" > $OUT/profile_$tag.json 2> $OUT/profile_$tag.err)
+    --size ${SIZE:-condor} --seeds $seeds --chunk ${CHUNK:-10} --top 15 --trace $OUT/trace_$tag "$@" > $OUT/profile_$tag.json 2> $OUT/profile_$tag.err)
+  find $OUT/trace_$tag -name '*.xplane.pb' -delete 2>/dev/null  # keeps the perfetto trace (ui.perfetto.dev) only
   python3 -c "import json,sys; d=json.load(open(sys.argv[1])); keys=('ms_per_iteration', 'ms_per_iteration_profiled', 'kernel_ms_per_iteration', 'kernels_per_iteration', 'ms_per_iteration_by_kind', 'busy_ms_per_iteration', 'span_ms_per_iteration', 'streams', 'gaps_per_iteration', 'gap_ms_per_iteration', 'gaps_between', 'host_calls_per_iteration', 'hlo_loop_body'); print({k: d.get(k) for k in keys}); [print(' ', t['name'], t['kind'], t['ms_per_iteration'], t['per_iteration']) for t in d['top_kernels'][:10]]" $OUT/profile_$tag.json \
     || tail -3 $OUT/profile_$tag.err
+}
+# A call brings back at most 8 files: the profiles' JSON, stderr and traces packed as $OUT/profiles.tgz.
+pack_profiles() {
+  (cd $OUT && ls -d profile_* trace_* >/dev/null 2>&1 && tar czf profiles.tgz profile_* trace_* && rm -rf profile_* trace_*)
 }

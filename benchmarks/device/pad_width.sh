@@ -42,4 +42,5 @@ for part in ${PARTS:-preset aligned graphs by_hand profile condor256}; do
     *) echo "unknown part $part" && exit 2 ;;
   esac
 done
+pack_profiles
 echo "== done at $(date -u +%T), $SECONDS s"

@@ -17,4 +17,5 @@ for tag in ${PROFILES:-fp16_s1 fp16_s64 tf32_s64}; do
     *) echo "unknown profile $tag" && exit 2 ;;
   esac
 done
+pack_profiles
 echo "== done at $(date -u +%T), $SECONDS s"
