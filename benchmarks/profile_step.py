@@ -118,6 +118,7 @@ def timeline(kernels: list[dict], iterations: int, top: int = 8) -> dict:
     return {
         "busy_ms_per_iteration": round(busy / iterations / 1e3, 4),
         "span_ms_per_iteration": round((stretches[-1][1] - stretches[0][0]) / iterations / 1e3, 4),
+        # distinct timelines; with --graphs the trace spreads a graph's kernels over many of them
         "streams": len({(e["pid"], e.get("tid")) for e in kernels}),
         "gaps_per_iteration": {n: round(c / iterations, 1) for n, c in counts.items()},
         "gap_ms_per_iteration": {n: round(t / iterations / 1e3, 4) for n, t in sums.items()},

@@ -7,7 +7,7 @@
 #     bash benchmarks/device/headline_then_groups.sh
 # then MODE=wait NAME=hg W=560 bash benchmarks/device/bg.sh at once after each call (about 25 min).
 # SKIP_HEADLINE=1: the A/B alone (about 8 min; ran in session 48: 365 s; groups_then_headline.sh runs it so);
-# SKIP_AB=1: the headline alone; SET= more config overrides for it (e.g. SET=align_layers=8, also in its file name). A dry run on a CPU: SIZE=tiny CHUNK=5 SHAPES=Sshape K=1 I=20 in front.
+# SKIP_AB=1: the headline alone; SET= more config overrides for it (e.g. SET=align_layers=1, the unaligned layers of sessions 47-50, also in its file name). A dry run on a CPU: SIZE=tiny CHUNK=5 SHAPES=Sshape K=1 I=20 in front.
 source benchmarks/device/_setup.sh
 R=$PWD/runs/bg/hg
 trap 'kill -TERM $child 2>/dev/null; wait $child; exit 143' TERM
