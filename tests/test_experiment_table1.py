@@ -436,6 +436,7 @@ def test_worker_envs_share_one_gpu_or_deal_the_workers_over_several(experiment):
         experiment("table1").main(["--gpus", "2"])
 
 
+@pytest.mark.slow  # about 100 s on 2 cores (three training processes); the dealing is test_worker_jobs_...'s
 def test_workers_train_the_same_models_as_one_process_and_time_the_whole_run(tmp_path):
     """--workers 2 on one group (its methods split over the two workers; how groups are dealt out is
     test_worker_jobs_...'s): the merged table equals the one-process table cell for cell, methods in the order
