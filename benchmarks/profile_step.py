@@ -113,8 +113,9 @@ def timeline(kernels: list[dict], iterations: int, top: int = 8) -> dict:
         counts[name] += 1
         sums[name] += gap
         if gap >= GAP_BOUNDS_US[1]:
-            between[(a[3][:80], b[2][:80])][0] += 1
-            between[(a[3][:80], b[2][:80])][1] += gap
+            pair = between[(a[3][:80], b[2][:80])]
+            pair[0] += 1
+            pair[1] += gap
     return {
         "busy_ms_per_iteration": round(busy / iterations / 1e3, 4),
         "span_ms_per_iteration": round((stretches[-1][1] - stretches[0][0]) / iterations / 1e3, 4),
@@ -131,8 +132,9 @@ def timeline(kernels: list[dict], iterations: int, top: int = 8) -> dict:
 def host_calls(events: list[dict], device_pids, iterations: int, top: int = 10) -> dict:
     """The CUDA driver / runtime calls on the host (events named ``cu...`` outside the GPU timelines) per
     iteration, the ``top`` most frequent: e.g. how many graph launches (``cuGraphLaunch``) an iteration takes."""
+    device_pids = set(device_pids)
     calls = collections.Counter(e["name"] for e in events
-                                if e["pid"] not in set(device_pids) and e["name"].startswith("cu"))
+                                if e["pid"] not in device_pids and e["name"].startswith("cu"))
     return {name: round(n / iterations, 1) for name, n in calls.most_common(top)}
 
 
@@ -148,7 +150,8 @@ def summarize(events: list[dict], iterations: int, top: int, device_pids=()) -> 
         if e.get("args", {}).get("hlo_module") and not e["name"].startswith("end: "):
             by_module[e["args"]["hlo_module"]].append(e)
     if not by_module and device_pids:
-        by_module["(unannotated)"] = [e for e in events if e["pid"] in set(device_pids)]
+        device_pids = set(device_pids)
+        by_module["(unannotated)"] = [e for e in events if e["pid"] in device_pids]
     if not any(by_module.values()):
         raise RuntimeError("the trace has no kernel events (no event names an hlo_module)")
     by_module = {module: _leaves(kernels) for module, kernels in by_module.items()}

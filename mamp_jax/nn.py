@@ -194,12 +194,9 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
 def _normalize(x, epsilon: float = 1e-6, n_valid: int | None = None):
     """Flax ``LayerNorm``'s statistics (fast variance, clipped at zero) without its scale and bias; with
     ``n_valid``, over the first ``n_valid`` columns (the rest zero padding, which adds nothing to the sums)."""
-    if n_valid is None:
-        mean = jnp.mean(x, axis=-1, keepdims=True)
-        var = jnp.maximum(0.0, jnp.mean(x * x, axis=-1, keepdims=True) - mean * mean)
-    else:
-        mean = jnp.sum(x, axis=-1, keepdims=True) / n_valid
-        var = jnp.maximum(0.0, jnp.sum(x * x, axis=-1, keepdims=True) / n_valid - mean * mean)
+    n = x.shape[-1] if n_valid is None else n_valid
+    mean = jnp.sum(x, axis=-1, keepdims=True) / n
+    var = jnp.maximum(0.0, jnp.sum(x * x, axis=-1, keepdims=True) / n - mean * mean)
     return (x - mean) * jax.lax.rsqrt(var + epsilon)
 
 
@@ -259,17 +256,17 @@ def _pad_to(a, shape):
 
 
 def _run_aligned(layers, params, x, align: int, dtype, last_dtype):
-    """``layers`` (:func:`_encoder`, ...) on ``x (..., features)`` with its rows (the leading axes flattened,
-    when there are any) and all widths zero-padded to multiples of ``align``; the output sliced back.
+    """``layers`` (:func:`_encoder`, ...) on ``x (..., features)`` with its rows (the leading axes flattened;
+    one row for a single state) and all widths zero-padded to multiples of ``align``; the output sliced back.
 
     Zero padding keeps the function: padded weight rows and columns, biases and LayerNorm scales and offsets
     are zero, so the padded columns stay 0 through every layer (GELU(0) = 0) and LayerNorm takes its
     statistics over the real columns only; padded rows are sliced off. The parameters are padded inside the
     traced function, so their gradients are those of the unpadded ones."""
     lead, features = x.shape[:-1], x.shape[-1]
-    rows = x.reshape(-1, features) if lead else x
-    n_rows = rows.shape[0] if lead else None
-    rows = _pad_to(rows, ((_round_up(n_rows, align),) if lead else ()) + (_round_up(features, align),))
+    rows = x.reshape(-1, features)
+    n_rows = rows.shape[0]
+    rows = _pad_to(rows, (_round_up(n_rows, align), _round_up(features, align)))
 
     def dense(p, h, path, last=False):
         width = p["kernel"].shape[1]
@@ -287,4 +284,4 @@ def _run_aligned(layers, params, x, align: int, dtype, last_dtype):
         return (normalized * scale + offset).astype(dtype)
 
     out = layers(params, rows, dense, norm)
-    return out[:n_rows].reshape(lead + out.shape[-1:]) if lead else out
+    return out[:n_rows].reshape(lead + out.shape[-1:])
