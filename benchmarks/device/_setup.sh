@@ -37,5 +37,6 @@ prof() {
 }
 # A call brings back at most 8 files: the profiles' JSON, stderr and traces packed as $OUT/profiles.tgz.
 pack_profiles() {
-  (cd $OUT && ls -d profile_* trace_* >/dev/null 2>&1 && tar czf profiles.tgz profile_* trace_* && rm -rf profile_* trace_*)
+  # what there is: a profile that timed out leaves its JSON and stderr but no trace
+  (cd $OUT && shopt -s nullglob && set -- profile_* trace_* && [ $# -gt 0 ] && tar czf profiles.tgz "$@" && rm -rf "$@")
 }

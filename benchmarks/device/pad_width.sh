@@ -20,6 +20,7 @@ mkdir -p $OUT/bench && export MAMP_BENCH_OUT=$OUT/bench
 G=--xla_gpu_enable_triton_gemm=false
 CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,DYNAMIC_SLICE_FUSION,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1"
 F="activation_dtype=float16"
+LEGACY="$G --xla_gpu_enable_cublaslt=false" WHILE="$G $CB"
 for part in ${PARTS:-preset aligned graphs by_hand profile condor256}; do
   case $part in
     preset) seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=1 ;;
@@ -31,11 +32,11 @@ for part in ${PARTS:-preset aligned graphs by_hand profile condor256}; do
       prof graphs64 "$G" 64 --graphs --set $F align_layers=1
       prof graphs1 "$G" 1 --graphs --set $F align_layers=1 ;;
     cublas_legacy)  # GEMMs through cuBLAS instead of cuBLASLt (the preset's 257 __cublas$lt$matmul calls)
-      seed_step "$G --xla_gpu_enable_cublaslt=false" --method multi_condor --seeds 1,64 --set $F align_layers=8
-      prof graphs_legacy64 "$G --xla_gpu_enable_cublaslt=false" 64 --graphs --set $F align_layers=8 ;;
+      seed_step "$LEGACY" --method multi_condor --seeds 1,64 --set $F align_layers=8
+      prof graphs_legacy64 "$LEGACY" 64 --graphs --set $F align_layers=8 ;;
     graphs_while)  # the whole scan in one CUDA graph (WHILE, CONDITIONAL commands), aligned layers
-      T=${T:-150} seed_step "$G $CB" --method multi_condor --seeds 1,64 --set $F align_layers=8
-      prof graphs_while64 "$G $CB" 64 --graphs --set $F align_layers=8 ;;
+      T=${T:-150} seed_step "$WHILE" --method multi_condor --seeds 1,64 --set $F align_layers=8
+      prof graphs_while64 "$WHILE" 64 --graphs --set $F align_layers=8 ;;
     condor256)
       seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F align_layers=1
       seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F align_layers=8 ;;
