@@ -183,6 +183,10 @@ class Config:
     # (session 51, float16, cuBLAS) 8 made 64 multi_condor seeds 1.08x faster (3.77x one seed's cost, against
     # 4.14x), one seed 0.98x: benchmarks/RESULTS.md. Without a 16-bit activation_dtype it changes nothing.
     align_layers: int = 8
+    # With align_layers > 1 and a 16-bit activation_dtype: each dense layer's bias rides in its padded kernel
+    # against a column of ones (mamp_jax.nn._run_aligned), so the backward pass gets the bias gradient from
+    # the weight-gradient GEMM rather than from a column-sum kernel per layer and step. The same function.
+    fold_bias: bool = False
     # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
     # stores every step's activations for the backward pass; "step" stores only each step's input and
     # recomputes the networks' forward pass in the backward one; "dots" stores the matmul outputs and

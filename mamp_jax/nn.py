@@ -130,14 +130,16 @@ class BetaNet(nn.Module):
 
 
 def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains: bool, linear_output: bool = False,
-          beta_net: bool = False, align: int = 1):
+          beta_net: bool = False, align: int = 1, fold_bias: bool = False):
     """Returns ``(init, encode, decode, gains, beta)`` pure functions over a dict of Flax variables.
 
     ``align`` > 1: inside an :func:`activations` context (mixed-precision training) each network pads its
     input's rows and every layer's width to multiples of ``align`` once, computes on the padded shapes and
     slices its output (:func:`_run_aligned`): the same function, but float16 / bfloat16 GEMMs whose
     dimensions are multiples of 8 need no pad kernel around each of them (XLA adds one for the tensor
-    cores; the condor preset's width 300 and 250 states are not multiples of 8)."""
+    cores; the condor preset's width 300 and 250 states are not multiples of 8). ``fold_bias`` (with
+    ``align`` > 1): each dense layer's bias rides in its kernel against a column of ones in the padding, so
+    the backward pass gets the bias gradient from the weight-gradient GEMM instead of a column reduction."""
     encoder = Encoder(hidden=(hidden,) * (n_layers - 1), latent_dim=latent_dim, linear_output=linear_output)
     decoder = Decoder(hidden=(hidden,) * (n_layers - 1), out_dim=dim)
     gain_net = GainNet(latent_dim=latent_dim)
@@ -164,7 +166,7 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
             return module.apply({"params": params}, inputs)
         # The latent field, Euler steps and losses downstream stay float32.
         if align > 1:
-            out = _run_aligned(layers, params, inputs, align, dtype, output_dtype() or dtype)
+            out = _run_aligned(layers, params, inputs, align, dtype, output_dtype() or dtype, fold_bias)
         else:
             out = module.clone(dtype=dtype, output_dtype=output_dtype()).apply({"params": params}, inputs)
         return out.astype(jnp.result_type(inputs, jnp.float32))
@@ -255,25 +257,37 @@ def _pad_to(a, shape):
     return jnp.pad(a, [(0, n - m) for m, n in zip(a.shape, shape)])
 
 
-def _run_aligned(layers, params, x, align: int, dtype, last_dtype):
+def _run_aligned(layers, params, x, align: int, dtype, last_dtype, fold_bias: bool = False):
     """``layers`` (:func:`_encoder`, ...) on ``x (..., features)`` with its rows (the leading axes flattened;
     one row for a single state) and all widths zero-padded to multiples of ``align``; the output sliced back.
 
     Zero padding keeps the function: padded weight rows and columns, biases and LayerNorm scales and offsets
     are zero, so the padded columns stay 0 through every layer (GELU(0) = 0) and LayerNorm takes its
     statistics over the real columns only; padded rows are sliced off. The parameters are padded inside the
-    traced function, so their gradients are those of the unpadded ones."""
+    traced function, so their gradients are those of the unpadded ones.
+
+    ``fold_bias``: every width is padded one column further (to a multiple of ``align`` above it), and each
+    dense layer sets its input's first padded column to 1 and appends its bias to its kernel as that
+    column's row: the same function, and the bias gradient comes out of the weight-gradient GEMM."""
     lead, features = x.shape[:-1], x.shape[-1]
     rows = x.reshape(-1, features)
     n_rows = rows.shape[0]
-    rows = _pad_to(rows, (_round_up(n_rows, align), _round_up(features, align)))
+    spare = int(fold_bias)  # the padded column a dense layer's input holds its ones in
+    rows = _pad_to(rows, (_round_up(n_rows, align), _round_up(features + spare, align)))
 
     def dense(p, h, path, last=False):
-        width = p["kernel"].shape[1]
-        kernel = _pad_to(p["kernel"], (h.shape[-1], _round_up(width, align)))
-        bias = _pad_to(p["bias"], kernel.shape[1:])
+        n_in, width = p["kernel"].shape
         layer_dtype = last_dtype if last else dtype
-        out = h.astype(layer_dtype) @ kernel.astype(layer_dtype) + bias.astype(layer_dtype)
+        out_width = _round_up(width + (0 if last else spare), align)
+        if spare and h.shape[-1] > n_in:
+            column = jax.lax.broadcasted_iota(jnp.int32, h.shape, h.ndim - 1)
+            h = jnp.where(column == n_in, jnp.ones((), h.dtype), h)
+            kernel = _pad_to(jnp.concatenate([p["kernel"], p["bias"][None]]), (h.shape[-1], out_width))
+            out = h.astype(layer_dtype) @ kernel.astype(layer_dtype)
+        else:
+            kernel = _pad_to(p["kernel"], (h.shape[-1], out_width))
+            bias = _pad_to(p["bias"], kernel.shape[1:])
+            out = h.astype(layer_dtype) @ kernel.astype(layer_dtype) + bias.astype(layer_dtype)
         return out[..., :width] if last else out  # what follows the last layer is elementwise
 
     def norm(p, h, path):

@@ -14,8 +14,9 @@ from mamp_jax.model import make_model, stats_from_dataset
 WIDTH, LATENT = 20, 12  # neither a multiple of 8
 
 
-def _networks(align):
-    return nn.build(hidden=WIDTH, n_layers=3, latent_dim=LATENT, dim=2, adaptive_gains=True, align=align)
+def _networks(align, fold_bias=False):
+    return nn.build(hidden=WIDTH, n_layers=3, latent_dim=LATENT, dim=2, adaptive_gains=True, align=align,
+                    fold_bias=fold_bias)
 
 
 def _forward(networks, dtype):
@@ -29,9 +30,10 @@ def _forward(networks, dtype):
     return run
 
 
+@pytest.mark.parametrize("fold_bias", [False, True])
 @pytest.mark.parametrize("shape", [(13, 2), (3, 5, 2), (2,)])
-def test_aligned_networks_compute_the_same_function_and_gradients(shape):
-    plain, aligned = _networks(1), _networks(8)
+def test_aligned_networks_compute_the_same_function_and_gradients(shape, fold_bias):
+    plain, aligned = _networks(1), _networks(8, fold_bias)
     net = plain[0](jax.random.key(0))
     x = jax.random.normal(jax.random.key(1), shape)
     want = _forward(plain, jnp.float32)(net, x)
@@ -82,6 +84,39 @@ def test_aligned_float16_gemms_have_dimensions_that_are_multiples_of_8():
     assert all(d % 8 == 0 for pair in shapes for shape in pair for d in shape), shapes
     plain_loss = lambda net: sum(jnp.sum(out) for out in _forward(plain, jnp.float16)(net, x))  # noqa: E731
     assert any(d % 8 for pair in _dot_shapes(jax.grad(plain_loss), net) for shape in pair for d in shape)
+
+
+def _row_sums(fn, *args):
+    """How many reduce_sum equations in ``fn``'s jaxpr (sub-jaxprs included) sum over leading (row) axes."""
+    count = 0
+
+    def visit(jaxpr):
+        nonlocal count
+        for eqn in jaxpr.eqns:
+            if eqn.primitive.name == "reduce_sum" and 0 in eqn.params["axes"] and eqn.invars[0].aval.ndim > 1:
+                count += 1
+            for sub in jax.extend.core.jaxprs_in_params(eqn.params):
+                visit(sub)
+
+    visit(jax.make_jaxpr(fn)(*args).jaxpr)
+    return count
+
+
+def test_folded_biases_take_their_gradient_from_the_gemm():
+    """With fold_bias the backward pass has one column sum fewer per dense layer (8 in the three networks):
+    the bias gradients come out of the weight-gradient GEMMs, whose dimensions stay multiples of 8."""
+    aligned, folded = _networks(8), _networks(8, fold_bias=True)
+    net = aligned[0](jax.random.key(0))
+    x = jax.random.normal(jax.random.key(1), (250, 2))
+
+    def loss(networks):
+        return lambda net: sum(jnp.sum(out) for out in _forward(networks, jnp.float16)(net, x))
+
+    assert _row_sums(jax.grad(loss(aligned)), net) - _row_sums(jax.grad(loss(folded)), net) == 8
+    shapes = _dot_shapes(jax.grad(loss(folded)), net)
+    assert all(d % 8 == 0 for pair in shapes for shape in pair for d in shape), shapes
+    np.testing.assert_allclose(jax.grad(loss(folded))(net)["encoder"]["Dense_0"]["bias"],
+                               jax.grad(loss(aligned))(net)["encoder"]["Dense_0"]["bias"], rtol=2e-2, atol=0.5)
 
 
 def test_outside_mixed_precision_the_networks_are_the_flax_modules():
