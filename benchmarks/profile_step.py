@@ -141,7 +141,8 @@ def host_calls(events: list[dict], device_pids, iterations: int, top: int = 10) 
 def summarize(events: list[dict], iterations: int, top: int, device_pids=()) -> dict:
     """Per-iteration figures of the profiled program: the HLO module with the most kernel time.
 
-    ``events``: the trace's complete events (``ph == "X"``); kernels are those naming an ``hlo_module``.
+    ``events``: the trace's complete events (``ph == "X"``); kernels are those naming an ``hlo_module``;
+    on the processes ``device_pids`` (the trace's GPU timelines) every one counts, elsewhere the leaves.
     Where none does (kernels launched inside a CUDA graph may carry no annotation), the events of the
     processes ``device_pids`` (the trace's GPU timelines) count as one module, ``"(unannotated)"``.
     """
@@ -149,12 +150,17 @@ def summarize(events: list[dict], iterations: int, top: int, device_pids=()) -> 
     for e in events:
         if e.get("args", {}).get("hlo_module") and not e["name"].startswith("end: "):
             by_module[e["args"]["hlo_module"]].append(e)
+    device_pids = set(device_pids)
     if not by_module and device_pids:
-        device_pids = set(device_pids)
         by_module["(unannotated)"] = [e for e in events if e["pid"] in device_pids]
     if not any(by_module.values()):
         raise RuntimeError("the trace has no kernel events (no event names an hlo_module)")
-    by_module = {module: _leaves(kernels) for module, kernels in by_module.items()}
+    # GPU kernels never nest, but a CUDA graph's trace puts kernels that overlap on one timeline: only the
+    # CPU's events are reduced to their leaves (session 53: the leaves alone dropped a third of the kernel
+    # time of session 51's graph profiles and showed the dropped time as idle gaps).
+    by_module = {module: [e for e in kernels if e["pid"] in device_pids]
+                 + _leaves([e for e in kernels if e["pid"] not in device_pids])
+                 for module, kernels in by_module.items()}
     module, kernels = max(by_module.items(), key=lambda kv: sum(e["dur"] for e in kv[1]))
     per_name = collections.defaultdict(lambda: [0.0, 0])
     for e in kernels:

@@ -184,6 +184,11 @@ def test_profile_timeline_merges_streams_and_classes_the_gaps(profile_step):
     unnamed = [{**e, "args": {}} for e in kernels]
     summary = profile_step.summarize(unnamed, iterations=2, top=1, device_pids=[1])
     assert summary["module"] == "(unannotated)" and summary["kernels_per_iteration"] == 2.5
+    # on a GPU timeline kernels that overlap on one thread (a CUDA graph's trace) are all counted
+    graph = [_event("long", 0, 100), _event("short", 10, 5), _event("next", 120, 10)]
+    on_gpu = profile_step.summarize(graph, iterations=1, top=3, device_pids=[1])
+    assert on_gpu["kernels_per_iteration"] == 3 and on_gpu["busy_ms_per_iteration"] == pytest.approx(0.11)
+    assert profile_step.summarize(graph, iterations=1, top=3)["kernels_per_iteration"] == 2  # CPU: leaves
 
 
 def test_hlo_census_reads_the_compiled_loop_body(profile_step):
