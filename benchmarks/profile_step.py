@@ -14,7 +14,8 @@ iteration, the timeline (``busy_ms_per_iteration``: the time some kernel runs, t
 length, and the kernel pairs the longer gaps sit between), the CUDA calls the host makes per iteration
 (``host_calls_per_iteration``), and what the compiled loop body holds (``hlo_loop_body``: fusions by
 kind, custom calls).
-The trace (``perfetto_trace.json.gz``) stays in ``--trace`` for ui.perfetto.dev. On a CPU the "kernels"
+The trace (``perfetto_trace.json.gz``) stays in ``--trace`` for ui.perfetto.dev, beside the compiled
+program's text (``optimized_hlo.txt``: what each kernel's fusion computes, with its shapes). On a CPU the "kernels"
 are XLA's thunks, run on several threads, so their sum can exceed the wall time. Appended to
 ``results.jsonl`` only (a diagnostic, no RESULTS.md table).
 """
@@ -242,6 +243,10 @@ def main():
     wall = time.perf_counter() - start
 
     trace_dir = args.trace or tempfile.mkdtemp(prefix="mamp_profile_")
+    os.makedirs(trace_dir, exist_ok=True)
+    hlo_text = run.as_text()
+    with open(os.path.join(trace_dir, "optimized_hlo.txt"), "w") as f:  # fusion names -> ops and shapes
+        f.write(hlo_text)
     options = jax.profiler.ProfileOptions()
     options.python_tracer_level = 0
     start = time.perf_counter()
@@ -266,7 +271,7 @@ def main():
         "ms_per_iteration_profiled": round(wall_profiled / args.chunk * 1e3, 4), "trace": path,
         **summarize(events, args.chunk, args.top, device_pids),
         "host_calls_per_iteration": host_calls(events, device_pids, args.chunk),
-        "hlo_loop_body": hlo_census(run.as_text())})
+        "hlo_loop_body": hlo_census(hlo_text)})
 
 
 if __name__ == "__main__":
