@@ -183,10 +183,13 @@ class Config:
     # (session 51, float16, cuBLAS) 8 made 64 multi_condor seeds 1.08x faster (3.77x one seed's cost, against
     # 4.14x), one seed 0.98x: benchmarks/RESULTS.md. Without a 16-bit activation_dtype it changes nothing.
     align_layers: int = 8
-    # With align_layers > 1 and a 16-bit activation_dtype: each dense layer's bias rides in its padded kernel
-    # against a column of ones (mamp_jax.nn._run_aligned), so the backward pass gets the bias gradient from
+    # With align_layers > 1 and a 16-bit activation_dtype: each dense layer whose input width is not a multiple
+    # of align_layers carries its bias in its padded kernel against a column of ones in the padding
+    # (mamp_jax.nn._run_aligned; no width grows for it), so the backward pass gets the bias gradient from
     # the weight-gradient GEMM rather than from a column-sum kernel per layer and step. The same function.
-    fold_bias: bool = False
+    # On an H200 (session 53, float16, cuBLAS) 1.06x faster at 1 multi_condor seed, 1.07x at 64, 1.01x at
+    # 256 condor seeds (benchmarks/RESULTS.md). Without align_layers > 1 and a 16-bit dtype it changes nothing.
+    fold_bias: bool = True
     # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
     # stores every step's activations for the backward pass; "step" stores only each step's input and
     # recomputes the networks' forward pass in the backward one; "dots" stores the matmul outputs and

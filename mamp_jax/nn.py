@@ -138,8 +138,9 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
     slices its output (:func:`_run_aligned`): the same function, but float16 / bfloat16 GEMMs whose
     dimensions are multiples of 8 need no pad kernel around each of them (XLA adds one for the tensor
     cores; the condor preset's width 300 and 250 states are not multiples of 8). ``fold_bias`` (with
-    ``align`` > 1): each dense layer's bias rides in its kernel against a column of ones in the padding, so
-    the backward pass gets the bias gradient from the weight-gradient GEMM instead of a column reduction."""
+    ``align`` > 1): each dense layer whose input has padded columns carries its bias in its kernel against a
+    column of ones there, so the backward pass gets the bias gradient from the weight-gradient GEMM instead
+    of a column reduction."""
     encoder = Encoder(hidden=(hidden,) * (n_layers - 1), latent_dim=latent_dim, linear_output=linear_output)
     decoder = Decoder(hidden=(hidden,) * (n_layers - 1), out_dim=dim)
     gain_net = GainNet(latent_dim=latent_dim)
@@ -266,20 +267,20 @@ def _run_aligned(layers, params, x, align: int, dtype, last_dtype, fold_bias: bo
     statistics over the real columns only; padded rows are sliced off. The parameters are padded inside the
     traced function, so their gradients are those of the unpadded ones.
 
-    ``fold_bias``: every width is padded one column further (to a multiple of ``align`` above it), and each
-    dense layer sets its input's first padded column to 1 and appends its bias to its kernel as that
-    column's row: the same function, and the bias gradient comes out of the weight-gradient GEMM."""
+    ``fold_bias``: a dense layer whose input has padded columns (its width is not a multiple of ``align``)
+    sets the first of them to 1 and appends its bias to its kernel as that column's row: the same function,
+    and the bias gradient comes out of the weight-gradient GEMM. No width grows for it: a layer whose input
+    has no padding adds its bias as usual."""
     lead, features = x.shape[:-1], x.shape[-1]
     rows = x.reshape(-1, features)
     n_rows = rows.shape[0]
-    spare = int(fold_bias)  # the padded column a dense layer's input holds its ones in
-    rows = _pad_to(rows, (_round_up(n_rows, align), _round_up(features + spare, align)))
+    rows = _pad_to(rows, (_round_up(n_rows, align), _round_up(features, align)))
 
     def dense(p, h, path, last=False):
         n_in, width = p["kernel"].shape
         layer_dtype = last_dtype if last else dtype
-        out_width = _round_up(width + (0 if last else spare), align)
-        if spare and h.shape[-1] > n_in:
+        out_width = _round_up(width, align)
+        if fold_bias and h.shape[-1] > n_in:
             column = jax.lax.broadcasted_iota(jnp.int32, h.shape, h.ndim - 1)
             h = jnp.where(column == n_in, jnp.ones((), h.dtype), h)
             kernel = _pad_to(jnp.concatenate([p["kernel"], p["bias"][None]]), (h.shape[-1], out_width))

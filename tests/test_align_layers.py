@@ -119,6 +119,20 @@ def test_folded_biases_take_their_gradient_from_the_gemm():
                                jax.grad(loss(aligned))(net)["encoder"]["Dense_0"]["bias"], rtol=2e-2, atol=0.5)
 
 
+def test_folding_grows_no_width():
+    """Layers of widths that are multiples of 8 have no padded column to hold the ones: they add their bias
+    as usual, and every GEMM keeps the shape it has without fold_bias (only the 2-wide input is folded)."""
+    build = lambda fold: nn.build(hidden=24, n_layers=3, latent_dim=16, dim=2, adaptive_gains=True,  # noqa: E731
+                                  align=8, fold_bias=fold)
+    aligned, folded = build(False), build(True)
+    net = aligned[0](jax.random.key(0))
+    x = jax.random.normal(jax.random.key(1), (250, 2))
+    forward = lambda networks: lambda net: _forward(networks, jnp.float16)(net, x)  # noqa: E731
+    assert _dot_shapes(forward(folded), net) == _dot_shapes(forward(aligned), net)
+    for a, b in zip(forward(aligned)(net), forward(folded)(net)):
+        np.testing.assert_allclose(b, a, rtol=2e-2, atol=2e-2 * float(jnp.max(jnp.abs(a))))
+
+
 def test_outside_mixed_precision_the_networks_are_the_flax_modules():
     """Evaluation (float32, no activations context) runs the Flax modules even with align_layers: the
     padded path is for the 16-bit training step only."""
@@ -151,7 +165,7 @@ def test_float16_training_with_aligned_layers_follows_the_unaligned_one(tiny_con
     config = tiny_config.replace(iterations=40, chunk=20, select_every=0, activation_dtype="float16",
                                  hidden=20, latent_dim=12)
     keys, data = seed_keys(0, 2), two_goal_data.dataset
-    assert config.align_layers == 8  # the default
+    assert config.align_layers == 8 and config.fold_bias  # the defaults
     plain = fit(config.replace(align_layers=1), data, keys, progress=False)
     aligned = fit(config.replace(align_layers=8), data, keys, progress=False)
     assert jax.tree.map(jnp.shape, aligned.params) == jax.tree.map(jnp.shape, plain.params)
