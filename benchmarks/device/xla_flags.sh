@@ -2,7 +2,8 @@
 # several XLA flag sets, one seed_scaling.py call each (about 35 s), to see which of XLA's GPU options moves the
 # 64-seed cost_vs_one_seed. VARIANTS= picks and orders them (default: all, in the order below).
 #   triton      XLA's own Triton GEMMs instead of cuBLAS
-#   concurrent  cuBLAS; CUDA graphs with concurrent regions (independent kernels on parallel streams)
+#   concurrent  cuBLAS; CUDA graphs with concurrent regions (mamp's default flags already set it, so this is
+#               plain cuBLAS: session 53 ran it as the cuBLAS baseline)
 #   nographs    cuBLAS; CUDA graphs off (every kernel launched from the host)
 #   while_legacy cuBLAS (not cuBLASLt) and the whole scan as one CUDA graph
 #   lhs         cuBLAS; the latency-hiding scheduler
