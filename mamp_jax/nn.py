@@ -130,7 +130,7 @@ class BetaNet(nn.Module):
 
 
 def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains: bool, linear_output: bool = False,
-          beta_net: bool = False, align: int = 1, fold_bias: bool = False):
+          beta_net: bool = False, align: int = 1, fold_bias: bool = False, lean_norm_gelu: bool = False):
     """Returns ``(init, encode, decode, gains, beta)`` pure functions over a dict of Flax variables.
 
     ``align`` > 1: inside an :func:`activations` context (mixed-precision training) each network pads its
@@ -140,7 +140,8 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
     cores; the condor preset's width 300 and 250 states are not multiples of 8). ``fold_bias`` (with
     ``align`` > 1): each dense layer whose input has padded columns carries its bias in its kernel against a
     column of ones there, so the backward pass gets the bias gradient from the weight-gradient GEMM instead
-    of a column reduction."""
+    of a column reduction. ``lean_norm_gelu`` (with ``align`` > 1): the hidden layers' GELU(LayerNorm(.))
+    gets a hand-written backward pass that keeps only its input (:func:`_norm_gelu`)."""
     encoder = Encoder(hidden=(hidden,) * (n_layers - 1), latent_dim=latent_dim, linear_output=linear_output)
     decoder = Decoder(hidden=(hidden,) * (n_layers - 1), out_dim=dim)
     gain_net = GainNet(latent_dim=latent_dim)
@@ -167,7 +168,8 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
             return module.apply({"params": params}, inputs)
         # The latent field, Euler steps and losses downstream stay float32.
         if align > 1:
-            out = _run_aligned(layers, params, inputs, align, dtype, output_dtype() or dtype, fold_bias)
+            out = _run_aligned(layers, params, inputs, align, dtype, output_dtype() or dtype, fold_bias,
+                               lean_norm_gelu)
         else:
             out = module.clone(dtype=dtype, output_dtype=output_dtype()).apply({"params": params}, inputs)
         return out.astype(jnp.result_type(inputs, jnp.float32))
@@ -214,27 +216,33 @@ def _tapped_dense(p, x, path, last=False):
 # The networks' layer sequences, written once over two layer functions: ``dense(p, x, path, last)`` (``last``:
 # the network's output layer) and ``norm(p, x, path)`` (LayerNorm). The tape binds tape.dense and _norm; the
 # aligned path (_run_aligned) its padded layers.
-def _encoder(p, x, dense, norm, n_layers: int, linear_output: bool):
+def _gelu_of_norm(norm, norm_gelu, p, x, path):
+    """GELU(LayerNorm(x)): through ``norm_gelu(p, x, path)`` where the aligned path binds one, else composed."""
+    return nn.gelu(norm(p, x, path)) if norm_gelu is None else norm_gelu(p, x, path)
+
+
+def _encoder(p, x, dense, norm, n_layers: int, linear_output: bool, norm_gelu=None):
     for i in range(n_layers - 1):
-        x = nn.gelu(norm(p[f"LayerNorm_{i}"], dense(p[f"Dense_{i}"], x, ("encoder", f"Dense_{i}")),
-                         ("encoder", f"LayerNorm_{i}")))
+        x = _gelu_of_norm(norm, norm_gelu, p[f"LayerNorm_{i}"], dense(p[f"Dense_{i}"], x, ("encoder", f"Dense_{i}")),
+                          ("encoder", f"LayerNorm_{i}"))
     last = n_layers - 1
     y = dense(p[f"Dense_{last}"], x, ("encoder", f"Dense_{last}"), last=True)
     return y if linear_output else nn.gelu(y)
 
 
-def _decoder(p, y, dense, norm, n_layers: int):
+def _decoder(p, y, dense, norm, n_layers: int, norm_gelu=None):
     y = norm(p["LayerNorm_0"], y, ("decoder", "LayerNorm_0"))
     for i in range(n_layers - 1):
-        y = nn.gelu(norm(p[f"LayerNorm_{i + 1}"], dense(p[f"Dense_{i}"], y, ("decoder", f"Dense_{i}")),
-                         ("decoder", f"LayerNorm_{i + 1}")))
+        h = dense(p[f"Dense_{i}"], y, ("decoder", f"Dense_{i}"))
+        y = _gelu_of_norm(norm, norm_gelu, p[f"LayerNorm_{i + 1}"], h, ("decoder", f"LayerNorm_{i + 1}"))
     last = n_layers - 1
     return dense(p[f"Dense_{last}"], y, ("decoder", f"Dense_{last}"), last=True)
 
 
-def _gains(p, y, dense, norm):
+def _gains(p, y, dense, norm, norm_gelu=None):
     y = norm(p["LayerNorm_0"], y, ("gains", "LayerNorm_0"))
-    h = nn.gelu(norm(p["LayerNorm_1"], dense(p["Dense_0"], y, ("gains", "Dense_0")), ("gains", "LayerNorm_1")))
+    h = _gelu_of_norm(norm, norm_gelu, p["LayerNorm_1"], dense(p["Dense_0"], y, ("gains", "Dense_0")),
+                      ("gains", "LayerNorm_1"))
     return nn.sigmoid(dense(p["Dense_1"], h, ("gains", "Dense_1"), last=True))
 
 
@@ -258,7 +266,8 @@ def _pad_to(a, shape):
     return jnp.pad(a, [(0, n - m) for m, n in zip(a.shape, shape)])
 
 
-def _run_aligned(layers, params, x, align: int, dtype, last_dtype, fold_bias: bool = False):
+def _run_aligned(layers, params, x, align: int, dtype, last_dtype, fold_bias: bool = False,
+                 lean_norm_gelu: bool = False):
     """``layers`` (:func:`_encoder`, ...) on ``x (..., features)`` with its rows (the leading axes flattened;
     one row for a single state) and all widths zero-padded to multiples of ``align``; the output sliced back.
 
@@ -270,7 +279,10 @@ def _run_aligned(layers, params, x, align: int, dtype, last_dtype, fold_bias: bo
     ``fold_bias``: a dense layer whose input has padded columns (its width is not a multiple of ``align``)
     sets the first of them to 1 and appends its bias to its kernel as that column's row: the same function,
     and the bias gradient comes out of the weight-gradient GEMM. No width grows for it: a layer whose input
-    has no padding adds its bias as usual."""
+    has no padding adds its bias as usual.
+
+    ``lean_norm_gelu``: each hidden layer's GELU(LayerNorm(.)) runs as :func:`_norm_gelu`, whose backward
+    pass stores and reads less activation memory than autodiff's; the same function."""
     lead, features = x.shape[:-1], x.shape[-1]
     rows = x.reshape(-1, features)
     n_rows = rows.shape[0]
@@ -298,5 +310,54 @@ def _run_aligned(layers, params, x, align: int, dtype, last_dtype, fold_bias: bo
         scale, offset = (_pad_to(p[name], h.shape[-1:]).astype(jnp.float32) for name in ("scale", "bias"))
         return (normalized * scale + offset).astype(dtype)
 
-    out = layers(params, rows, dense, norm)
+    def norm_gelu(p, h, path):
+        scale, offset = (_pad_to(p[name], h.shape[-1:]).astype(jnp.float32) for name in ("scale", "bias"))
+        return _norm_gelu(h, scale, offset, p["scale"].shape[0], jnp.dtype(dtype))
+
+    out = layers(params, rows, dense, norm, norm_gelu=norm_gelu if lean_norm_gelu else None)
     return out[:n_rows].reshape(lead + out.shape[-1:])
+
+
+_GELU_C = 0.7978845608028654  # sqrt(2 / pi), GELU's tanh approximation (jax.nn.gelu, approximate=True)
+_GELU_A = 0.044715
+
+
+def _norm_stats(x, n_valid: int, epsilon: float = 1e-6):
+    """:func:`_normalize`'s mean and 1/std over the last axis (float32 ``x``; padded columns are zeros)."""
+    mean = jnp.sum(x, axis=-1, keepdims=True) / n_valid
+    var = jnp.maximum(0.0, jnp.sum(x * x, axis=-1, keepdims=True) / n_valid - mean * mean)
+    return mean, jax.lax.rsqrt(var + epsilon)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4))
+def _norm_gelu(x, scale, offset, n_valid: int, dtype):
+    """GELU(LayerNorm(x) * scale + offset) of ``x (..., width)``, the LayerNorm in float32 over the first
+    ``n_valid`` columns and the GELU in ``dtype``: the aligned path's ``gelu(norm(...))``, whose backward pass
+    keeps only ``x`` and two numbers per row, and recomputes the rest (see :func:`_norm_gelu_bwd`)."""
+    return _norm_gelu_fwd(x, scale, offset, n_valid, dtype)[0]
+
+
+def _norm_gelu_fwd(x, scale, offset, n_valid, dtype):
+    xf = x.astype(jnp.float32)
+    mean, rstd = _norm_stats(xf, n_valid)
+    z = ((xf - mean) * rstd * scale + offset).astype(dtype)
+    return nn.gelu(z), (x, mean, rstd, scale, offset)
+
+
+def _norm_gelu_bwd(n_valid, dtype, residuals, dh):
+    # Autodiff of the composition stores the GELU's tanh as well and reads it, the cotangent and x in three
+    # passes; here two passes read only x and dh: one for the row sums, one for dx and the column sums.
+    x, mean, rstd, scale, offset = residuals
+    xhat = (x.astype(jnp.float32) - mean) * rstd
+    z = (xhat * scale + offset).astype(dtype).astype(jnp.float32)  # the forward's rounding
+    t = jnp.tanh(_GELU_C * (z + _GELU_A * z * z * z))
+    dz = dh.astype(jnp.float32) * (0.5 * (1.0 + t) + 0.5 * z * (1.0 - t * t) * _GELU_C * (1.0 + 3.0 * _GELU_A * z * z))
+    g = dz * scale
+    row_g = jnp.sum(g, axis=-1, keepdims=True) / n_valid
+    row_gx = jnp.sum(g * xhat, axis=-1, keepdims=True) / n_valid
+    dx = rstd * (g - row_g - xhat * row_gx)  # LayerNorm's backward, the variance clip at 0 taken as inactive
+    rows = tuple(range(x.ndim - 1))
+    return dx.astype(x.dtype), jnp.sum(dz * xhat, axis=rows), jnp.sum(dz, axis=rows)
+
+
+_norm_gelu.defvjp(_norm_gelu_fwd, _norm_gelu_bwd)

@@ -133,6 +133,46 @@ def test_folding_grows_no_width():
         np.testing.assert_allclose(b, a, rtol=2e-2, atol=2e-2 * float(jnp.max(jnp.abs(a))))
 
 
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float16])
+def test_lean_norm_gelu_backward_matches_autodiff(dtype):
+    """The hand-written backward pass of GELU(LayerNorm(.)) (Config.lean_norm_gelu) gives autodiff's
+    gradients: to float32 rounding at float32, and within float16's rounding at float16 (its backward
+    arithmetic is float32, autodiff's float16)."""
+    build = lambda lean: nn.build(hidden=WIDTH, n_layers=3, latent_dim=LATENT, dim=2,  # noqa: E731
+                                  adaptive_gains=True, align=8, lean_norm_gelu=lean)
+    composed, lean = build(False), build(True)
+    net = composed[0](jax.random.key(0))
+    x = jax.random.normal(jax.random.key(1), (13, 2))
+
+    def summed(networks):
+        return lambda net: sum(jnp.sum(jnp.sin(out)) for out in _forward(networks, dtype)(net, x))
+
+    value, grads = jax.value_and_grad(summed(composed))(net)
+    lean_value, lean_grads = jax.value_and_grad(summed(lean))(net)
+    assert float(lean_value) == float(value)  # the same forward arithmetic
+    tol = 1e-5 if dtype == jnp.float32 else 5e-3
+    for path, a in jax.tree_util.tree_leaves_with_path(grads):
+        b = dict(jax.tree_util.tree_leaves_with_path(lean_grads))[path]
+        assert float(jnp.max(jnp.abs(a))) > 0 or "bias" in str(path)
+        np.testing.assert_allclose(b, a, rtol=tol, atol=tol * float(jnp.max(jnp.abs(a))) + 1e-7, err_msg=str(path))
+
+
+def test_lean_norm_gelu_keeps_fewer_residuals():
+    """What the backward pass keeps: the layer inputs and two numbers per row instead of autodiff's float32
+    intermediates and the GELU's tanh."""
+    build = lambda lean: nn.build(hidden=WIDTH, n_layers=3, latent_dim=LATENT, dim=2,  # noqa: E731
+                                  adaptive_gains=True, align=8, lean_norm_gelu=lean)
+    x = jax.random.normal(jax.random.key(1), (250, 2))
+
+    def residual_bytes(networks):
+        net = networks[0](jax.random.key(0))
+        vjp = jax.eval_shape(lambda n: jax.vjp(lambda n: sum(jnp.sum(o) for o in _forward(networks, jnp.float16)(n, x)),
+                                               n)[1], net)
+        return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree.leaves(vjp))
+
+    assert residual_bytes(build(True)) < 0.6 * residual_bytes(build(False))
+
+
 def test_outside_mixed_precision_the_networks_are_the_flax_modules():
     """Evaluation (float32, no activations context) runs the Flax modules even with align_layers: the
     padded path is for the 16-bit training step only."""
@@ -157,7 +197,8 @@ def test_config_passes_align_layers_to_the_model(two_goal_data):
 
 
 
-def test_float16_training_with_aligned_layers_follows_the_unaligned_one(tiny_config, two_goal_data):
+@pytest.mark.parametrize("lean_norm_gelu", [False, True])
+def test_float16_training_with_aligned_layers_follows_the_unaligned_one(tiny_config, two_goal_data, lean_norm_gelu):
     """The same iterations: float16 rounding in another summation order only, so the losses stay close,
     and the trained parameters keep their unpadded shapes."""
     from mamp_jax.train import fit, seed_keys
@@ -167,7 +208,7 @@ def test_float16_training_with_aligned_layers_follows_the_unaligned_one(tiny_con
     keys, data = seed_keys(0, 2), two_goal_data.dataset
     assert config.align_layers == 8 and config.fold_bias  # the defaults
     plain = fit(config.replace(align_layers=1), data, keys, progress=False)
-    aligned = fit(config.replace(align_layers=8), data, keys, progress=False)
+    aligned = fit(config.replace(align_layers=8, lean_norm_gelu=lean_norm_gelu), data, keys, progress=False)
     assert jax.tree.map(jnp.shape, aligned.params) == jax.tree.map(jnp.shape, plain.params)
     assert np.all(np.isfinite(aligned.logs["loss"]))
     np.testing.assert_allclose(aligned.logs["loss"][:, :5], plain.logs["loss"][:, :5], rtol=2e-2)
