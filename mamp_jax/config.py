@@ -190,11 +190,11 @@ class Config:
     # On an H200 (session 53, float16, cuBLAS) 1.06x faster at 1 multi_condor seed, 1.07x at 64, 1.01x at
     # 256 condor seeds (benchmarks/RESULTS.md). Without align_layers > 1 and a 16-bit dtype it changes nothing.
     fold_bias: bool = True
-    # With align_layers > 1 and a 16-bit activation_dtype: each hidden layer's GELU(LayerNorm(.)) gets a
-    # hand-written backward pass (mamp_jax.nn._norm_gelu) that stores only the layer's input and two numbers
-    # per row, and recomputes the normalisation and the GELU's tanh, in two passes over the activations where
-    # autodiff's takes three and stores the tanh as well: less memory traffic in the memory-bound many-seed
-    # step. The same function; its gradient in float32 arithmetic.
+    # With align_layers > 1 and a 16-bit activation_dtype: every LayerNorm, and each hidden layer's
+    # GELU(LayerNorm(.)) as one, gets a hand-written backward pass (mamp_jax.nn._lean_norm) that stores only
+    # its input and two numbers per row and recomputes the normalisation and the GELU's tanh, in two passes
+    # over the activations where autodiff's takes three and stores float32 intermediates and the tanh: less
+    # memory traffic in the memory-bound many-seed step. The same function; its gradient in float32.
     lean_norm_gelu: bool = False
     # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
     # stores every step's activations for the backward pass; "step" stores only each step's input and

@@ -140,8 +140,8 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
     cores; the condor preset's width 300 and 250 states are not multiples of 8). ``fold_bias`` (with
     ``align`` > 1): each dense layer whose input has padded columns carries its bias in its kernel against a
     column of ones there, so the backward pass gets the bias gradient from the weight-gradient GEMM instead
-    of a column reduction. ``lean_norm_gelu`` (with ``align`` > 1): the hidden layers' GELU(LayerNorm(.))
-    gets a hand-written backward pass that keeps only its input (:func:`_norm_gelu`)."""
+    of a column reduction. ``lean_norm_gelu`` (with ``align`` > 1): the LayerNorms and the hidden layers'
+    GELU(LayerNorm(.)) get a hand-written backward pass that keeps only their input (:func:`_lean_norm`)."""
     encoder = Encoder(hidden=(hidden,) * (n_layers - 1), latent_dim=latent_dim, linear_output=linear_output)
     decoder = Decoder(hidden=(hidden,) * (n_layers - 1), out_dim=dim)
     gain_net = GainNet(latent_dim=latent_dim)
@@ -281,8 +281,9 @@ def _run_aligned(layers, params, x, align: int, dtype, last_dtype, fold_bias: bo
     and the bias gradient comes out of the weight-gradient GEMM. No width grows for it: a layer whose input
     has no padding adds its bias as usual.
 
-    ``lean_norm_gelu``: each hidden layer's GELU(LayerNorm(.)) runs as :func:`_norm_gelu`, whose backward
-    pass stores and reads less activation memory than autodiff's; the same function."""
+    ``lean_norm_gelu``: every LayerNorm, and each hidden layer's GELU(LayerNorm(.)) as one, runs as
+    :func:`_lean_norm`, whose backward pass stores and reads less activation memory than autodiff's; the
+    same function."""
     lead, features = x.shape[:-1], x.shape[-1]
     rows = x.reshape(-1, features)
     n_rows = rows.shape[0]
@@ -303,16 +304,20 @@ def _run_aligned(layers, params, x, align: int, dtype, last_dtype, fold_bias: bo
             out = h.astype(layer_dtype) @ kernel.astype(layer_dtype) + bias.astype(layer_dtype)
         return out[..., :width] if last else out  # what follows the last layer is elementwise
 
+    def padded_affine(p, h):
+        return (_pad_to(p[name], h.shape[-1:]).astype(jnp.float32) for name in ("scale", "bias"))
+
     def norm(p, h, path):
         # Flax LayerNorm's arithmetic (float32 statistics), over the real columns only; the padded scale
         # and offset are 0, so the padded columns stay 0.
+        scale, offset = padded_affine(p, h)
+        if lean_norm_gelu:
+            return _lean_norm(h, scale, offset, p["scale"].shape[0], jnp.dtype(dtype), False)
         normalized = _normalize(h.astype(jnp.float32), n_valid=p["scale"].shape[0])
-        scale, offset = (_pad_to(p[name], h.shape[-1:]).astype(jnp.float32) for name in ("scale", "bias"))
         return (normalized * scale + offset).astype(dtype)
 
     def norm_gelu(p, h, path):
-        scale, offset = (_pad_to(p[name], h.shape[-1:]).astype(jnp.float32) for name in ("scale", "bias"))
-        return _norm_gelu(h, scale, offset, p["scale"].shape[0], jnp.dtype(dtype))
+        return _lean_norm(h, *padded_affine(p, h), p["scale"].shape[0], jnp.dtype(dtype), True)
 
     out = layers(params, rows, dense, norm, norm_gelu=norm_gelu if lean_norm_gelu else None)
     return out[:n_rows].reshape(lead + out.shape[-1:])
@@ -329,29 +334,32 @@ def _norm_stats(x, n_valid: int, epsilon: float = 1e-6):
     return mean, jax.lax.rsqrt(var + epsilon)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4))
-def _norm_gelu(x, scale, offset, n_valid: int, dtype):
-    """GELU(LayerNorm(x) * scale + offset) of ``x (..., width)``, the LayerNorm in float32 over the first
-    ``n_valid`` columns and the GELU in ``dtype``: the aligned path's ``gelu(norm(...))``, whose backward pass
-    keeps only ``x`` and two numbers per row, and recomputes the rest (see :func:`_norm_gelu_bwd`)."""
-    return _norm_gelu_fwd(x, scale, offset, n_valid, dtype)[0]
+@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5))
+def _lean_norm(x, scale, offset, n_valid: int, dtype, gelu: bool):
+    """LayerNorm(x) * scale + offset of ``x (..., width)`` in float32 over its first ``n_valid`` columns, cast
+    to ``dtype``, then (``gelu``) GELU in ``dtype``: the aligned path's ``norm`` and ``gelu(norm(...))``, whose
+    backward pass keeps only ``x`` and two numbers per row and recomputes the rest (:func:`_lean_norm_bwd`)."""
+    return _lean_norm_fwd(x, scale, offset, n_valid, dtype, gelu)[0]
 
 
-def _norm_gelu_fwd(x, scale, offset, n_valid, dtype):
+def _lean_norm_fwd(x, scale, offset, n_valid, dtype, gelu):
     xf = x.astype(jnp.float32)
     mean, rstd = _norm_stats(xf, n_valid)
     z = ((xf - mean) * rstd * scale + offset).astype(dtype)
-    return nn.gelu(z), (x, mean, rstd, scale, offset)
+    return (nn.gelu(z) if gelu else z), (x, mean, rstd, scale, offset)
 
 
-def _norm_gelu_bwd(n_valid, dtype, residuals, dh):
-    # Autodiff of the composition stores the GELU's tanh as well and reads it, the cotangent and x in three
-    # passes; here two passes read only x and dh: one for the row sums, one for dx and the column sums.
+def _lean_norm_bwd(n_valid, dtype, gelu, residuals, dh):
+    # Autodiff of the composition stores float32 intermediates and the GELU's tanh and reads them, the
+    # cotangent and x in three passes; here two passes read only x and dh: one for the row sums, one for dx
+    # and the column sums.
     x, mean, rstd, scale, offset = residuals
     xhat = (x.astype(jnp.float32) - mean) * rstd
-    z = (xhat * scale + offset).astype(dtype).astype(jnp.float32)  # the forward's rounding
-    t = jnp.tanh(_GELU_C * (z + _GELU_A * z * z * z))
-    dz = dh.astype(jnp.float32) * (0.5 * (1.0 + t) + 0.5 * z * (1.0 - t * t) * _GELU_C * (1.0 + 3.0 * _GELU_A * z * z))
+    dz = dh.astype(jnp.float32)
+    if gelu:
+        z = (xhat * scale + offset).astype(dtype).astype(jnp.float32)  # the forward's rounding
+        t = jnp.tanh(_GELU_C * (z + _GELU_A * z * z * z))
+        dz = dz * (0.5 * (1.0 + t) + 0.5 * z * (1.0 - t * t) * _GELU_C * (1.0 + 3.0 * _GELU_A * z * z))
     g = dz * scale
     row_g = jnp.sum(g, axis=-1, keepdims=True) / n_valid
     row_gx = jnp.sum(g * xhat, axis=-1, keepdims=True) / n_valid
@@ -360,4 +368,4 @@ def _norm_gelu_bwd(n_valid, dtype, residuals, dh):
     return dx.astype(x.dtype), jnp.sum(dz * xhat, axis=rows), jnp.sum(dz, axis=rows)
 
 
-_norm_gelu.defvjp(_norm_gelu_fwd, _norm_gelu_bwd)
+_lean_norm.defvjp(_lean_norm_fwd, _lean_norm_bwd)
