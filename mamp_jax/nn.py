@@ -199,10 +199,8 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
 def _normalize(x, epsilon: float = 1e-6, n_valid: int | None = None):
     """Flax ``LayerNorm``'s statistics (fast variance, clipped at zero) without its scale and bias; with
     ``n_valid``, over the first ``n_valid`` columns (the rest zero padding, which adds nothing to the sums)."""
-    n = x.shape[-1] if n_valid is None else n_valid
-    mean = jnp.sum(x, axis=-1, keepdims=True) / n
-    var = jnp.maximum(0.0, jnp.sum(x * x, axis=-1, keepdims=True) / n - mean * mean)
-    return (x - mean) * jax.lax.rsqrt(var + epsilon)
+    mean, rstd = _norm_stats(x, x.shape[-1] if n_valid is None else n_valid, epsilon)
+    return (x - mean) * rstd
 
 
 def _norm(p, x, path):
@@ -328,7 +326,7 @@ _GELU_A = 0.044715
 
 
 def _norm_stats(x, n_valid: int, epsilon: float = 1e-6):
-    """:func:`_normalize`'s mean and 1/std over the last axis (float32 ``x``; padded columns are zeros)."""
+    """The mean and 1/std over the last axis of ``x``, whose columns past ``n_valid`` are zero padding."""
     mean = jnp.sum(x, axis=-1, keepdims=True) / n_valid
     var = jnp.maximum(0.0, jnp.sum(x * x, axis=-1, keepdims=True) / n_valid - mean * mean)
     return mean, jax.lax.rsqrt(var + epsilon)

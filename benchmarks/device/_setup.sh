@@ -35,6 +35,8 @@ prof() {
   python3 -c "import json,sys; d=json.load(open(sys.argv[1])); keys=('ms_per_iteration', 'ms_per_iteration_profiled', 'kernel_ms_per_iteration', 'kernels_per_iteration', 'ms_per_iteration_by_kind', 'busy_ms_per_iteration', 'span_ms_per_iteration', 'streams', 'gaps_per_iteration', 'gap_ms_per_iteration', 'gaps_between', 'host_calls_per_iteration', 'hlo_loop_body'); print({k: d.get(k) for k in keys}); [print(' ', t['name'], t['kind'], t['ms_per_iteration'], t['per_iteration']) for t in d['top_kernels'][:10]]" $OUT/profile_$tag.json \
     || tail -3 $OUT/profile_$tag.err
 }
+# XLA flags that run the whole training scan as one CUDA graph (WHILE, CONDITIONAL commands): "$G $CB"
+CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,DYNAMIC_SLICE_FUSION,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1"
 # A call brings back at most 8 files: the profiles' JSON, stderr and traces packed as $OUT/profiles.tgz.
 pack_profiles() {
   # what there is: a profile that timed out leaves its JSON and stderr but no trace

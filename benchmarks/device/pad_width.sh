@@ -20,7 +20,6 @@
 source benchmarks/device/_setup.sh
 mkdir -p $OUT/bench && export MAMP_BENCH_OUT=$OUT/bench
 G=--xla_gpu_enable_triton_gemm=false
-CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,DYNAMIC_SLICE_FUSION,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1"
 F="activation_dtype=float16"
 LEGACY="$G --xla_gpu_enable_cublaslt=false" WHILE="$G $CB"
 for part in ${PARTS:-preset aligned graphs by_hand profile condor256}; do
@@ -41,7 +40,7 @@ for part in ${PARTS:-preset aligned graphs by_hand profile condor256}; do
       prof graphs_while64 "$WHILE" 64 --graphs --set $F align_layers=8 ;;
     fold_bias)  # align_layers=8 without and with the biases folded into the kernels (Config.fold_bias), then
       # the folded step's profile at 64 seeds
-      T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8
+      T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 fold_bias=false
       T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 fold_bias=true
       prof fold64 "$G" 64 --graphs --set $F align_layers=8 fold_bias=true ;;
     lean)  # align_layers=8 (biases folded) without and with Config.lean_norm_gelu (GELU(LayerNorm) with a

@@ -12,7 +12,6 @@
 source benchmarks/device/_setup.sh
 mkdir -p $OUT/bench && export MAMP_BENCH_OUT=$OUT/bench
 G=--xla_gpu_enable_triton_gemm=false
-CB="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,DYNAMIC_SLICE_FUSION,WHILE,CONDITIONAL --xla_gpu_graph_min_graph_size=1"
 ARGS="--method multi_condor --seeds 1,64 --set activation_dtype=float16 align_layers=8"
 for variant in ${VARIANTS:-triton concurrent nographs while_legacy lhs}; do
   case $variant in
