@@ -16,7 +16,7 @@ from _common import benchmark_dataset, report, timed
 
 from mamp_jax import tape
 from mamp_jax.config import parse_overrides, preset
-from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads
+from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads, uses_lean_norm_gelu
 
 
 def main():
@@ -59,7 +59,8 @@ def main():
         "preset": args.preset, "batch_size": config.batch_size, "window": config.window,
         "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk,
         "unroll": config.unroll, "shared_rollout": config.shared_rollout,
-        "deferred_weight_grads": uses_deferred_grads(config, args.seeds), "flat_optimizer": config.flat_optimizer,
+        "deferred_weight_grads": uses_deferred_grads(config, args.seeds),
+        "lean_norm_gelu": uses_lean_norm_gelu(config, args.seeds), "flat_optimizer": config.flat_optimizer,
         "narrow_dense": tape.NARROW, "matmul_precision": config.matmul_precision,
         "activation_dtype": config.activation_dtype,
         "overrides": args.set,

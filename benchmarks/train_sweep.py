@@ -21,7 +21,7 @@ import jax.numpy as jnp
 from _common import append_table, benchmark_dataset, compile_and_time, int_list, report, settings_suffix
 
 from mamp_jax.config import is_multi_goal, parse_overrides, preset
-from mamp_jax.train import chunk_program, make_trainer, seed_keys, uses_deferred_grads
+from mamp_jax.train import chunk_program, make_trainer, seed_keys, uses_deferred_grads, uses_lean_norm_gelu
 
 GOAL_SETS = {2: "synthetic:two_goals", 3: "synthetic:three_goals", 5: "synthetic:five_goals",
              8: "synthetic:eight_goals"}
@@ -42,7 +42,8 @@ def measure(config, spec: str, chunk: int, seeds: int, repeats: int) -> dict:
     its = chunk / seconds
     return {"compile_seconds": round(compile_s, 2), "seconds_per_chunk": round(seconds, 4),
             "iterations_per_second": round(its, 2), "model_iterations_per_second": round(its * seeds, 2),
-            "deferred_weight_grads": uses_deferred_grads(config, seeds)}
+            "deferred_weight_grads": uses_deferred_grads(config, seeds),
+            "lean_norm_gelu": uses_lean_norm_gelu(config, seeds)}
 
 
 def points(args, method: str):

@@ -192,10 +192,12 @@ class Config:
     fold_bias: bool = True
     # With align_layers > 1 and a 16-bit activation_dtype: every LayerNorm, and each hidden layer's
     # GELU(LayerNorm(.)) as one, gets a hand-written backward pass (mamp_jax.nn._lean_norm) that stores only
-    # its input and two numbers per row and recomputes the normalisation and the GELU's tanh, in two passes
-    # over the activations where autodiff's takes three and stores float32 intermediates and the tanh: less
-    # memory traffic in the memory-bound many-seed step. The same function; its gradient in float32.
-    lean_norm_gelu: bool = False
+    # its input and two numbers per row and recomputes the normalisation and the GELU's tanh. The same
+    # function; its gradient in float32. "on" / "off"; "auto": on for one model per device on a GPU, where it
+    # was measured faster (H100, session 54, float16, cuBLAS: 1 multi_condor seed 678 against 489 it/s,
+    # 1.38x), off for many vmapped models (64 multi_condor seeds 0.97x, 256 condor seeds 0.94x: XLA keeps a
+    # float32 cotangent between its passes) and on CPUs (not timed there): benchmarks/RESULTS.md.
+    lean_norm_gelu: str = "auto"
     # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
     # stores every step's activations for the backward pass; "step" stores only each step's input and
     # recomputes the networks' forward pass in the backward one; "dots" stores the matmul outputs and
@@ -267,6 +269,7 @@ class Config:
                             ("distance_metric", _VALID_METRIC), ("sphere_step", _VALID_SPHERE_STEP),
                             ("selection_distance", ("metric", "euclidean")),
                             ("defer_weight_grads", ("auto", "on", "off")),
+                            ("lean_norm_gelu", ("auto", "on", "off")),
                             ("matmul_precision", tuple(MATMUL_ALGORITHMS)),
                             ("activation_dtype", ACTIVATION_DTYPES),
                             ("remat", REMAT_MODES),

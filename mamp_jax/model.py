@@ -68,7 +68,7 @@ def make_model(config: Config, dim: int) -> Model:
     net_init, encode_net, decode_net, gains_net, beta_net = nn.build(
         config.hidden, config.n_layers, config.latent_dim, dim, config.adaptive_gains,
         linear_output=config.encoder_output == "linear", beta_net=curve, align=config.align_layers,
-        fold_bias=config.fold_bias, lean_norm_gelu=config.lean_norm_gelu,
+        fold_bias=config.fold_bias, lean_norm_gelu=config.lean_norm_gelu == "on",
     )
     field = (dynamics.CURVE_FIELDS if curve else dynamics.FIELDS)[config.latent_dynamics]
     # States with sphere parts (PUMA's R^3 x S^3 poses): the box holds the Euclidean coordinates only, and the

@@ -90,6 +90,22 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
     return config.defer_weight_grads == "on" or (jax.default_backend() != "cpu" and runs == 1)
 
 
+def uses_lean_norm_gelu(config: Config, runs: int = 1) -> bool:
+    """Whether the networks' LayerNorms and GELU(LayerNorm(.)) train with their hand-written backward pass
+    (``Config.lean_norm_gelu``, :func:`mamp_jax.nn._lean_norm`; it acts only on aligned 16-bit layers).
+
+    ``runs`` is how many models one device trains at once. ``"auto"`` turns it on for one model on a
+    GPU/TPU, where it was measured 1.38x faster (H100, float16 layers, one ``multi_condor`` seed: 678
+    against 489 it/s), and off for many vmapped models, where it was slower (0.97x at 64 ``multi_condor``
+    seeds, 0.94x at 256 condor seeds), and on CPUs, where it was not timed.
+    """
+    if runs < 1:
+        raise ValueError(f"runs: {runs}; expected at least 1 model per device")
+    if config.lean_norm_gelu != "auto":
+        return config.lean_norm_gelu == "on"
+    return jax.default_backend() != "cpu" and runs == 1
+
+
 def layer_dtypes(config: Config):
     """``(layers, last layers)`` dtypes of ``config.activation_dtype`` for :func:`mamp_jax.nn.activations`
     (``None``: float32, or the same as the other layers)."""
@@ -106,8 +122,10 @@ def runs_per_device(n_runs: int, n_devices: int) -> int:
 
 def make_trainer(config: Config, dim: int, *, runs: int = 1) -> Trainer:
     """The training functions of ``config`` for ``dim``-dimensional data; ``runs``: how many models one
-    device trains at once (only the ``defer_weight_grads="auto"`` choice depends on it)."""
-    method = make_method(config, dim)
+    device trains at once (only the ``"auto"`` choices of ``defer_weight_grads`` and ``lean_norm_gelu``
+    depend on it)."""
+    # "auto" settings resolved for this many models per device; the Trainer keeps the config as given.
+    method = make_method(config.replace(lean_norm_gelu="on" if uses_lean_norm_gelu(config, runs) else "off"), dim)
     optimizer = make_optimizer(config)
     deferred = uses_deferred_grads(config, runs)
     grad_fn = (tape.deferred_grad if deferred else functools.partial(jax.grad, has_aux=True))(method.loss)

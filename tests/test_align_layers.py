@@ -173,6 +173,35 @@ def test_lean_norm_gelu_keeps_fewer_residuals():
     assert residual_bytes(build(True)) < 0.6 * residual_bytes(build(False))
 
 
+def test_lean_norm_gelu_auto_is_on_for_one_model_on_a_gpu(monkeypatch, tiny_config, two_goal_data):
+    """"auto": the lean backward pass for one model per device on a GPU (where it was measured faster),
+    autodiff's for many vmapped models and on CPUs; the trainer's step traces the one it chose."""
+    from mamp_jax.train import make_trainer, uses_lean_norm_gelu
+
+    with pytest.raises(ValueError, match="lean_norm_gelu='true'"):
+        Config(lean_norm_gelu="true")
+    assert Config().lean_norm_gelu == "auto"
+    assert not uses_lean_norm_gelu(Config(), runs=1)  # the tests' CPU
+    assert uses_lean_norm_gelu(Config(lean_norm_gelu="on"), runs=64)
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert uses_lean_norm_gelu(Config(), runs=1) and not uses_lean_norm_gelu(Config(), runs=2)
+    assert not uses_lean_norm_gelu(Config(lean_norm_gelu="off"), runs=1)
+    with pytest.raises(ValueError, match="runs: 0"):
+        uses_lean_norm_gelu(Config(), runs=0)
+
+    config = tiny_config.replace(activation_dtype="float16", hidden=20, latent_dim=12)
+    data = jax.tree.map(jnp.asarray, two_goal_data.dataset)
+
+    def traces_lean(runs):  # the trainer's networks at its 16-bit layers (the gradient inlines custom_vjp's)
+        model = make_trainer(config, 2, runs=runs).method.model
+        params = model.init(jax.random.key(0), stats_from_dataset(data))
+        with nn.activations(jnp.float16):
+            jaxpr = jax.make_jaxpr(lambda p: model.step_normalized(p, data.demos[0, :5]))(params)
+        return "custom_vjp_call" in str(jaxpr)
+
+    assert traces_lean(1) and not traces_lean(2)
+
+
 def test_outside_mixed_precision_the_networks_are_the_flax_modules():
     """Evaluation (float32, no activations context) runs the Flax modules even with align_layers: the
     padded path is for the 16-bit training step only."""
@@ -197,7 +226,7 @@ def test_config_passes_align_layers_to_the_model(two_goal_data):
 
 
 
-@pytest.mark.parametrize("lean_norm_gelu", [False, True])
+@pytest.mark.parametrize("lean_norm_gelu", ["off", "on"])
 def test_float16_training_with_aligned_layers_follows_the_unaligned_one(tiny_config, two_goal_data, lean_norm_gelu):
     """The same iterations: float16 rounding in another summation order only, so the losses stay close,
     and the trained parameters keep their unpadded shapes."""

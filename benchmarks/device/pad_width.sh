@@ -13,7 +13,9 @@
 # Not in the default list: graphs_while, align_layers=8 with the whole scan in one CUDA graph; cublas_legacy,
 # align_layers=8 with the GEMMs through cuBLAS rather than cuBLASLt; each with a --graphs profile at 64 seeds;
 # fold_bias, align_layers=8 without and with Config.fold_bias (bias gradients from the GEMMs); lean, the
-# defaults without and with Config.lean_norm_gelu (about 5 min).
+# defaults without and with Config.lean_norm_gelu (about 5 min; its "auto" default, from session 54, is on for
+# one model per GPU only, so the other parts' one-seed calls take the lean backward pass); lean_small, lean off
+# and on at 1, 4 and 16 multi_condor seeds and one condor seed (about 5 min).
 # PARTS= picks and orders them (default: preset aligned graphs by_hand profile condor256; also aligned_triton:
 # align_layers=8 with XLA's Triton GEMMs, which fuse the LayerNorm/GELU work into the GEMMs at TF32).
 # Rows: $OUT/bench/results.jsonl. A dry run on a CPU: SIZE=tiny CHUNK=5 OUT=/tmp/o PARTS="preset aligned".
@@ -45,10 +47,15 @@ for part in ${PARTS:-preset aligned graphs by_hand profile condor256}; do
       prof fold64 "$G" 64 --graphs --set $F align_layers=8 fold_bias=true ;;
     lean)  # align_layers=8 (biases folded) without and with Config.lean_norm_gelu (GELU(LayerNorm) with a
       # backward pass that keeps only its input), the lean step's profile at 64 seeds, and 256 condor seeds
-      T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8
-      T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 lean_norm_gelu=true
-      prof lean64 "$G" 64 --graphs --set $F align_layers=8 lean_norm_gelu=true
-      seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F align_layers=8 lean_norm_gelu=true ;;
+      T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 lean_norm_gelu=off
+      T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,64 --set $F align_layers=8 lean_norm_gelu=on
+      prof lean64 "$G" 64 --graphs --set $F align_layers=8 lean_norm_gelu=on
+      seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F align_layers=8 lean_norm_gelu=on ;;
+    lean_small)  # where "auto" should stop: 1, 4 and 16 multi_condor seeds and one condor seed, lean off / on
+      T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,4,16 --set $F lean_norm_gelu=off
+      T=${T:-150} seed_step "$G" --method multi_condor --seeds 1,4,16 --set $F lean_norm_gelu=on
+      seed_step "$G" --method condor --seeds 1 --set $F lean_norm_gelu=off
+      seed_step "$G" --method condor --seeds 1 --set $F lean_norm_gelu=on ;;
     condor256)
       seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F align_layers=1
       seed_step "$G" --method condor --seeds 256 --set defer_weight_grads=off $F align_layers=8 ;;
