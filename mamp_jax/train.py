@@ -97,7 +97,9 @@ def uses_lean_norm_gelu(config: Config, runs: int = 1) -> bool:
     ``runs`` is how many models one device trains at once. ``"auto"`` turns it on for one model on a
     GPU/TPU, where it was measured 1.38x faster (H100, float16 layers, one ``multi_condor`` seed: 678
     against 489 it/s), and off for many vmapped models, where it was slower (0.97x at 64 ``multi_condor``
-    seeds, 0.94x at 256 condor seeds), and on CPUs, where it was not timed.
+    seeds, 0.94x at 256 condor seeds), and on CPUs, where it was not timed. A sharded fit with one run per
+    device takes it too, so to compare such a fit with an unsharded one at float16's tolerance, set
+    ``"on"`` or ``"off"`` for both.
     """
     if runs < 1:
         raise ValueError(f"runs: {runs}; expected at least 1 model per device")
