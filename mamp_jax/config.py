@@ -384,7 +384,10 @@ class Config:
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> Config:
-        return cls().replace(**dict(values))
+        values = dict(values)
+        if isinstance(values.get("lean_norm_gelu"), bool):  # saved before it took "auto" / "on" / "off"
+            values["lean_norm_gelu"] = "on" if values["lean_norm_gelu"] else "off"
+        return cls().replace(**values)
 
 
 def _space_problem(space: str) -> str:

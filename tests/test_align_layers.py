@@ -181,6 +181,8 @@ def test_lean_norm_gelu_auto_is_on_for_one_model_on_a_gpu(monkeypatch, tiny_conf
     with pytest.raises(ValueError, match="lean_norm_gelu='true'"):
         Config(lean_norm_gelu="true")
     assert Config().lean_norm_gelu == "auto"
+    # a config saved when it was a bool still loads
+    assert [Config.from_dict({"lean_norm_gelu": v}).lean_norm_gelu for v in (True, False)] == ["on", "off"]
     assert not uses_lean_norm_gelu(Config(), runs=1)  # the tests' CPU
     assert uses_lean_norm_gelu(Config(lean_norm_gelu="on"), runs=64)
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
