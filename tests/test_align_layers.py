@@ -175,7 +175,7 @@ def test_lean_norm_gelu_keeps_fewer_residuals():
 
 def test_lean_norm_gelu_auto_is_on_for_one_model_on_a_gpu(monkeypatch, tiny_config, two_goal_data):
     """"auto": the lean backward pass for one model per device on a GPU (where it was measured faster),
-    autodiff's for many vmapped models and on CPUs; the trainer's step traces the one it chose."""
+    autodiff's for many vmapped models and on CPUs; the trainer's networks trace the one it chose."""
     from mamp_jax.train import make_trainer, uses_lean_norm_gelu
 
     with pytest.raises(ValueError, match="lean_norm_gelu='true'"):
