@@ -228,18 +228,25 @@ def test_config_passes_align_layers_to_the_model(two_goal_data):
 
 
 
-@pytest.mark.parametrize("lean_norm_gelu", ["off", "on"])
-def test_float16_training_with_aligned_layers_follows_the_unaligned_one(tiny_config, two_goal_data, lean_norm_gelu):
-    """The same iterations: float16 rounding in another summation order only, so the losses stay close,
-    and the trained parameters keep their unpadded shapes."""
+@pytest.fixture(scope="module")
+def float16_fit(tiny_config, two_goal_data):
+    """``fit(**changes)``: two float16 runs of a small Multi-Condor, and the unaligned baseline, trained once."""
     from mamp_jax.train import fit, seed_keys
 
     config = tiny_config.replace(iterations=40, chunk=20, select_every=0, activation_dtype="float16",
                                  hidden=20, latent_dim=12)
-    keys, data = seed_keys(0, 2), two_goal_data.dataset
     assert config.align_layers == 8 and config.fold_bias  # the defaults
-    plain = fit(config.replace(align_layers=1), data, keys, progress=False)
-    aligned = fit(config.replace(align_layers=8, lean_norm_gelu=lean_norm_gelu), data, keys, progress=False)
+    keys, data = seed_keys(0, 2), two_goal_data.dataset
+    return (lambda **changes: fit(config.replace(**changes), data, keys, progress=False),
+            fit(config.replace(align_layers=1), data, keys, progress=False))
+
+
+@pytest.mark.parametrize("lean_norm_gelu", ["off", "on"])
+def test_float16_training_with_aligned_layers_follows_the_unaligned_one(float16_fit, lean_norm_gelu):
+    """The same iterations: float16 rounding in another summation order only, so the losses stay close,
+    and the trained parameters keep their unpadded shapes."""
+    train, plain = float16_fit
+    aligned = train(align_layers=8, lean_norm_gelu=lean_norm_gelu)
     assert jax.tree.map(jnp.shape, aligned.params) == jax.tree.map(jnp.shape, plain.params)
     assert np.all(np.isfinite(aligned.logs["loss"]))
     np.testing.assert_allclose(aligned.logs["loss"][:, :5], plain.logs["loss"][:, :5], rtol=2e-2)
