@@ -46,9 +46,14 @@ import jax.numpy as jnp  # noqa: E402
 from _common import benchmark_dataset, report  # noqa: E402
 from train_sweep import DEFAULT_DATA, GOAL_SETS  # noqa: E402
 
-from mamp_jax import train  # noqa: E402
 from mamp_jax.config import parse_overrides, preset  # noqa: E402
-from mamp_jax.train import chunk_program, make_trainer, seed_keys, uses_deferred_grads  # noqa: E402
+from mamp_jax.train import (  # noqa: E402
+    chunk_program,
+    make_trainer,
+    seed_keys,
+    uses_deferred_grads,
+    uses_lean_norm_gelu,
+)
 
 # First match wins: a GEMM fused with its epilogue is a matmul (so is the CPU's YNNPACK fusion, a dot with
 # the elementwise work around it), a concatenation feeding a reduction is counted as the concatenation (the
@@ -267,7 +272,7 @@ def main():
         "method": args.method, "size": args.size, "data": spec, "seeds": args.seeds, "chunk": args.chunk,
         "matmul_precision": config.matmul_precision,
         "activation_dtype": config.activation_dtype, "deferred_weight_grads": uses_deferred_grads(config, args.seeds),
-        "lean_norm_gelu": train.uses_lean_norm_gelu(config, args.seeds),
+        "lean_norm_gelu": uses_lean_norm_gelu(config, args.seeds),
         "run_groups": config.run_groups, "overrides": args.set, "graphs": args.graphs,
         "ms_per_iteration": round(wall / args.chunk * 1e3, 4),
         "ms_per_iteration_profiled": round(wall_profiled / args.chunk * 1e3, 4), "trace": path,

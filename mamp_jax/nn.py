@@ -348,9 +348,9 @@ def _lean_norm_fwd(x, scale, offset, n_valid, dtype, gelu):
 
 
 def _lean_norm_bwd(n_valid, dtype, gelu, residuals, dh):
-    # Autodiff of the composition stores float32 intermediates and the GELU's tanh and reads them, the
-    # cotangent and x in three passes; here two passes read only x and dh: one for the row sums, one for dx
-    # and the column sums.
+    # Autodiff of the composition stores float32 intermediates and the GELU's tanh; this keeps x alone and
+    # recomputes them. XLA still writes dz (float32) once and reads it back for the row sums with dx and for
+    # the column sums (session 54's 64-seed profile), so the saving is in residuals, not in passes.
     x, mean, rstd, scale, offset = residuals
     xhat = (x.astype(jnp.float32) - mean) * rstd
     dz = dh.astype(jnp.float32)

@@ -70,6 +70,13 @@ def make_optimizer(config: Config) -> optax.GradientTransformation:
     return adamw
 
 
+def _one_model_on_an_accelerator(runs: int) -> bool:
+    """The rule of the ``"auto"`` settings that help a launch-bound step: one model per device, not a CPU."""
+    if runs < 1:
+        raise ValueError(f"runs: {runs}; expected at least 1 model per device")
+    return jax.default_backend() != "cpu" and runs == 1
+
+
 def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
     """Whether training takes the weight gradients after the backward pass (:mod:`mamp_jax.tape`).
 
@@ -79,15 +86,14 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
     models it is bandwidth-bound and the tape's concatenated activations cost more than they save (64
     seeds: 3 117 against 3 891 model-it/s; 256: 3 261 against 4 199). Off on CPUs.
     """
-    if runs < 1:
-        raise ValueError(f"runs: {runs}; expected at least 1 model per device")
+    one_model = _one_model_on_an_accelerator(runs)
     if config.method not in DEFERRED_METHODS or config.defer_weight_grads == "off":
         return False
     if config.activation_dtype != "float32":  # the tape's layers are float32 (Config forbids "on" with it)
         return False
     if config.remat != "off":  # a rematerialised step would run each tapped layer twice
         return False
-    return config.defer_weight_grads == "on" or (jax.default_backend() != "cpu" and runs == 1)
+    return config.defer_weight_grads == "on" or one_model
 
 
 def uses_lean_norm_gelu(config: Config, runs: int = 1) -> bool:
@@ -101,11 +107,8 @@ def uses_lean_norm_gelu(config: Config, runs: int = 1) -> bool:
     device takes it too, so to compare such a fit with an unsharded one at float16's tolerance, set
     ``"on"`` or ``"off"`` for both.
     """
-    if runs < 1:
-        raise ValueError(f"runs: {runs}; expected at least 1 model per device")
-    if config.lean_norm_gelu != "auto":
-        return config.lean_norm_gelu == "on"
-    return jax.default_backend() != "cpu" and runs == 1
+    one_model = _one_model_on_an_accelerator(runs)
+    return one_model if config.lean_norm_gelu == "auto" else config.lean_norm_gelu == "on"
 
 
 def layer_dtypes(config: Config):
