@@ -193,10 +193,11 @@ class Config:
     # With align_layers > 1 and a 16-bit activation_dtype: every LayerNorm, and each hidden layer's
     # GELU(LayerNorm(.)) as one, gets a hand-written backward pass (mamp_jax.nn._lean_norm) that stores only
     # its input and two numbers per row and recomputes the normalisation and the GELU's tanh. The same
-    # function; its gradient in float32. "on" / "off"; "auto": on for one model per device on a GPU, where it
-    # was measured faster (H100, session 54, float16, cuBLAS: 1 multi_condor seed 678 against 489 it/s,
-    # 1.38x), off for many vmapped models (64 multi_condor seeds 0.97x, 256 condor seeds 0.94x: XLA keeps a
-    # float32 cotangent between its passes) and on CPUs (not timed there): benchmarks/RESULTS.md.
+    # function; its gradient in float32. "on" / "off"; "auto": on for up to 16 models per device on a GPU,
+    # where it was measured faster (float16, cuBLAS, multi_condor: H100 1 seed 678 against 489 it/s, 1.38x;
+    # H200 1.37x at 1 seed, 1.14x at 4, 1.06x at 16), off for more (64 seeds 0.96-0.97x, 256 condor seeds
+    # 0.94-0.95x: XLA keeps a float32 cotangent between its passes) and on CPUs (not timed there):
+    # mamp_jax.train.uses_lean_norm_gelu, benchmarks/RESULTS.md.
     lean_norm_gelu: str = "auto"
     # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
     # stores every step's activations for the backward pass; "step" stores only each step's input and

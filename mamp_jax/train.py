@@ -70,13 +70,6 @@ def make_optimizer(config: Config) -> optax.GradientTransformation:
     return adamw
 
 
-def _one_model_on_an_accelerator(runs: int) -> bool:
-    """The rule of the ``"auto"`` settings that help a launch-bound step: one model per device, not a CPU."""
-    if runs < 1:
-        raise ValueError(f"runs: {runs}; expected at least 1 model per device")
-    return jax.default_backend() != "cpu" and runs == 1
-
-
 def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
     """Whether training takes the weight gradients after the backward pass (:mod:`mamp_jax.tape`).
 
@@ -86,7 +79,9 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
     models it is bandwidth-bound and the tape's concatenated activations cost more than they save (64
     seeds: 3 117 against 3 891 model-it/s; 256: 3 261 against 4 199). Off on CPUs.
     """
-    one_model = _one_model_on_an_accelerator(runs)
+    if runs < 1:
+        raise ValueError(f"runs: {runs}; expected at least 1 model per device")
+    one_model = jax.default_backend() != "cpu" and runs == 1
     if config.method not in DEFERRED_METHODS or config.defer_weight_grads == "off":
         return False
     if config.activation_dtype != "float32":  # the tape's layers are float32 (Config forbids "on" with it)
@@ -96,19 +91,28 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
     return config.defer_weight_grads == "on" or one_model
 
 
+# The most models per device that "auto" trains with the lean LayerNorm/GELU backward pass. Measured faster
+# at 1, 4 and 16 vmapped multi_condor seeds (H200, float16, cuBLAS: 1.38x, 1.14x, 1.06x), slower at 64
+# (0.96x H200, 0.97x H100) and at 256 condor seeds (0.95x, 0.94x): benchmarks/RESULTS.md, sessions 54-55.
+LEAN_NORM_GELU_MAX_RUNS = 16
+
+
 def uses_lean_norm_gelu(config: Config, runs: int = 1) -> bool:
     """Whether the networks' LayerNorms and GELU(LayerNorm(.)) train with their hand-written backward pass
     (``Config.lean_norm_gelu``, :func:`mamp_jax.nn._lean_norm`; it acts only on aligned 16-bit layers).
 
-    ``runs`` is how many models one device trains at once. ``"auto"`` turns it on for one model on a
-    GPU/TPU, where it was measured 1.38x faster (H100, float16 layers, one ``multi_condor`` seed: 678
-    against 489 it/s), and off for many vmapped models, where it was slower (0.97x at 64 ``multi_condor``
-    seeds, 0.94x at 256 condor seeds), and on CPUs, where it was not timed. A sharded fit with one run per
-    device takes it too, so to compare such a fit with an unsharded one at float16's tolerance, set
-    ``"on"`` or ``"off"`` for both.
+    ``runs`` is how many models one device trains at once. ``"auto"`` turns it on for up to
+    :data:`LEAN_NORM_GELU_MAX_RUNS` (16) models on a GPU/TPU, where fewer stored activations make the step
+    faster (float16 layers, ``multi_condor``: 1.38x at one seed, 1.06x at 16 vmapped seeds), and off for more,
+    where it was slower (0.96-0.97x at 64 seeds, 0.94-0.95x at 256 condor seeds), and on CPUs, where it was
+    not timed. A sharded fit with few runs per device takes it too, so to compare such a fit with an
+    unsharded one at float16's tolerance, set ``"on"`` or ``"off"`` for both.
     """
-    one_model = _one_model_on_an_accelerator(runs)
-    return one_model if config.lean_norm_gelu == "auto" else config.lean_norm_gelu == "on"
+    if runs < 1:
+        raise ValueError(f"runs: {runs}; expected at least 1 model per device")
+    if config.lean_norm_gelu != "auto":
+        return config.lean_norm_gelu == "on"
+    return jax.default_backend() != "cpu" and runs <= LEAN_NORM_GELU_MAX_RUNS
 
 
 def layer_dtypes(config: Config):

@@ -173,10 +173,10 @@ def test_lean_norm_gelu_keeps_fewer_residuals():
     assert residual_bytes(build(True)) < 0.6 * residual_bytes(build(False))
 
 
-def test_lean_norm_gelu_auto_is_on_for_one_model_on_a_gpu(monkeypatch, tiny_config, two_goal_data):
-    """"auto": the lean backward pass for one model per device on a GPU (where it was measured faster),
-    autodiff's for many vmapped models and on CPUs; the trainer's networks trace the one it chose."""
-    from mamp_jax.train import make_trainer, uses_lean_norm_gelu
+def test_lean_norm_gelu_auto_is_on_for_few_models_on_a_gpu(monkeypatch, tiny_config, two_goal_data):
+    """"auto": the lean backward pass for up to 16 models per device on a GPU (where it was measured faster),
+    autodiff's for more vmapped models and on CPUs; the trainer's networks trace the one it chose."""
+    from mamp_jax.train import LEAN_NORM_GELU_MAX_RUNS, make_trainer, uses_lean_norm_gelu
 
     with pytest.raises(ValueError, match="lean_norm_gelu='true'"):
         Config(lean_norm_gelu="true")
@@ -186,7 +186,8 @@ def test_lean_norm_gelu_auto_is_on_for_one_model_on_a_gpu(monkeypatch, tiny_conf
     assert not uses_lean_norm_gelu(Config(), runs=1)  # the tests' CPU
     assert uses_lean_norm_gelu(Config(lean_norm_gelu="on"), runs=64)
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    assert uses_lean_norm_gelu(Config(), runs=1) and not uses_lean_norm_gelu(Config(), runs=2)
+    assert LEAN_NORM_GELU_MAX_RUNS == 16
+    assert [uses_lean_norm_gelu(Config(), runs=n) for n in (1, 4, 16, 17, 64)] == [True] * 3 + [False] * 2
     assert not uses_lean_norm_gelu(Config(lean_norm_gelu="off"), runs=1)
     with pytest.raises(ValueError, match="runs: 0"):
         uses_lean_norm_gelu(Config(), runs=0)
@@ -201,7 +202,7 @@ def test_lean_norm_gelu_auto_is_on_for_one_model_on_a_gpu(monkeypatch, tiny_conf
             jaxpr = jax.make_jaxpr(lambda p: model.step_normalized(p, data.demos[0, :5]))(params)
         return "custom_vjp_call" in str(jaxpr)
 
-    assert traces_lean(1) and not traces_lean(2)
+    assert traces_lean(1) and traces_lean(16) and not traces_lean(17)
 
 
 def test_outside_mixed_precision_the_networks_are_the_flax_modules():
