@@ -181,6 +181,7 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     in ``mamp record``'s page); after the last one, evaluation and writing the results follow.
     Returns the metrics dictionary.
     """
+    job_start = time.perf_counter()
     out_dir = Path(out_dir)
     prepared = prepare_spec(spec, config)  # bad data fails here, before anything is written
     model = build_model(config, prepared.dataset.dim)
@@ -255,9 +256,13 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     metrics.update(latent_entry(model, result.params, config))
     if not main:
         return metrics
+    start = time.perf_counter()
     save_run(out_dir, result.params, config, {**run_info, "status": "writing results"})
     _save_losses(out_dir / "losses.npz", result.logs)
     write_plots(out_dir, model, result.params, prepared, evaluation, result.logs)
+    # Where a call's wall time went beyond training and evaluation (a seed sweep's files and figures).
+    metrics["run"]["write_seconds"] = time.perf_counter() - start
+    metrics["run"]["job_seconds"] = time.perf_counter() - job_start
     atomic_write(out_dir / "metrics.json", json.dumps(metrics, indent=2))
     write_meta(out_dir, config, {**run_info, "status": "complete"})
     (out_dir / TRAIN_STATE_FILE).unlink(missing_ok=True)  # the params are saved; nothing left to resume
@@ -289,7 +294,9 @@ def _save_losses(path: Path, logs: dict) -> None:
     import io
 
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **logs)
+    # Uncompressed: loss curves shrink by only about a quarter, and compressing a 64-seed sweep's
+    # (64 x 41 000 x 5 float32, 52 MB) took 4 s.
+    np.savez(buffer, **logs)
     atomic_write(path, buffer.getvalue())
 
 

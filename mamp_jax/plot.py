@@ -165,28 +165,42 @@ def basins(path, starts, ends, nearest_goal, spurious, goals, bounds=None, title
     return _finish(fig, ax, path, f"{title} ({pct:.2f}% spurious{late})", bounds)
 
 
-def losses(path, logs: dict, title="training losses"):
-    """Loss curves ``{name: (n_runs, iterations)}`` on a log scale, one line per run."""
+def losses(path, logs: dict, title="training losses", max_lines: int = 8, max_points: int = 2000):
+    """Loss curves ``{name: (n_runs, iterations)}`` on a log scale, each a running mean over 50 iterations
+    drawn at ``max_points`` iterations at most: one line per run for up to ``max_lines`` runs; for more (a
+    seed sweep) the median over the runs with the band of their 10-90 % quantiles, which stays readable and
+    quick to draw (64 seeds x 41 000 iterations x 5 terms as lines took 10 s)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 4))
+    band = ""
     for i, (name, values) in enumerate(sorted(logs.items())):
-        values = np.atleast_2d(values)
-        for j, run in enumerate(values):
-            ax.plot(_smooth(run), color=f"C{i}", alpha=0.9 if j == 0 else 0.35, lw=1,
-                    label=name if j == 0 else None)
+        iteration, curves = _smoothed_curves(np.atleast_2d(np.asarray(values, dtype=np.float64)), max_points)
+        if len(curves) <= max_lines:
+            for j, run in enumerate(curves):
+                ax.plot(iteration, run, color=f"C{i}", alpha=0.9 if j == 0 else 0.35, lw=1,
+                        label=name if j == 0 else None)
+        else:
+            low, median, high = np.nanquantile(curves, [0.1, 0.5, 0.9], axis=0)
+            ax.fill_between(iteration, low, high, color=f"C{i}", alpha=0.25, lw=0)
+            ax.plot(iteration, median, color=f"C{i}", lw=1, label=name)
+            band = f" (median of {len(curves)} runs, 10-90 % band)"
     ax.set_yscale("log")
     ax.set_xlabel("iteration")
-    ax.legend()
-    ax.set_title(title)
+    ax.legend(fontsize=7)
+    ax.set_title(title + band)
     fig.tight_layout()
     return save_figure(fig, path)
 
 
-def _smooth(values, width: int = 50):
-    if len(values) <= width:
-        return values
-    kernel = np.ones(width) / width
-    return np.convolve(values, kernel, mode="valid")
+def _smoothed_curves(values: np.ndarray, max_points: int, width: int = 50):
+    """``(iteration, curves)``: the running means over ``width`` iterations of ``values (n_runs, iterations)``
+    (none for a log no longer than that), at no more than ``max_points`` evenly spaced iterations (1-based,
+    each the last of its window)."""
+    width = width if values.shape[1] > width else 1  # a short log is drawn as it is
+    sums = np.cumsum(np.pad(values, ((0, 0), (1, 0))), axis=1)
+    means = (sums[:, width:] - sums[:, :-width]) / width
+    at = np.unique(np.linspace(0, means.shape[1] - 1, min(max_points, means.shape[1])).astype(int))
+    return at + width, means[:, at]
 
 
 # --- Continuous case -------------------------------------------------------------------------------

@@ -30,6 +30,9 @@ def test_train_writes_config_metrics_checkpoint_and_plots(run_dir):
         assert len(metrics[key]["per_seed"]) == 2
         assert metrics[key]["mean"] == pytest.approx(np.mean(metrics[key]["per_seed"]))
         assert metrics[key]["std"] == pytest.approx(np.std(metrics[key]["per_seed"]))
+    run = metrics["run"]  # where the call's time went: its phases add up to no more than the whole
+    assert all(run[k] > 0 for k in ("train_seconds", "eval_seconds", "write_seconds"))
+    assert run["train_seconds"] + run["eval_seconds"] + run["write_seconds"] <= run["job_seconds"]
     config = json.loads((run_dir / "config.json").read_text())
     assert config["config"]["iterations"] == 40 and config["config"]["grid"] == 8
     assert config["data"] == "synthetic:two_goals?n_points=60"

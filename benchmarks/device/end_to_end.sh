@@ -20,7 +20,8 @@ import json, sys
 seeds, wall, path = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3]
 run = json.load(open(path))["run"]
 print(json.dumps({"seeds": seeds, "wall_seconds": wall, "train_seconds": round(run["train_seconds"], 1),
-                  "eval_seconds": round(run["eval_seconds"], 1), "iterations": run["iterations"]}))
+                  "eval_seconds": round(run["eval_seconds"], 1), "write_seconds": round(run.get("write_seconds", -1), 1),
+                  "job_seconds": round(run.get("job_seconds", -1), 1), "iterations": run["iterations"]}))
 PY
 done
 echo "== done at $(date -u +%T), $SECONDS s"
