@@ -379,3 +379,20 @@ def test_fused_layer_kernel_is_the_padded_reference_layer(tmp_path):
     assert row["pallas_8x8_us_per_layer"] > 0 and row["pallas_16x8_train_us_per_layer"] > 0
     assert row["pallas_us_per_layer"] == min(row["pallas_8x8_us_per_layer"], row["pallas_16x8_us_per_layer"])
     assert row["xla_us_per_layer"] > 0 and not any(key.endswith("_failure") for key in row)
+
+
+def test_whole_call_times_mamp_train_processes_and_their_phases(tmp_path):
+    rows = _run("whole_call.py", "--preset", "tiny", "--seeds", "2,1", "--iterations", "20", "--keep", str(tmp_path),
+                "--set", "grid=6", "grid_steps=10", "select_every=0")
+    assert [r["seeds"] for r in rows] == [1, 2]  # one seed first: the others are compared with it
+    for r in rows:
+        assert r["iterations"] == 20 and r["overrides"] == ["grid=6", "grid_steps=10", "select_every=0"]
+        assert min(r["train_seconds"], r["eval_seconds"], r["write_seconds"], r["other_seconds"]) > 0
+        assert r["job_seconds"] < r["wall_seconds"]  # the process's start-up is outside mamp's own clock
+        assert r["models_per_hour"] == pytest.approx(r["seeds"] * 3600 / r["wall_seconds"], rel=1e-3)
+    assert rows[0]["cost_vs_one_seed"] == 1.0
+    assert rows[1]["cost_vs_one_seed"] == pytest.approx(rows[1]["wall_seconds"] / rows[0]["wall_seconds"], abs=0.01)
+    kept = json.loads((tmp_path / "seeds2" / "metrics.json").read_text())
+    assert kept["run"]["seeds"] == [0, 1] and (tmp_path / "seeds2" / "plots" / "losses.png").is_file()
+    with pytest.raises(subprocess.CalledProcessError):  # no one-seed call to compare with
+        _run("whole_call.py", "--seeds", "2,4")
