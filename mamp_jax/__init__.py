@@ -8,6 +8,7 @@ __version__ = "0.1.0"
 
 from .checkpoint import load_run as load_run
 from .checkpoint import save_run as save_run
+from .compile_cache import use_compilation_cache as use_compilation_cache
 from .config import PRESETS as PRESETS
 from .config import Config as Config
 from .config import preset as preset
@@ -37,5 +38,5 @@ __all__ = [
     "Config", "ContinuousData", "Contour", "Dataset", "Model", "PRESETS", "Params", "Stats", "continuous_data",
     "evaluate", "evaluate_contour", "fit", "load_contour_spec", "load_run", "load_spec", "make_model",
     "make_train", "make_trainer", "prepare", "preset", "rollout", "save_run", "seed_keys", "summarize",
-    "summarize_contour", "use_gpu_defaults",
+    "summarize_contour", "use_compilation_cache", "use_gpu_defaults",
 ]

@@ -124,9 +124,11 @@ def _server_args(parser) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    from .compile_cache import use_compilation_cache
     from .xla_options import use_gpu_defaults
 
     use_gpu_defaults()  # before the first JAX computation of a `mamp` process; see mamp_jax.xla_options
+    use_compilation_cache()  # a later call with the same programs loads them (mamp_jax.compile_cache)
     try:
         if args.command == "train":
             return _train(args)

@@ -248,6 +248,8 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
         "selected_iteration": [int(v) for v in result.selected_step],
         **({} if result.skipped_steps is None else {"skipped_steps": [int(v) for v in result.skipped_steps]}),
         "resumed_from_iteration": resume.iterations_done if resume is not None else None,
+        # A warm persistent cache (mamp_jax.compile_cache) takes the compile time out of train_seconds.
+        "compilation_cache": jax.config.jax_compilation_cache_dir,
     }
     if crossings is not None:
         metrics["data"] = crossings

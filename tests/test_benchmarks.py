@@ -394,5 +394,6 @@ def test_whole_call_times_mamp_train_processes_and_their_phases(tmp_path):
     assert rows[1]["cost_vs_one_seed"] == pytest.approx(rows[1]["wall_seconds"] / rows[0]["wall_seconds"], abs=0.01)
     kept = json.loads((tmp_path / "seeds2" / "metrics.json").read_text())
     assert kept["run"]["seeds"] == [0, 1] and (tmp_path / "seeds2" / "plots" / "losses.png").is_file()
+    assert kept["run"]["compilation_cache"] is None  # each call compiled afresh (--compile-cache off)
     with pytest.raises(subprocess.CalledProcessError):  # no one-seed call to compare with
         _run("whole_call.py", "--seeds", "2,4")
