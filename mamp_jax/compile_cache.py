@@ -10,7 +10,9 @@ gives, so results do not change.
 ``MAMP_JAX_COMPILATION_CACHE``: unset, the folder ``$XDG_CACHE_HOME/mamp_jax/jax`` (``~/.cache/...``); a
 path, that folder; ``0`` / ``off`` / ``false`` / ``no``, no cache. A cache JAX already has (e.g. from
 ``JAX_COMPILATION_CACHE_DIR``) is used as it is. Library users are left alone: they call
-:func:`use_compilation_cache` or set JAX's option themselves.
+:func:`use_compilation_cache` or set JAX's option themselves. The folder can be deleted at any time; JAX
+keeps every program in it unless ``jax_compilation_cache_max_size`` is set (which needs ``filelock``,
+not a dependency of mamp_jax: without it JAX silently stores nothing, so mamp does not set it).
 """
 
 from __future__ import annotations
