@@ -4,8 +4,8 @@ A ``mamp`` call compiles its training, selection and evaluation programs afresh:
 a one-seed ``multi_condor`` call's 119 s (benchmarks/RESULTS.md, session 55), and on the project's 2-core CPU
 a third of a short ``quick`` call (35 against 25 s with the cache). Scripted sweeps call ``mamp`` again and
 again with the same shapes, so the commands keep JAX's compiled programs on disk and the next call with the
-same program, JAX, XLA flags and device loads them instead. A loaded program is the one the compilation
-gives, so results do not change.
+same program, JAX, XLA flags and device loads them instead (those that took JAX's threshold, 1 s by
+default, to compile). A loaded program is the one the compilation gives, so results do not change.
 
 ``MAMP_JAX_COMPILATION_CACHE``: unset, the folder ``$XDG_CACHE_HOME/mamp_jax/jax`` (``~/.cache/...``); a
 path, that folder; ``0`` / ``off`` / ``false`` / ``no``, no cache. A cache JAX already has (e.g. from
