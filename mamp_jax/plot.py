@@ -172,10 +172,10 @@ def losses(path, logs: dict, title="training losses", max_lines: int = 8, max_po
     quick to draw (64 seeds x 41 000 iterations x 5 terms as lines took 10 s)."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 4))
-    band = ""
+    n_runs = max((len(np.atleast_2d(v)) for v in logs.values()), default=0)
     for i, (name, values) in enumerate(sorted(logs.items())):
         iteration, curves = _smoothed_curves(np.atleast_2d(np.asarray(values, dtype=np.float64)), max_points)
-        if len(curves) <= max_lines:
+        if n_runs <= max_lines:
             for j, run in enumerate(curves):
                 ax.plot(iteration, run, color=f"C{i}", alpha=0.9 if j == 0 else 0.35, lw=1,
                         label=name if j == 0 else None)
@@ -183,11 +183,10 @@ def losses(path, logs: dict, title="training losses", max_lines: int = 8, max_po
             low, median, high = np.nanquantile(curves, [0.1, 0.5, 0.9], axis=0)
             ax.fill_between(iteration, low, high, color=f"C{i}", alpha=0.25, lw=0)
             ax.plot(iteration, median, color=f"C{i}", lw=1, label=name)
-            band = f" (median of {len(curves)} runs, 10-90 % band)"
     ax.set_yscale("log")
     ax.set_xlabel("iteration")
     ax.legend(fontsize=7)
-    ax.set_title(title + band)
+    ax.set_title(title + (f" (median of {n_runs} runs, 10-90 % band)" if n_runs > max_lines else ""))
     fig.tight_layout()
     return save_figure(fig, path)
 

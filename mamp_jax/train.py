@@ -81,18 +81,17 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
     """
     if runs < 1:
         raise ValueError(f"runs: {runs}; expected at least 1 model per device")
-    one_model = jax.default_backend() != "cpu" and runs == 1
     if config.method not in DEFERRED_METHODS or config.defer_weight_grads == "off":
         return False
     if config.activation_dtype != "float32":  # the tape's layers are float32 (Config forbids "on" with it)
         return False
     if config.remat != "off":  # a rematerialised step would run each tapped layer twice
         return False
-    return config.defer_weight_grads == "on" or one_model
+    return config.defer_weight_grads == "on" or (jax.default_backend() != "cpu" and runs == 1)
 
 
 # The most models per device that "auto" trains with the lean LayerNorm/GELU backward pass. Measured faster
-# at 1, 4 and 16 vmapped multi_condor seeds (H200, float16, cuBLAS: 1.38x, 1.14x, 1.06x), slower at 64
+# at 1, 4 and 16 vmapped multi_condor seeds (H200, float16, cuBLAS: 1.37x, 1.14x, 1.06x), slower at 64
 # (0.96x H200, 0.97x H100) and at 256 condor seeds (0.95x, 0.94x): benchmarks/RESULTS.md, sessions 54-55.
 LEAN_NORM_GELU_MAX_RUNS = 16
 

@@ -13,8 +13,8 @@
 # Not in the default list: graphs_while, align_layers=8 with the whole scan in one CUDA graph; cublas_legacy,
 # align_layers=8 with the GEMMs through cuBLAS rather than cuBLASLt; each with a --graphs profile at 64 seeds;
 # fold_bias, align_layers=8 without and with Config.fold_bias (bias gradients from the GEMMs); lean, the
-# defaults without and with Config.lean_norm_gelu (about 5 min; its "auto" default, from session 54, is on for
-# one model per GPU only, so the other parts' one-seed calls take the lean backward pass); lean_small, lean off
+# defaults without and with Config.lean_norm_gelu (about 5 min; its "auto" default is on for up to 16 models
+# per GPU, so the other parts' calls of 1-16 seeds take the lean backward pass); lean_small, lean off
 # and on at 1, 4 and 16 multi_condor seeds and one condor seed (about 5 min).
 # PARTS= picks and orders them (default: preset aligned graphs by_hand profile condor256; also aligned_triton:
 # align_layers=8 with XLA's Triton GEMMs, which fuse the LayerNorm/GELU work into the GEMMs at TF32).
