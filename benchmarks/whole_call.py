@@ -49,7 +49,10 @@ def whole_call(args, seeds: int, out: Path) -> dict:
     run = json.loads((out / "metrics.json").read_text())["run"]
     phases = {k: round(run[k], 2) for k in ("train_seconds", "eval_seconds", "write_seconds")}
     return {"wall_seconds": round(wall, 2), **phases, "other_seconds": round(wall - sum(phases.values()), 2),
-            "job_seconds": round(run["job_seconds"], 2), "iterations": run["iterations"], "data": run["data"],
+            "job_seconds": round(run["job_seconds"], 2),
+            # Inside train_seconds / other_seconds: compile + the first chunk; the latent-attractor check.
+            **{k: round(run[k], 2) for k in ("first_chunk_seconds", "latent_check_seconds") if k in run},
+            "iterations": run["iterations"], "data": run["data"],
             "iterations_per_second": round(run["iterations_per_second"], 2)}
 
 

@@ -242,7 +242,8 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     metrics = summarize_any(evaluation)
     metrics["run"] = {
         "method": config.method, "data": spec, "name": prepared.name, "seeds": list(range(seed, seed + n_seeds)),
-        "iterations": config.iterations, "train_seconds": result.seconds, "eval_seconds": eval_seconds,
+        "iterations": config.iterations, "train_seconds": result.seconds,
+        "first_chunk_seconds": result.compile_seconds, "eval_seconds": eval_seconds,
         "iterations_per_second": config.iterations / max(result.seconds, 1e-9), "device": device_description(),
         "grid": config.grid, "grid_steps": config.grid_steps, "threshold": config.threshold,
         "selected_iteration": [int(v) for v in result.selected_step],
@@ -255,7 +256,9 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
         metrics["data"] = crossings
     if isinstance(evaluation, Evaluation):
         metrics.update(workspace_scale(prepared.dataset, metrics))
+    start = time.perf_counter()
     metrics.update(latent_entry(model, result.params, config))
+    metrics["run"]["latent_check_seconds"] = time.perf_counter() - start
     if not main:
         return metrics
     start = time.perf_counter()

@@ -33,6 +33,8 @@ def test_train_writes_config_metrics_checkpoint_and_plots(run_dir):
     run = metrics["run"]  # where the call's time went: its phases add up to no more than the whole
     assert all(run[k] > 0 for k in ("train_seconds", "eval_seconds", "write_seconds"))
     assert run["train_seconds"] + run["eval_seconds"] + run["write_seconds"] <= run["job_seconds"]
+    assert 0 < run["first_chunk_seconds"] <= run["train_seconds"]  # compile + first chunk: part of training
+    assert 0 < run["latent_check_seconds"] < run["job_seconds"] - run["train_seconds"] - run["eval_seconds"]
     config = json.loads((run_dir / "config.json").read_text())
     assert config["config"]["iterations"] == 40 and config["config"]["grid"] == 8
     assert config["data"] == "synthetic:two_goals?n_points=60"

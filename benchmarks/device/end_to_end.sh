@@ -13,7 +13,8 @@ dir=${dir:-$OUT/e2e}
 export XLA_FLAGS="--xla_gpu_enable_triton_gemm=false"
 (cd benchmarks && python3 whole_call.py --method multi_condor --preset ${PRESET:-condor} --seeds ${SEEDS:-1,64} \
   --set activation_dtype=float16 ${ITER:+--iterations $ITER} --keep $dir 2>&1 | python3 device/rows.py seeds \
-  wall_seconds train_seconds eval_seconds write_seconds other_seconds cost_vs_one_seed)
+  wall_seconds train_seconds first_chunk_seconds eval_seconds latent_check_seconds write_seconds other_seconds \
+  cost_vs_one_seed)
 # The runs' params and loss files are large (64 seeds: 140 + 52 MB); what comes back is their figures and metrics.
 find $dir -name params.msgpack -delete -o -name losses.npz -delete
 echo "== done at $(date -u +%T), $SECONDS s"
