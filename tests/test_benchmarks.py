@@ -389,6 +389,7 @@ def test_whole_call_times_mamp_train_processes_and_their_phases(tmp_path):
         assert r["iterations"] == 20 and r["overrides"] == ["grid=6", "grid_steps=10", "select_every=0"]
         assert min(r["train_seconds"], r["eval_seconds"], r["write_seconds"], r["other_seconds"]) > 0
         assert r["job_seconds"] < r["wall_seconds"]  # the process's start-up is outside mamp's own clock
+        assert 0 < r["first_chunk_seconds"] <= r["train_seconds"] and 0 < r["latent_check_seconds"] < r["other_seconds"]
         assert r["models_per_hour"] == pytest.approx(r["seeds"] * 3600 / r["wall_seconds"], rel=1e-3)
     assert rows[0]["cost_vs_one_seed"] == 1.0
     assert rows[1]["cost_vs_one_seed"] == pytest.approx(rows[1]["wall_seconds"] / rows[0]["wall_seconds"], abs=0.01)
