@@ -6,8 +6,9 @@ Usage: ``python benchmarks/whole_call.py [--method multi_condor] [--preset condo
 Issue #8's 64-seed target read literally: "64 seeds in one call cost <= 3x the wall time of one seed". For
 each S this runs one ``mamp train`` process (a fresh interpreter, so start-up, data, compile, training with
 checkpoint selection, evaluation, files and figures all count) and reports its wall time and its phases
-from ``metrics.json`` (``train_seconds``, ``eval_seconds``, ``write_seconds``; ``other_seconds`` is the rest:
-start-up, JAX's initialisation, data, summaries). ``cost_vs_one_seed`` = the S-seed call's wall time / the
+from ``metrics.json`` (``train_seconds``, of it ``first_chunk_seconds``: compile and the first chunk;
+``eval_seconds``, ``write_seconds``; ``other_seconds`` is the rest: start-up, JAX's initialisation, data,
+summaries, of it ``latent_check_seconds``). ``cost_vs_one_seed`` = the S-seed call's wall time / the
 one-seed call's; ``models_per_hour`` = S x 3600 / wall time. ``seed_scaling.py``'s ``cost_vs_one_seed`` is
 the training steps' alone. Each call compiles afresh (``--compile-cache off``, the default: what a first
 call costs); ``on`` lets the calls use ``mamp``'s persistent compilation cache as a user's would
@@ -51,7 +52,7 @@ def whole_call(args, seeds: int, out: Path) -> dict:
     return {"wall_seconds": round(wall, 2), **phases, "other_seconds": round(wall - sum(phases.values()), 2),
             "job_seconds": round(run["job_seconds"], 2),
             # Inside train_seconds / other_seconds: compile + the first chunk; the latent-attractor check.
-            **{k: round(run[k], 2) for k in ("first_chunk_seconds", "latent_check_seconds") if k in run},
+            **{k: round(run[k], 2) for k in ("first_chunk_seconds", "latent_check_seconds")},
             "iterations": run["iterations"], "data": run["data"],
             "iterations_per_second": round(run["iterations_per_second"], 2)}
 
@@ -90,11 +91,12 @@ def main():
             shutil.rmtree(root, ignore_errors=True)
     append_table(f"Whole calls (`whole_call.py`, `mamp train --method {args.method} --preset {args.preset}`, "
                  f"{rows[0]['data']}{settings_suffix(args.set)})", rows,
-                 ["seeds", "iterations", "wall_seconds", "train_seconds", "eval_seconds", "write_seconds",
-                  "other_seconds", "cost_vs_one_seed", "models_per_hour"],
+                 ["seeds", "iterations", "wall_seconds", "train_seconds", "first_chunk_seconds", "eval_seconds",
+                  "write_seconds", "other_seconds", "latent_check_seconds", "cost_vs_one_seed", "models_per_hour"],
                  note="One `mamp train` process per row, timed from its start to its last figure; train_seconds "
-                      "includes compile and checkpoint selection; other_seconds = the rest (start-up, JAX's "
-                      "initialisation, data, summaries); cost_vs_one_seed = wall time / the 1-seed call's.")
+                      "includes compile (first_chunk_seconds: compile and the first chunk) and checkpoint selection; "
+                      "other_seconds = the rest (start-up, JAX's initialisation, data, summaries, the latent "
+                      "check); cost_vs_one_seed = wall time / the 1-seed call's.")
 
 
 if __name__ == "__main__":
