@@ -149,7 +149,8 @@ def test_lean_norm_gelu_backward_matches_autodiff(dtype):
 
     value, grads = jax.value_and_grad(summed(composed))(net)
     lean_value, lean_grads = jax.value_and_grad(summed(lean))(net)
-    assert float(lean_value) == float(value)  # the same forward arithmetic
+    # The same forward arithmetic, fused differently: equal to rounding.
+    assert float(lean_value) == pytest.approx(float(value), rel=1e-6 if dtype == jnp.float32 else 1e-3)
     tol = 1e-5 if dtype == jnp.float32 else 5e-3
     for path, a in jax.tree_util.tree_leaves_with_path(grads):
         b = dict(jax.tree_util.tree_leaves_with_path(lean_grads))[path]

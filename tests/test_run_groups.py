@@ -4,17 +4,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from numerics import assert_close_to_scale
 
 from mamp_jax.train import chunk_program, fit, make_trainer, seed_keys
 
 
 def _assert_same_fit(a, b):
-    for x, y in zip(jax.tree.leaves(a.params.net), jax.tree.leaves(b.params.net)):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=2e-4, atol=2e-6)
+    # The same models, computed by programs that fuse and sum differently: equal to float32 rounding
+    # grown over the training's iterations, judged against each tensor's scale.
+    assert_close_to_scale(b.params.net, a.params.net, rel=1e-4)
     assert a.logs.keys() == b.logs.keys()
     for k in a.logs:
         assert a.logs[k].shape == b.logs[k].shape
-        np.testing.assert_allclose(a.logs[k], b.logs[k], rtol=2e-4, atol=1e-7)
+        assert_close_to_scale(b.logs[k], a.logs[k], rel=1e-4, err_msg=k)
     np.testing.assert_array_equal(a.selected_step, b.selected_step)
 
 

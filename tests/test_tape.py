@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from numerics import assert_close_to_scale, relative_error
 
 from mamp_jax import nn, tape
 from mamp_jax.config import preset
@@ -23,9 +24,12 @@ def _setup(method, spec, n_goals=1, **overrides):
     return m, net, (stats_from_dataset(data), jax.random.key(1), data, 7)
 
 
-def _max_rel_error(a, b):
-    errors = jax.tree.map(lambda x, y: float(jnp.max(jnp.abs(x - y)) / (jnp.max(jnp.abs(x)) + 1e-20)), a, b)
-    return max(jax.tree.leaves(errors))
+def _assert_same_gradient(got, ref):
+    # The two backward passes sum in different orders: float32 rounding, amplified where the loss's
+    # terms cancel (multi_condor_no_tf's gradient is ~1e-5 with entries near 5e-8), so the error is judged
+    # against the whole gradient's norm, and each weight's against its own tensor's.
+    assert relative_error(got, ref) < 5e-4
+    assert_close_to_scale(got, ref, rel=1e-2)
 
 
 @pytest.mark.parametrize("method,spec,n_goals,overrides", [
@@ -41,7 +45,7 @@ def test_deferred_gradient_equals_autodiff(method, spec, n_goals, overrides):
     g_ref, aux_ref = jax.jit(jax.grad(m.loss, has_aux=True))(net, *args)
     g_def, aux_def = jax.jit(tape.deferred_grad(m.loss))(net, *args)
     assert jax.tree.structure(g_ref) == jax.tree.structure(g_def)
-    assert _max_rel_error(g_ref, g_def) < 1e-4
+    _assert_same_gradient(g_def, g_ref)
     assert float(aux_ref["loss"]) == pytest.approx(float(aux_def["loss"]), rel=1e-5)  # summation order
     # Not vacuous: every weight has a non-zero gradient that the deferred pass had to supply.
     assert all(float(jnp.max(jnp.abs(g))) > 0 for g in jax.tree.leaves(g_def["encoder"]))
@@ -53,7 +57,7 @@ def test_deferred_gradient_under_vmap_over_seeds():
     nets = jax.vmap(lambda k: m.model.init(k, stats).net)(keys)
     ref = jax.jit(jax.vmap(lambda n, k: jax.grad(m.loss, has_aux=True)(n, stats, k, data, step)[0]))(nets, keys)
     got = jax.jit(jax.vmap(lambda n, k: tape.deferred_grad(m.loss)(n, stats, k, data, step)[0]))(nets, keys)
-    assert _max_rel_error(ref, got) < 1e-4
+    _assert_same_gradient(got, ref)
 
 
 def test_tapped_networks_match_flax_modules():
@@ -115,7 +119,7 @@ def test_training_with_deferred_grads_follows_the_same_path():
         state = trainer.init(jax.random.key(0), data)
         state, logs = jax.jit(lambda s, t=trainer: t.run(s, data, 30))(state)
         nets[mode] = (state.net, np.asarray(logs["loss"]))
-    assert _max_rel_error(nets["off"][0], nets["on"][0]) < 1e-3
+    assert relative_error(nets["on"][0], nets["off"][0]) < 1e-3
     np.testing.assert_allclose(nets["off"][1], nets["on"][1], rtol=1e-3)
     assert nets["on"][1][-1] < nets["on"][1][0]  # it trains
 
