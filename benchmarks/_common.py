@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from pathlib import Path
 
 import jax
 
+from mamp_jax import jsonio
 from mamp_jax.xla_options import use_gpu_defaults
 
 # Benchmarks time what `mamp` runs: its GPU XLA defaults (MAMP_JAX_XLA_DEFAULTS=0 times XLA's own);
@@ -50,11 +50,11 @@ def report(name: str, figures: dict) -> None:
     row = {"benchmark": name, "device": device_description(), "jax": jax.__version__,
            "date": time.strftime("%Y-%m-%d"), "commit": _commit(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
            **figures}
-    print(json.dumps(row, indent=2))
+    print(jsonio.dumps(row, indent=2))
     if os.environ.get("MAMP_BENCH_NO_RECORD"):  # tests run the scripts without adding rows
         return
     with open(output_dir() / "results.jsonl", "a") as f:
-        f.write(json.dumps(row) + "\n")
+        f.write(jsonio.dumps(row) + "\n")
 
 
 def compile_and_time(fn, *args, repeats: int = 3) -> tuple[float, float]:

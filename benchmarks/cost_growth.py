@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 from _common import append_table, extra_xla_flags
 
+from mamp_jax import jsonio
+
 HERE = Path(__file__).parent
 
 
@@ -81,7 +83,7 @@ def main():
     table = [{"axis": label, **{k: (int(v) if k in ("from", "to") else round(float(v), 3))
                                 for k, v in growth(*xy).items()}} for label, xy in data.items()]
     for row in table:
-        print(json.dumps(row))
+        print(jsonio.dumps(row))
     append_table(f"Cost growth (`cost_growth.py --device {args.device or 'any'}`)", table,
                  ["axis", "from", "to", "work_ratio", "time_ratio", "loglog_slope"],
                  note="Wall time against work on the newest sweep of each axis; slope 1 = linear.")

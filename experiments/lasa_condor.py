@@ -15,13 +15,13 @@ Writes ``experiments/results/lasa_condor.{md,json}`` (RMSE, DTWD, FD in mm, % sp
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import jax
 import numpy as np
 
+from mamp_jax import jsonio
 from mamp_jax.checkpoint import atomic_write, save_params
 from mamp_jax.config import parse_overrides, preset
 from mamp_jax.data import LASA_NAMES
@@ -103,7 +103,7 @@ def main():
         "date": time.strftime("%Y-%m-%d"),
     })
     out = Path(args.out)
-    atomic_write(out.with_suffix(".json"), json.dumps({"summary": summary, "shapes": rows}, indent=2))
+    jsonio.write(out.with_suffix(".json"), {"summary": summary, "shapes": rows}, indent=2)
     atomic_write(out.with_suffix(".md"), markdown(rows, summary))
     figure(out.with_suffix(".png"), names, model, result.params, prepared, ev, stride=args.seeds)
     if args.save_params:
@@ -114,13 +114,13 @@ def main():
 def summarize_rows(rows, base: dict) -> dict:
     """Summary of table ``rows``: means over shapes and the count of shapes with no spurious start."""
     return {**base, "shapes": len(rows), "shapes_with_zero_spurious": sum(r["spurious_pct"] == 0.0 for r in rows),
-            **{k: float(np.mean([r[k] for r in rows]))
+            **{k: float(np.mean([jsonio.number(r[k]) for r in rows]))
                for k in ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")}}
 
 
 def merge(paths, out: Path):
     """Writes one table from several runs over disjoint shape subsets (same preset and settings)."""
-    parts = [json.loads(Path(p).read_text()) for p in paths]
+    parts = [jsonio.loads(Path(p).read_text()) for p in paths]
     rows = [r for part in parts for r in part["shapes"]]
     names = [r["shape"] for r in rows]
     if len(set(names)) != len(names):
@@ -133,8 +133,8 @@ def merge(paths, out: Path):
     base["calls"] = len(parts)
     base["date"] = ", ".join(sorted({p["summary"]["date"] for p in parts}))
     summary = summarize_rows(rows, base)
-    atomic_write(out.with_suffix(".json"), json.dumps({"summary": summary, "shapes": rows, "merged_from": paths},
-                                                      indent=2))
+    jsonio.write(out.with_suffix(".json"), {"summary": summary, "shapes": rows, "merged_from": paths},
+                                                      indent=2)
     atomic_write(out.with_suffix(".md"), markdown(rows, summary))
     print(markdown(rows, summary))
 

@@ -12,15 +12,13 @@ Usage: ``python experiments/latent_dynamics.py [--dim 8]``. Writes
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mamp_jax import dynamics
-from mamp_jax.checkpoint import atomic_write
+from mamp_jax import dynamics, jsonio
 from mamp_jax.plot import save_figure
 
 RESULTS = Path(__file__).with_name("results")
@@ -83,8 +81,8 @@ def main():
     fig.tight_layout()
     out = Path(args.out)
     save_figure(fig, out.with_suffix(".png"), dpi=100)
-    atomic_write(out.with_suffix(".json"), json.dumps(record, indent=2))
-    print(json.dumps(record, indent=2))
+    jsonio.write(out.with_suffix(".json"), record, indent=2)
+    print(jsonio.dumps(record, indent=2))
 
 
 if __name__ == "__main__":

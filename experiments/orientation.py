@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import time
 from pathlib import Path
 
+from mamp_jax import jsonio
 from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import PRESETS, parse_overrides, preset
 from mamp_jax.evaluate_pose import evaluate_pose, summarize_pose
@@ -145,7 +145,7 @@ def main():
             table["rows"][dataset].append(row)
             print(f"{dataset} {selection} {metric} boundary={int(boundary)}: " +
                   ", ".join(f"{c} {metrics[c]['mean']:.3g}" for c in COLUMNS[:4]), flush=True)
-            atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+            jsonio.write(out.with_suffix(".json"), table, indent=2)
             atomic_write(out.with_suffix(".md"), markdown(table))
             if selection == "demo" and not drawn:  # the default selection's paths, first seed
                 pose_paths_figure(out.parent / f"{out.name}_paths_{dataset}.png", model, result.params, prepared,

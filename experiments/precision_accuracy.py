@@ -27,13 +27,13 @@ distance for each precision).
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 from pathlib import Path
 
 import numpy as np
 
+from mamp_jax import jsonio
 from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import MATMUL_ALGORITHMS, parse_overrides, preset
 from mamp_jax.plot import save_figure
@@ -176,7 +176,7 @@ def main(argv=None) -> dict:
     for p in args.precisions[1:]:
         table["max_change"][p] = {k: float(np.max(np.abs(np.subtract(table["rows"][p][k], ref[k]))))
                                   for k in METRICS}
-    atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+    jsonio.write(out.with_suffix(".json"), table, indent=2)
     atomic_write(out.with_suffix(".md"), markdown(table))
     figure(out.with_suffix(".png"), table)
     return table

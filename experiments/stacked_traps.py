@@ -28,7 +28,6 @@ boundaries and the trapped ends).
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -43,7 +42,8 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from table1 import LAIR, group_runs  # noqa: E402
 
-from mamp_jax.checkpoint import atomic_write, load_run  # noqa: E402
+from mamp_jax import jsonio
+from mamp_jax.checkpoint import load_run  # noqa: E402
 from mamp_jax.data import denormalize, normalize  # noqa: E402
 from mamp_jax.evaluate import evaluate  # noqa: E402
 from mamp_jax.methods import build_model  # noqa: E402
@@ -232,8 +232,8 @@ def main(argv=None):
     report, arrays = analyse(config, model, params, runs, args.run, meta)
     out = Path(args.out) if args.out else Path(args.params_dir) / f"traps_run{args.run}"
     figure(config, model, arrays, report, out)
-    atomic_write(out.with_suffix(".json"), json.dumps(report, indent=2))
-    print(json.dumps({k: v for k, v in report.items() if k != "goals"}, indent=2))
+    jsonio.write(out.with_suffix(".json"), report, indent=2)
+    print(jsonio.dumps({k: v for k, v in report.items() if k != "goals"}, indent=2))
     return report
 
 

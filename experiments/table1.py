@@ -53,6 +53,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mamp_jax import jsonio
 from mamp_jax.checkpoint import atomic_write, load_run, save_run
 from mamp_jax.config import PRESETS, Config, parse_overrides, preset
 from mamp_jax.data import denormalize
@@ -230,7 +231,7 @@ def main(argv=None):
     if args.from_runs:
         table = table_from_runs(args.from_runs)
         out = Path(args.out)
-        atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+        jsonio.write(out.with_suffix(".json"), table, indent=2)
         atomic_write(out.with_suffix(".md"), markdown(table))
         print(markdown(table))
         return
@@ -245,7 +246,7 @@ def main(argv=None):
         if figure.is_file():
             atomic_write(out.with_name(f"{out.name}_fields.png"), figure.read_bytes())
         write_figure26([lowest], merged, out)
-        atomic_write(out.with_suffix(".json"), json.dumps(merged, indent=2))
+        jsonio.write(out.with_suffix(".json"), merged, indent=2)
         atomic_write(out.with_suffix(".md"), markdown(merged))
         print(markdown(merged))
         return
@@ -256,7 +257,7 @@ def main(argv=None):
         # The figure first: a part figure that does not fit its table stops the merge before any file is written.
         merge_fields(parts, merged, out.with_name(f"{out.name}_fields.png"))
         write_figure26(parts, merged, out)
-        atomic_write(out.with_suffix(".json"), json.dumps(merged, indent=2))
+        jsonio.write(out.with_suffix(".json"), merged, indent=2)
         atomic_write(out.with_suffix(".md"), markdown(merged))
         print(markdown(merged))
         return
@@ -284,7 +285,7 @@ def main(argv=None):
         table["summary"]["stopped_early"] = True
     # Everything from data preparation to the last evaluation (compiles included), before the files.
     table["summary"]["wall_seconds"] = round(time.perf_counter() - started, 1)
-    atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+    jsonio.write(out.with_suffix(".json"), table, indent=2)
     atomic_write(out.with_suffix(".md"), markdown(table))
     figure_fields(out.with_name(out.name + "_fields.png"), fields, args.seeds)
     write_figure26([out.with_suffix(".json")], table, out)
@@ -423,7 +424,7 @@ def run_workers(args, methods: list[str]):
     jsons = [p.with_suffix(".json") for p in present]
     merge_fields(jsons, merged, out.with_name(f"{out.name}_fields.png"))
     write_figure26(jsons, merged, out)
-    atomic_write(out.with_suffix(".json"), json.dumps(merged, indent=2))
+    jsonio.write(out.with_suffix(".json"), merged, indent=2)
     atomic_write(out.with_suffix(".md"), markdown(merged))
     print(markdown(merged))
 
@@ -740,7 +741,7 @@ def run_groups(args, overrides, methods, out: Path, table: dict, fields: dict):
                           "seeds": args.seeds, "run_order": "dataset-major: run r = dataset r // seeds, "
                                                             "seed seed + r % seeds"})
             print(f"group {group} {method}: " + ", ".join(f"{k} {row[k]['mean']:.3g}" for k in METRICS), flush=True)
-            atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))  # partial results survive
+            jsonio.write(out.with_suffix(".json"), table, indent=2)  # partial results survive
     if args.scaling:
         table["scaling"] = {}
         scaling(args, overrides, [int(g) for g in args.scaling.split(",")], out, table["scaling"])

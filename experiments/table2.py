@@ -21,13 +21,13 @@ latent goal, Fig. 29).
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
 import jax
 import numpy as np
 
+from mamp_jax import jsonio
 from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import PRESETS, parse_overrides, preset
 from mamp_jax.evaluate_contour import evaluate_contour, summarize_contour
@@ -152,7 +152,7 @@ def main():
         table["rows"][variant] = row
         panels.append((prepared, model, result.params, ev, LABELS[variant]))
         print(f"{variant}: " + ", ".join(f"{k} {row[k]['mean']:.4g}" for k in METRICS), flush=True)
-        atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+        jsonio.write(out.with_suffix(".json"), table, indent=2)
     if not args.no_symmetric_row:  # the thesis' eq. 13 (negatives off the circle either way), best variant
         config = base.replace(orientation_loss="mse_z", norm_sides="symmetric")
         prepared, model, result, ev, eval_s = train_variant(args.shape, config, args.seeds, args.seed,
@@ -162,7 +162,7 @@ def main():
         row.update(train_seconds=result.seconds, eval_seconds=eval_s)
         table["rows"]["mse_z_symmetric_norm"] = row
         panels.append((prepared, model, result.params, ev, LABELS["mse_z_symmetric_norm"]))
-        atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+        jsonio.write(out.with_suffix(".json"), table, indent=2)
     atomic_write(out.with_suffix(".md"), markdown(table))
     figure(out.with_name(out.name + "_variants.png"), panels, ncols=3)
     best = base.replace(orientation_loss="mse_z")
@@ -189,7 +189,7 @@ def main():
             prepared, model, result, ev, _ = train_variant(args.shape, config, 1, args.seed, label)
             runs.append((prepared, model, result.params, ev, _titled(label, ev, table, "dynamics")))
         figure(out.with_name(out.name + "_dynamics.png"), runs)
-    atomic_write(out.with_suffix(".json"), json.dumps(table, indent=2))
+    jsonio.write(out.with_suffix(".json"), table, indent=2)
     print(markdown(table))
 
 

@@ -15,7 +15,6 @@ field (:mod:`mamp_jax.metrics.latent`), with the latent goals' smallest separati
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -24,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from mamp_jax.checkpoint import atomic_write
+from mamp_jax import jsonio
 from mamp_jax.config import parse_overrides, preset
 from mamp_jax.data import synthetic_n_goals
 from mamp_jax.evaluate import evaluate
@@ -124,8 +123,8 @@ def main(argv=None):
     fig.tight_layout()
     out = Path(args.out)
     save_figure(fig, out.with_suffix(".png"), dpi=100)
-    atomic_write(out.with_suffix(".json"), json.dumps(record, indent=2))
-    print(json.dumps(record, indent=2))
+    jsonio.write(out.with_suffix(".json"), record, indent=2)
+    print(jsonio.dumps(record, indent=2))
     return record
 
 

@@ -15,6 +15,7 @@ import jax
 import numpy as np
 from flax import serialization
 
+from . import jsonio
 from .config import Config
 from .model import Params, Stats
 
@@ -132,4 +133,4 @@ def load_progress(path):
 def write_meta(run_dir, config: Config, extra: dict) -> None:
     """Writes (atomically replaces) ``config.json``: the config plus run information such as ``status``."""
     meta = {"config": config.to_dict(), **extra}
-    atomic_write(Path(run_dir) / CONFIG_FILE, json.dumps(meta, indent=2, sort_keys=True))
+    jsonio.write(Path(run_dir) / CONFIG_FILE, meta, indent=2, sort_keys=True)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import json
 import math
 import numbers
 from collections.abc import Mapping
@@ -381,7 +380,9 @@ class Config:
         return dataclasses.asdict(self)
 
     def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+        from . import jsonio
+
+        return jsonio.dumps(self.to_dict(), indent=2, sort_keys=True)
 
     @classmethod
     def from_dict(cls, values: Mapping[str, Any]) -> Config:
@@ -409,9 +410,19 @@ def field_names() -> list[str]:
     return [f.name for f in dataclasses.fields(Config)]
 
 
+# Short names users type for config fields, which string similarity alone does not find.
+_ALIASES = {"lr": "learning_rate", "iters": "iterations", "steps": "grid_steps", "goals": "n_goals",
+            "batch": "batch_size", "layers": "n_layers", "width": "hidden", "clip": "grad_clip",
+            "seed": "--seed", "seeds": "--seeds"}
+
+
 def _did_you_mean(key: str) -> str:
     """``"; did you mean 'learning_rate'?"`` for a mistyped key, or ``""``."""
-    close = difflib.get_close_matches(str(key), field_names(), n=1, cutoff=0.6)
+    key = str(key)
+    alias = _ALIASES.get(key.lower().replace("-", "_"))
+    if alias is not None and alias.startswith("--"):
+        return f"; did you mean the option {alias}?"
+    close = [alias] if alias else difflib.get_close_matches(key, field_names(), n=1, cutoff=0.6)
     return f"; did you mean {close[0]!r}?" if close else ""
 
 

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import jax
 import jax.numpy as jnp
 
+from . import jsonio
 from .checkpoint import atomic_write
 from .config import METHODS, Config, field_names
 from .methods import CONDOR_FAMILY, build_model
@@ -589,7 +590,7 @@ def write_reports(study: optuna.Study, config: Config, out_dir, train_args: list
     written = [out_dir / TRIALS_FILE]
     best = best_summary(study, config, train_args)
     if best is not None:
-        atomic_write(out_dir / BEST_FILE, json.dumps(best, indent=2))
+        jsonio.write(out_dir / BEST_FILE, best, indent=2)
         written.append(out_dir / BEST_FILE)
     written.append(history_figure(out_dir / HISTORY_FILE, study))
     return written

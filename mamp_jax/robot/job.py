@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
+from .. import jsonio
 from .scene import MM_PER_M, SceneConfig
 
 SIM_FLAG = "--xla_cpu_use_fusion_emitters=false"
@@ -53,7 +53,7 @@ def demos_job(out, n_per_handle: int = 5, n_points: int = 200, seed: int = 0, jo
                "handles": [int(np.sum(handle == h)) for h in (0, 1)],
                "positions": str(Path(out) / "positions"), "poses": str(Path(out) / "poses"),
                "joints": str(Path(out) / "joints")}
-    (Path(out) / "demos.json").write_text(json.dumps(summary, indent=2))
+    jsonio.write(Path(out) / "demos.json", summary, indent=2)
     return summary
 
 
@@ -89,7 +89,6 @@ def simulate_job(run_dir, arms: int, scenario: str, steps: int | None = None, ou
     ``sim_metrics.json``, the TCP paths (``sim_paths.png``) and rendered frames of ``frames`` arms
     (``sim_frames.png``) into ``out`` (default ``RUN/sim_SCENARIO``). ``arm_batch``: arms per compiled call
     (default: 128 on the CPU, all at once elsewhere)."""
-    from ..checkpoint import atomic_write
     from . import simulate as sim
     from .scene import build_scene
 
@@ -106,7 +105,7 @@ def simulate_job(run_dir, arms: int, scenario: str, steps: int | None = None, ou
                "run": str(run_dir)}
     out = Path(out or Path(run_dir) / f"sim_{scenario}")
     out.mkdir(parents=True, exist_ok=True)
-    atomic_write(out / "sim_metrics.json", json.dumps(metrics, indent=2))
+    jsonio.write(out / "sim_metrics.json", metrics, indent=2)
     tcp = np.swapaxes(np.asarray(result.traces.tcp), 0, 1)  # (arms, steps, 3)
     reached = np.asarray(result.states.reach_step) >= 0
     paths_figure(out / "sim_paths.png", list(tcp[: min(arms, 200)]), SceneConfig(),
