@@ -4,10 +4,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections import Counter
 
+from . import jsonio
 from .config import METHODS, PRESETS, parse_overrides, preset
 
 
@@ -38,11 +38,15 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--distributed", action="store_true",
                    help="join a cluster that JAX detects by itself (SLURM, Open MPI, Kubernetes)")
     t.add_argument("--seed", type=int, default=0, help="first seed")
-    t.add_argument("--out", default=None, help="run folder (default: runs/METHOD-DATA)")
+    t.add_argument("--out", default=None,
+                   help="run folder (default: runs/METHOD-DATA, or runs/METHOD-DATA-N where that holds a run)")
+    t.add_argument("--overwrite", action="store_true",
+                   help="replace the run in --out (it is kept until the new run has written its parameters)")
     t.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
     t.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     t.add_argument("--resume", default=None, metavar="DIR",
-                   help="continue the interrupted run in DIR (its config and data; other options are ignored)")
+                   help="continue the interrupted run in DIR with its config and data (--set may change "
+                        "learning_rate, iterations and grad_clip; other options are refused)")
 
     tu = sub.add_parser("tune", help="hyperparameter search with Optuna: many trainings, pruned early when poor")
     tu.add_argument("--method", default="multi_condor", choices=sorted(METHODS),
@@ -139,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
 
             metrics = evaluate_job(args.run, spec=args.data, grid=args.grid, steps=args.steps, out_file=args.out,
                                    dataset=args.dataset)
-            print(json.dumps(metrics, indent=2))
+            print(jsonio.dumps(metrics, indent=2))
             return 0
         if args.command in ("simulate", "robot-demos"):
             from .robot.job import simulation_flags
@@ -153,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
                                            arm_batch=args.arm_batch)
             else:
                 metrics = job.demos_job(args.out, args.per_handle, args.points, args.seed, joints_from=args.joints)
-            print(json.dumps(metrics, indent=2))
+            print(jsonio.dumps(metrics, indent=2))
             return 0
         if args.command in ("record", "view"):
             return _serve(args)
@@ -166,12 +170,16 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"mamp {args.command}: error: {err}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        where = getattr(args, "resume", None) or getattr(args, "_out", None)
-        hint = f"; continue with: mamp train --resume {where}" if where else ""
-        if args.command == "tune":  # the study keeps its finished trials
-            hint = "; run the same command again to add trials to the study"
-        print(f"mamp {args.command}: interrupted{hint}", file=sys.stderr)
+    except OSError as err:  # a folder that cannot be written, a full disk: the path and the reason
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"mamp {args.command}: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
+    except MemoryError as err:
+        print(f"mamp {args.command}: error: out of memory ({err or 'an allocation failed'}); lower --iterations, "
+              "--seeds, --set grid or --set batch_size", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as err:
+        print(f"mamp {args.command}: {_interrupted(args.command, err)}", file=sys.stderr)
         return 130
     except Exception as err:
         from .train import NumericalFault
@@ -183,13 +191,44 @@ def main(argv: list[str] | None = None) -> int:
     return 1
 
 
+def _interrupted(command: str, err: KeyboardInterrupt) -> str:
+    """What an interrupted command says: what was kept and, only where it can work, how to go on."""
+    from .pipeline import RunInterrupted
+
+    if isinstance(err, RunInterrupted):
+        hint = f"; continue with: mamp train --resume {err.run_dir}" if err.resumable else ""
+        return f"{err.message}{hint}"
+    if command == "tune":  # the study keeps its finished trials
+        return "interrupted; run the same command again to add trials to the study"
+    return "interrupted"
+
+
+# `mamp train` options that a resumed run takes from its config.json instead.
+_RESUME_FIXED = ("method", "data", "preset", "goals", "seeds", "devices", "seed", "out", "overwrite", "coordinator",
+                 "num_processes", "process_id", "distributed")
+
+
+def _resume(args) -> int:
+    from .pipeline import resume_job
+
+    defaults = _parser().parse_args(["train"])
+    given = [name for name in _RESUME_FIXED if getattr(args, name) != getattr(defaults, name)]
+    if given:
+        option = "--" + given[0].replace("_", "-")
+        raise ValueError(f"--resume {args.resume}: {option} cannot be given (a resumed run keeps the config and "
+                         "data in its config.json; only --iterations and --set learning_rate/iterations/grad_clip "
+                         "can change)")
+    overrides = parse_overrides(args.set)
+    if args.iterations is not None:
+        overrides["iterations"] = args.iterations
+    metrics = resume_job(args.resume, progress=not args.no_progress, overrides=overrides)
+    _print_summary(args.resume, metrics)
+    return 0
+
+
 def _train(args) -> int:
     if args.resume:
-        from .pipeline import resume_job
-
-        metrics = resume_job(args.resume, progress=not args.no_progress)
-        _print_summary(args.resume, metrics)
-        return 0
+        return _resume(args)
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: must be >= 1")
     if args.distributed or args.coordinator or args.num_processes is not None or args.process_id is not None:
@@ -198,16 +237,16 @@ def _train(args) -> int:
         initialize(args.coordinator, args.num_processes, args.process_id)  # before any JAX computation
     config = _base_config(args)
     from .pipeline import train_job
+    from .run_folder import free_default
 
-    out = args.out or f"runs/{args.method}-{_slug(args.data)}"
-    args._out = out
+    out = args.out or free_default(f"runs/{args.method}-{_slug(args.data)}")
     devices = args.devices
     if devices is not None and devices != "all":
         if not devices.isdigit():
             raise ValueError(f"--devices {devices!r}: a device count or 'all'")
         devices = int(devices)
     metrics = train_job(config, args.data, out, n_seeds=args.seeds, seed=args.seed, progress=not args.no_progress,
-                        devices=devices)
+                        devices=devices, overwrite=args.overwrite)
     _print_summary(out, metrics)
     return 0
 
@@ -284,7 +323,7 @@ def _tune(args) -> int:
                  out_dir=out, seed=args.seed, progress=not args.no_progress, train_args=train_args)
     states = dict(Counter(t.state.name.lower() for t in study.get_trials(deepcopy=False)))
     best = best_summary(study, config)
-    print(json.dumps({"out": str(out), "study": study.study_name, "trials": states,
+    print(jsonio.dumps({"out": str(out), "study": study.study_name, "trials": states,
                       "best_value": best["value"] if best else None, "best_params": best["params"] if best else None},
                       indent=2))
     if best is None:
@@ -301,8 +340,28 @@ def _print_summary(out, metrics: dict) -> None:
     summary = {k: metrics[k]["mean"] for k in keys if k in metrics}
     if "goals_stable" in metrics:
         summary["goals_stable"] = metrics["goals_stable"]
-    print(json.dumps({"out": str(out), **summary, "train_seconds": metrics["run"]["train_seconds"]}, indent=2))
+    print(jsonio.dumps({"out": str(out), **summary, "train_seconds": metrics["run"]["train_seconds"]}, indent=2))
+
+
+def run() -> None:
+    """The ``mamp`` command's entry point: :func:`main`, then exit with its code.
+
+    An interrupted command exits at once (``os._exit``), skipping the interpreter's shutdown: a Ctrl-C
+    during compilation leaves XLA compiling in its own thread pool, and tearing the runtime down under it
+    crashes the process (a segmentation fault, exit 139). Every file is already written and closed then."""
+    import os
+
+    try:
+        code = main()
+    except KeyboardInterrupt:  # a second Ctrl-C while the first one's checkpoint was being written
+        print("mamp: interrupted", file=sys.stderr)
+        code = 130
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(code)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()
