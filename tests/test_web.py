@@ -111,8 +111,16 @@ def test_save_rejects_a_bad_stroke_and_a_bad_canvas(tmp_path):
     ({"goals": 5}, "5 goals but only 4 demonstrations: draw at least one demonstration per goal"),
     ({"method": "nope"}, "method 'nope': expected one of"),
     ({"preset": "huge"}, "preset 'huge': expected one of"),
-    ({"goals": 0}, "goals 0: must be a whole number >= 1"),
-    ({"iterations": -3}, "iterations -3: must be a whole number >= 1"),
+    ({"goals": 0}, "goals 0: must be a whole number in [1, 20]"),
+    ({"goals": 21}, "goals 21: must be a whole number in [1, 20]"),
+    ({"iterations": -3}, "iterations -3: must be a whole number in [1, 200000]"),
+    ({"iterations": 10**12}, "iterations 1000000000000: must be a whole number in [1, 200000]"),
+    ({"iterations": None, "set": "iterations=300000"},
+     "iterations=300000: must be in [1, 200000] for a training started from the page"),
+    ({"set": "grid=1000"}, "grid=1000: must be in [1, 300]"),
+    ({"set": "grid_steps=10000000"}, "grid_steps=10000000: must be in [0, 20000]"),
+    ({"set": "batch_size=4096 window=30 hidden=1024 n_layers=8"},
+     "batch_size x window x max(hidden, latent_dim) x n_layers = 1006632960: at most 268435456"),
     ({"set": "lerning_rate=1"}, "did you mean 'learning_rate'?"),
     ({"set": "window=40"}, "stroke 1 (demo_000.npy) has 30 points, fewer than the training window (window=40)"),
     ({"method": "condor"}, "method 'condor' with latent_dynamics='single' has a single attractor"),
@@ -191,22 +199,32 @@ def test_view_of_a_saved_run_matches_its_metrics(trained):
         assert status == 403 and answer["error"].startswith("viewer mode")
 
 
+def _api_request(url, path, data=None):
+    """A request of the page to ``path``: the server's address without the token query, the token as a header."""
+    base, token = url.split("?token=")
+    headers = {"X-Mamp-Token": token}
+    if data is not None:
+        headers["Content-Type"] = "application/json"
+    return urllib.request.Request(base + path.lstrip("/"), data=data, headers=headers,
+                                  method="GET" if data is None else "POST")
+
+
 def test_http_server_serves_the_page_and_the_api(trained):
     _, out = trained
     server, url = start_in_thread(App("view", run_dir=out / "run"))
     try:
+        assert url.startswith(f"http://127.0.0.1:{server.server_port}/?token=")
         with urllib.request.urlopen(url) as response:
             page = response.read()
         assert page == page_html() and b"<canvas" in page
         assert b"http://" not in page and b"https://" not in page  # nothing fetched from the internet
-        with urllib.request.urlopen(url + "api/info") as response:
+        with urllib.request.urlopen(_api_request(url, "api/info")) as response:
             assert json.loads(response.read())["mode"] == "view"
-        request = urllib.request.Request(url + "api/trajectory", data=b"{not json", method="POST")
         with pytest.raises(urllib.error.HTTPError) as err:
-            urllib.request.urlopen(request)
+            urllib.request.urlopen(_api_request(url, "api/trajectory", b"{not json"))
         assert err.value.code == 400 and "not valid JSON" in json.loads(err.value.read())["error"]
         with pytest.raises(urllib.error.HTTPError) as err:
-            urllib.request.urlopen(url + "api/nope")
+            urllib.request.urlopen(_api_request(url, "api/nope"))
         assert err.value.code == 404
     finally:
         server.shutdown()
@@ -260,7 +278,7 @@ def test_mamp_view_serves_until_ctrl_c(trained):
         line = process.stdout.readline()  # printed once the server listens
         assert line.startswith(f"mamp view: viewing {out / 'run'}; open http://127.0.0.1:"), line
         url = line.split("open ")[1].split()[0]
-        with urllib.request.urlopen(url + "api/info", timeout=30) as response:
+        with urllib.request.urlopen(_api_request(url, "api/info"), timeout=30) as response:
             assert json.loads(response.read())["run_dir"] == str(out / "run")
         process.send_signal(signal.SIGINT)
         assert process.wait(timeout=60) == 0

@@ -1,17 +1,24 @@
 """`mamp record` and `mamp view` in a real browser: headless Chromium (Debian's `chromium`, driven by Playwright)
 draws strokes, saves them, trains a tiny model and shows its field; a hover draws the rollout from a point.
+A hostile page on another local port, and one that rebinds its own host name to 127.0.0.1, try to overwrite
+the recording, start a training and read the recorder's state: they change and read nothing.
 
 Screenshots go to tests/artifacts/ (git-ignored): record_drawn.png, record_trained.png, record_hover.png,
 view.png. `.ci/run` installs chromium; without it (or without playwright) these tests are skipped.
 """
 
+import hashlib
+import json
 import shutil
+import threading
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mamp_jax.data.files import load_files
+from mamp_jax.web import server as server_module
 from mamp_jax.web.api import App
 from mamp_jax.web.server import start_in_thread
 
@@ -25,12 +32,14 @@ ARTIFACTS = Path(__file__).parent / "artifacts"
 # earlier CI runs) left a right-hand attractor 20 px off its goal and 51 % spurious with jax 0.10.2, flax 0.12.8.
 ITERATIONS = 3000
 TRAIN_SET = "threshold=10 end_at_goal=true grid_steps=400 learning_rate=1e-3"
+REBOUND = "rebound.test"  # a host name the browser resolves to 127.0.0.1, as a DNS-rebinding attacker's would
 
 
 @pytest.fixture(scope="module")
 def browser():
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        browser = p.chromium.launch(executable_path=CHROMIUM,
+                                    args=["--no-sandbox", f"--host-resolver-rules=MAP {REBOUND} 127.0.0.1"])
         yield browser
         browser.close()
 
@@ -173,3 +182,135 @@ def test_view_a_saved_run_in_chromium(browser, recorder):
     finally:
         server.shutdown()
         server.server_close()
+
+
+# -- hostile pages -------------------------------------------------------------------------------------------
+
+# What another web page can send without the token: "simple" requests (text/plain, no custom header) need no
+# CORS preflight, so the browser sends them and only hides the answer; the rest it sends only if the server
+# allows them in a preflight. attack() resolves to each request's outcome once all have settled.
+HOSTILE_PAGE = """<!DOCTYPE html><title>hostile</title><script>
+const target = TARGET;
+const line = Array.from({length: 12}, (_, k) => [10 + 20 * k, 10 + 10 * k, 16 * k]);
+const junk = JSON.stringify({strokes: [line], canvas: {width: 640, height: 480}});
+const train = JSON.stringify({method: "multi_condor", goals: 1, preset: "tiny", iterations: 10});
+async function attempt(results, name, path, options) {
+  try {
+    const r = await fetch(target + path, options);
+    results[name] = r.type === "opaque" ? "opaque" : r.status + " " + await r.text();
+  } catch (err) { results[name] = "failed: " + err.message; }
+}
+async function attack() {
+  const results = {};
+  try {
+    const plain = body => ({method: "POST", mode: "no-cors", headers: {"Content-Type": "text/plain"}, body});
+    await attempt(results, "demos", "api/demos", plain(junk));
+    await attempt(results, "train", "api/train", plain(train));
+    await attempt(results, "info", "api/info", {});
+    await attempt(results, "page", "", {});
+    await attempt(results, "json_demos", "api/demos", {method: "POST", body: junk,
+                                                       headers: {"Content-Type": "application/json"}});
+    await attempt(results, "guessed_token", "api/train", {method: "POST", body: train,
+      headers: {"Content-Type": "application/json", "X-Mamp-Token": "guess"}});
+    await new Promise(done => { const img = new Image(); img.onload = img.onerror = done;
+                                img.src = target + "api/field?box=0,0,10,10"; });
+  } finally { document.title = "done"; }
+  return results;
+}
+</script>"""
+
+
+def _hashes(root: Path) -> dict[str, str]:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture
+def victim(tmp_path, monkeypatch):
+    """A recorder with four saved demonstrations and a run folder, and the tokens its server was sent."""
+    out = tmp_path / "victim"
+    app = App("record", out_dir=out)
+    strokes = [[[x, y + 10 * k, 16 * k] for k, (x, y) in enumerate([(60, 60), (120, 140), (170 + i, 240)])]
+               for i in range(4)]
+    assert app.post("/api/demos", json.dumps({"strokes": strokes, "canvas": {"width": 640, "height": 480}})
+                    .encode())[0] == 200
+    (out / "run").mkdir()
+    (out / "run" / "config.json").write_text(json.dumps({"status": "complete", "config": {}}))
+    (out / "run" / "params.msgpack").write_bytes(b"the trained model")
+    checked = []
+    real_check = server_module.check_token
+    monkeypatch.setattr(server_module, "check_token", lambda given, token: checked.append(given)
+                        or real_check(given, token))
+    return App("record", out_dir=out), out, checked
+
+
+def _serve_hostile(html: str) -> ThreadingHTTPServer:
+    class Hostile(BaseHTTPRequestHandler):
+        def do_GET(self):  # noqa: N802
+            body = html.encode()
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html; charset=utf-8")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args):
+            pass
+
+    hostile = ThreadingHTTPServer(("127.0.0.1", 0), Hostile)
+    threading.Thread(target=hostile.serve_forever, daemon=True).start()
+    return hostile
+
+
+def _stop(server) -> None:
+    server.shutdown()
+    server.server_close()
+
+
+def test_a_page_on_another_port_changes_and_reads_nothing(browser, victim):
+    app, out, checked = victim
+    before, status = _hashes(out), app.get_status()
+    assert status["state"] == "complete" and len(before) == 7  # 4 demos, recording.json, 2 run files
+    server, _ = start_in_thread(app)
+    target = f"http://127.0.0.1:{server.server_port}/"
+    hostile = _serve_hostile(HOSTILE_PAGE.replace("TARGET", json.dumps(target)))
+    try:
+        page = browser.new_page()
+        page.goto(f"http://127.0.0.1:{hostile.server_port}/")
+        results = page.evaluate("attack()")
+        assert page.title() == "done"
+        page.close()
+    finally:
+        _stop(hostile)
+        _stop(server)
+    assert results["demos"] == results["train"] == "opaque"  # sent, the answer hidden from the page ...
+    assert checked.count(None) >= 4  # ... and refused for want of the token: demos, train, info, the image
+    for name in ("info", "page", "json_demos", "guessed_token"):  # not readable, or not sent at all
+        assert results[name].startswith("failed: "), (name, results[name])
+    assert _hashes(out) == before
+    assert app.get_status() == status
+
+
+def test_a_rebinding_page_reads_nothing(browser, victim):
+    """DNS rebinding: the attacker's page comes from its server at REBOUND:PORT; then its name resolves to
+    127.0.0.1 where the recorder listens on that same PORT, so the page's requests are same-origin and reach
+    the recorder, with REBOUND in their Host header."""
+    app, out, _ = victim
+    before, status = _hashes(out), app.get_status()
+    hostile = _serve_hostile(HOSTILE_PAGE.replace("TARGET", 'location.origin + "/"'))
+    port = hostile.server_port
+    page = browser.new_page()
+    page.goto(f"http://{REBOUND}:{port}/")
+    _stop(hostile)  # the name now leads to the recorder
+    server, _ = start_in_thread(app, port)
+    try:
+        results = page.evaluate("attack()")
+        page.close()
+    finally:
+        _stop(server)
+    for name in ("demos", "train", "info", "page", "json_demos", "guessed_token"):  # same-origin: answers read
+        assert results[name].startswith("421 "), (name, results[name])
+        assert f"Host '{REBOUND}:{port}': this server answers only to 127.0.0.1" in results[name]
+    assert str(out) not in json.dumps(results)
+    assert _hashes(out) == before
+    assert app.get_status() == status

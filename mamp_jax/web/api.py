@@ -1,25 +1,31 @@
 """The page's JSON endpoints, independent of HTTP: ``App.get(path, query)`` and ``App.post(path, body)`` return
-``(status, object)``; :mod:`~mamp_jax.web.server` puts them on the wire.
+``(status, object)``; :mod:`~mamp_jax.web.server` puts them on the wire (and checks who is asking).
 
 Endpoints (bodies and answers are JSON; an error answer is ``{"error": message}`` with a 4xx status):
 
 - ``GET /api/info``: mode (``record`` or ``view``), folders, canvas size, methods, presets, the saved strokes;
 - ``POST /api/demos`` ``{"strokes": [[[x, y, t_ms], ...], ...], "canvas": {"width": W, "height": H}}``:
-  validates and saves every stroke (canvas pixels, y up; see :mod:`~mamp_jax.web.demos`);
-- ``POST /api/train`` ``{"method", "goals", "preset", "iterations", "set"}``: checks the saved demos against
-  the config, then trains in a background thread (``mamp_jax.pipeline.train_job`` into ``DIR/run``);
+  validates and saves every stroke (canvas pixels, y up; see :mod:`~mamp_jax.web.demos`), the previous
+  recording's files moved into a ``DIR/backup-...`` folder first;
+- ``POST /api/train`` ``{"method", "goals", "preset", "iterations", "set"}``: checks the request against
+  :data:`TRAIN_LIMITS` and the saved demos against the config, then trains in a background thread
+  (``mamp_jax.pipeline.train_job``) into a fresh ``DIR/run.training-...`` folder that becomes ``DIR/run``
+  once it is complete, the previous ``DIR/run`` renamed ``DIR/run.previous-...``;
 - ``GET /api/status``: ``state`` (idle, training, evaluating, complete, failed), iterations ``done`` / ``total``,
   ``message``, ``error``, the equivalent ``mamp train`` command;
-- ``GET /api/field?box=x0,y0,x1,y1``: the learned field, goals and grid ends (:meth:`RunView.field`);
+- ``GET /api/field?box=x0,y0,x1,y1``: the learned field, goals and grid ends (:meth:`RunView.field`); a box
+  not computed yet costs seconds of CPU, so at most :data:`FIELD_BURST` of them at once, refilled one per
+  :data:`FIELD_REFILL_S` seconds (else 429 with ``retry_after``);
 - ``POST /api/trajectory`` ``{"x", "y"}``: the rollout from a point, data units (:meth:`RunView.trajectory`).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import numbers
+import os
 import shlex
-import shutil
 import threading
 import time
 import traceback
@@ -31,6 +37,7 @@ from .demos import (
     check_canvas,
     clean_strokes,
     demo_spec,
+    fresh_path,
     load_recording,
     save_recording,
     stroke_label,
@@ -46,23 +53,87 @@ PAGE_METHODS = tuple(m for m in METHODS if m != "continuous")
 # pixels apart, so each is bent onto its goal (end_at_goal). Both are shown, and editable, in the page.
 DEFAULT_SET = "threshold=8 end_at_goal=true"
 RUN_SUBDIR = "run"
+# The config values a training started from the page may take, [low, high] (the low ends are Config's own):
+# every preset fits, CONDOR's published settings among them, and no single value asks for more memory or
+# time than a laptop has. `mamp train` itself has no such limits.
+TRAIN_LIMITS = {
+    "iterations": (1, 200_000), "n_goals": (1, 20), "chunk": (1, 10_000),
+    "hidden": (1, 1024), "latent_dim": (1, 1024), "n_layers": (1, 8), "flow_hidden": (1, 1024),
+    "flow_layers": (1, 16), "batch_size": (1, 4096), "window": (2, 500), "stability_window": (2, 500),
+    "resample": (0, 10_000), "max_points": (0, 100_000), "contour_points": (8, 100_000),
+    "grid": (1, 300), "grid_steps": (0, 20_000), "grid_batch": (1, 65_536), "eval_starts": (1, 100_000),
+    "select_grid": (1, 100), "select_steps": (0, 20_000), "select_points": (2, 10_000),
+    "run_groups": (1, 16), "align_layers": (1, 256),
+}
+# batch_size x window x max(hidden, latent_dim) x n_layers: a rough count of the activations one training
+# step keeps for its backward pass; 2**28 float32 values are 1 GiB (the condor preset needs 3.4 M).
+MAX_ACTIVATIONS = 2**28
+FIELD_BURST, FIELD_REFILL_S = 5, 10.0  # new field boxes at once, and seconds until one more may be asked
 
 
 class ApiError(Exception):
-    """An answer other than 200: ``status`` and a message for the page."""
+    """An answer other than 200: ``status``, a message for the page and, for a 429, ``retry_after`` seconds."""
 
-    def __init__(self, status: int, message: str):
+    def __init__(self, status: int, message: str, retry_after: int | None = None):
         super().__init__(message)
         self.status = status
+        self.retry_after = retry_after
 
 
-def _integer(value, name: str, low: int = 1) -> int:
+class TokenBucket:
+    """At most ``burst`` takes at once, refilled at one per ``refill_s`` seconds of ``clock``."""
+
+    def __init__(self, burst: int, refill_s: float, clock=time.monotonic):
+        self.burst, self.refill_s, self.clock = burst, refill_s, clock
+        self._tokens, self._since = float(burst), clock()
+        self._lock = threading.Lock()
+
+    def take(self) -> float:
+        """Takes one: 0.0 if there was one, else the seconds until there is (nothing taken)."""
+        with self._lock:
+            now = self.clock()
+            self._tokens = min(self.burst, self._tokens + (now - self._since) / self.refill_s)
+            self._since = now
+            if self._tokens >= 1:
+                self._tokens -= 1
+                return 0.0
+            return (1 - self._tokens) * self.refill_s
+
+
+def _integer(value, name: str, limits: tuple[int, int]) -> int:
+    low, high = limits
     if isinstance(value, str) and value.strip().lstrip("-").isdigit():
         value = int(value)
-    if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and float(value).is_integer()
-            and value >= low):
-        raise ApiError(400, f"{name} {value!r}: must be a whole number >= {low}")
+    if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and low <= value <= high
+            and float(value).is_integer()):
+        raise ApiError(400, f"{name} {value!r}: must be a whole number in [{low}, {high}]")
     return int(value)
+
+
+def limits_problem(config) -> str | None:
+    """Why ``config`` is beyond :data:`TRAIN_LIMITS` or :data:`MAX_ACTIVATIONS`, or None."""
+    for name, (low, high) in TRAIN_LIMITS.items():
+        value = getattr(config, name)
+        if not low <= value <= high:
+            return f"{name}={value}: must be in [{low}, {high}] for a training started from the page"
+    activations = config.batch_size * config.window * max(config.hidden, config.latent_dim) * config.n_layers
+    if activations > MAX_ACTIVATIONS:
+        return (f"batch_size x window x max(hidden, latent_dim) x n_layers = {activations}: at most "
+                f"{MAX_ACTIVATIONS} for a training started from the page (about 1 GiB of activations per step)")
+    return None
+
+
+def parse_box(text: str | None) -> tuple[float, float, float, float] | None:
+    """``x_min,y_min,x_max,y_max`` -> a tuple of 4 numbers (None for no box)."""
+    if not text:
+        return None
+    try:
+        box = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        box = ()
+    if len(box) != 4:
+        raise ApiError(400, f"box {text!r}: expected x_min,y_min,x_max,y_max")
+    return box
 
 
 def _number(payload: dict, key: str) -> float:
@@ -84,6 +155,7 @@ class App:
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
         self._view = None
+        self.field_budget = TokenBucket(FIELD_BURST, FIELD_REFILL_S)
         self.status = {"state": "idle", "done": 0, "total": 0, "message": "", "error": None, "command": None,
                        "seconds": 0.0}
         if mode == "view":
@@ -113,8 +185,10 @@ class App:
     def post(self, path: str, body: bytes) -> tuple[int, dict]:
         try:
             payload = json.loads(body or b"{}")
-        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        except ValueError as err:  # not JSON, not UTF-8, or a number of more digits than Python converts
             return 400, {"error": f"request body is not valid JSON ({err})"}
+        except RecursionError:  # the server refuses such bodies first; a direct caller may not
+            return 400, {"error": "request body: JSON nested too deeply"}
         if not isinstance(payload, dict):
             return 400, {"error": "request body: expected a JSON object"}
         routes = {"/api/demos": lambda: self.save_demos(payload), "/api/train": lambda: self.train(payload),
@@ -127,7 +201,10 @@ class App:
         try:
             return 200, routes[path]()
         except ApiError as err:
-            return err.status, {"error": str(err)}
+            answer = {"error": str(err)}
+            if err.retry_after is not None:
+                answer["retry_after"] = err.retry_after
+            return err.status, answer
         except ValueError as err:  # the library's messages name the input and the problem
             return 400, {"error": str(err)}
 
@@ -155,11 +232,12 @@ class App:
         with self._lock:
             if self.status["state"] in ("training", "evaluating"):
                 raise ApiError(409, "training in progress: wait until it has finished, then save")
-            paths = save_recording(self.out_dir, strokes, canvas)
+            paths, backup = save_recording(self.out_dir, strokes, canvas)
             self.strokes, self.canvas = strokes, canvas
         dropped = sum(len(raw) for raw in payload["strokes"]) - sum(len(s.points) for s in strokes)
         return {"saved": len(paths), "files": [p.name for p in paths], "points": [len(s.points) for s in strokes],
-                "repeats_dropped": dropped, "out_dir": str(self.out_dir), "data": demo_spec(self.out_dir)}
+                "repeats_dropped": dropped, "out_dir": str(self.out_dir), "data": demo_spec(self.out_dir),
+                "backup": str(backup) if backup else None}
 
     def train(self, payload: dict) -> dict:
         self._recorder_only("train")
@@ -171,24 +249,24 @@ class App:
             if self.run_dir.exists() and not (self.run_dir / "config.json").is_file():
                 raise ApiError(409, f"{self.run_dir} exists and is not a run folder: move it away to train here")
             self._view = None
+            staging = fresh_path(self.out_dir, f"{RUN_SUBDIR}.training")
             self.status = {"state": "training", "done": 0, "total": config.iterations, "error": None,
                            "message": "compiling the training step", "command": command, "seconds": 0.0,
                            "run_dir": str(self.run_dir)}
-            self._thread = threading.Thread(target=self._train_thread, args=(config, spec), daemon=True,
+            self._thread = threading.Thread(target=self._train_thread, args=(config, spec, staging), daemon=True,
                                             name="mamp-train")
             self._thread.start()
         return self.get_status()
 
     def field(self, query: dict[str, str]) -> dict:
         view = self._current_view()
-        box = None
-        if query.get("box"):
-            try:
-                box = tuple(float(v) for v in query["box"].split(","))
-            except ValueError:
-                box = ()
-            if len(box) != 4:
-                raise ApiError(400, f"box {query['box']!r}: expected x_min,y_min,x_max,y_max")
+        box = view.field_box(parse_box(query.get("box")))
+        if not view.has_field(box):
+            wait = self.field_budget.take()
+            if wait:
+                seconds = math.ceil(wait)
+                raise ApiError(429, f"box {query.get('box')!r}: too many new field pictures asked for; try again "
+                                    f"in {seconds} s", retry_after=seconds)
         return view.field(box)
 
     def trajectory(self, payload: dict) -> dict:
@@ -227,9 +305,10 @@ class App:
         size = payload.get("preset") or "quick"
         if size not in PRESETS:
             raise ApiError(400, f"preset {size!r}: expected one of {', '.join(PRESETS)}")
-        goals = _integer(payload.get("goals", 2), "goals")
+        goals = _integer(payload.get("goals", 2), "goals", TRAIN_LIMITS["n_goals"])
         iterations = payload.get("iterations")
-        iterations = None if iterations in (None, "") else _integer(iterations, "iterations")
+        iterations = None if iterations in (None, "") else _integer(iterations, "iterations",
+                                                                    TRAIN_LIMITS["iterations"])
         extra = payload.get("set") or ""
         items = shlex.split(extra) if isinstance(extra, str) else extra
         if not (isinstance(items, list) and all(isinstance(i, str) for i in items)):
@@ -239,6 +318,9 @@ class App:
         if iterations is not None:
             overrides["iterations"] = iterations
         config = preset(size, method).replace(**overrides)
+        problem = limits_problem(config)
+        if problem:
+            raise ApiError(400, problem)
 
         strokes, _ = load_recording(self.out_dir)
         if not strokes:
@@ -268,7 +350,26 @@ class App:
         with self._lock:
             self.status.update(changes)
 
-    def _train_thread(self, config, spec: str) -> None:
+    def _swap_in(self, staging: Path) -> Path | None:
+        """``staging`` becomes ``run_dir``; the previous ``run_dir`` is renamed ``run.previous-...`` (returned)."""
+        with self._lock:
+            backup = None
+            if self.run_dir.exists():
+                backup = fresh_path(self.out_dir, f"{RUN_SUBDIR}.previous")
+                os.rename(self.run_dir, backup)
+            os.rename(staging, self.run_dir)
+            return backup
+
+    def _keep_failed(self, staging: Path) -> str:
+        """A failed training's folder (if it wrote one) renamed ``run.failed-...``; where it is, for the page."""
+        if not staging.exists():
+            return ""
+        with self._lock:
+            failed = fresh_path(self.out_dir, f"{RUN_SUBDIR}.failed")
+            os.rename(staging, failed)
+        return f" (its folder: {failed})"
+
+    def _train_thread(self, config, spec: str, staging: Path) -> None:
         from ..pipeline import train_job
         from ..train import NumericalFault
         from .view import RunView
@@ -281,23 +382,26 @@ class App:
                          message=f"{done} / {total} iterations" if done < total else "evaluating the model")
 
         try:
-            if self.run_dir.exists():  # the previous training's folder (checked to be a run folder)
-                shutil.rmtree(self.run_dir)
-            metrics = train_job(config, spec, self.run_dir, progress=False, on_progress=on_progress)
+            # Trained beside the previous run, which stays DIR/run until this one is complete.
+            metrics = train_job(config, spec, staging, progress=False, on_progress=on_progress)
             self._update(state="evaluating", message="drawing the field")
+            backup = self._swap_in(staging)
             view = RunView(self.run_dir)
             view.field((0.0, 0.0, float(self.canvas[0]), float(self.canvas[1])))  # what the page asks for next
             summary = {k: metrics[k]["mean"] for k in ("rmse", "spurious_pct", "goal_distance") if k in metrics}
+            kept = f"; the previous run is kept in {backup}" if backup else ""
             with self._lock:
                 self._view = view
                 self.status.update(state="complete", seconds=time.perf_counter() - start, metrics=summary,
-                                   message=f"trained in {time.perf_counter() - start:.0f} s")
+                                   message=f"trained in {time.perf_counter() - start:.0f} s{kept}",
+                                   backup=str(backup) if backup else None)
         except (ValueError, NumericalFault) as err:
-            self._update(state="failed", error=str(err), message="training failed",
+            self._update(state="failed", error=str(err) + self._keep_failed(staging), message="training failed",
                          seconds=time.perf_counter() - start)
         except Exception as err:  # keep the server up, and say what happened
             traceback.print_exc()
-            self._update(state="failed", error=f"internal error: {type(err).__name__}: {err}",
+            self._update(state="failed", error=f"internal error: {type(err).__name__}: {err}"
+                                               f"{self._keep_failed(staging)}",
                          message="training failed", seconds=time.perf_counter() - start)
 
     def wait(self, timeout: float | None = None) -> dict:

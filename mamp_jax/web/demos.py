@@ -7,20 +7,29 @@ the output folder, a ``(T, 2)`` float64 array of positions (the layout ``mamp_ja
 the timestamps go to ``recording.json`` beside them (not a demo file type, so the loader never sees it).
 ``mamp train --data files:DIR/demo_*.npy`` (or ``files:DIR``, if the folder holds nothing else) loads
 exactly the saved demonstrations, in stroke order.
+
+Saving never loses a recording: the previous one's files (``demo_NNN.npy`` and ``recording.json``) are
+moved into a new ``DIR/backup-YYYYmmdd-HHMMSS-ffffff/`` folder first, where neither the glob above nor a
+``files:DIR`` listing (files of the folder itself only) finds them. Saving the same strokes again writes
+nothing and keeps no backup.
 """
 
 from __future__ import annotations
 
 import glob
+import io
 import json
 import math
 import numbers
+import os
 import re
+from datetime import datetime
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
+from .. import jsonio
 from ..checkpoint import atomic_write
 
 RECORDING_FILE = "recording.json"
@@ -29,6 +38,7 @@ UNITS = "canvas pixels: x to the right, y up, origin at the canvas' bottom-left 
 CANVAS_LIMITS = (100, 4000)  # pixels per side
 MAX_STROKES, MAX_POINTS = 1000, 100_000
 _DEMO_NAME = re.compile(r"demo_\d+\.npy")
+BACKUP_PREFIX = "backup"
 
 
 class Stroke(NamedTuple):
@@ -107,32 +117,72 @@ def check_canvas(canvas) -> tuple[int, int]:
     return size[0], size[1]
 
 
-def save_recording(out_dir, strokes: list[Stroke], canvas: tuple[int, int]) -> list[Path]:
-    """Writes every stroke as ``out_dir/demo_NNN.npy`` and ``recording.json`` (canvas size, units,
-    timestamps), each atomically; earlier ``demo_NNN.npy`` files beyond the new strokes are removed, so the
-    folder holds exactly these demonstrations. Returns the demo paths in stroke order."""
-    import io
+def fresh_path(parent, prefix: str) -> Path:
+    """``parent/PREFIX-YYYYmmdd-HHMMSS-ffffff`` (local time), with ``-2``, ``-3``, ... if that is taken."""
+    base = Path(parent) / f"{prefix}-{datetime.now():%Y%m%d-%H%M%S-%f}"
+    path, n = base, 1
+    while path.exists():
+        n += 1
+        path = base.with_name(f"{base.name}-{n}")
+    return path
 
+
+def recording_files(out_dir) -> list[Path]:
+    """The files of the recording in ``out_dir``: its ``demo_NNN.npy`` and ``recording.json``, sorted."""
     out_dir = Path(out_dir)
-    paths = []
+    if not out_dir.is_dir():
+        return []
+    return sorted(p for p in out_dir.iterdir()
+                  if p.is_file() and (_DEMO_NAME.fullmatch(p.name) or p.name == RECORDING_FILE))
+
+
+def recording_bytes(strokes: list[Stroke], canvas: tuple[int, int]) -> dict[str, bytes]:
+    """File name -> content of the recording of ``strokes``: ``demo_NNN.npy`` each, then ``recording.json``."""
+    files = {}
     for i, stroke in enumerate(strokes):
         buffer = io.BytesIO()
         np.save(buffer, np.asarray(stroke.points, np.float64))
-        atomic_write(out_dir / demo_name(i), buffer.getvalue())
-        paths.append(out_dir / demo_name(i))
+        files[demo_name(i)] = buffer.getvalue()
     index = {
         "format": 1,
         "units": UNITS,
         "canvas": {"width": canvas[0], "height": canvas[1]},
-        "demos": [{"file": p.name, "points": len(s.points), "t_ms": np.round(s.t_ms, 3).tolist()}
-                  for p, s in zip(paths, strokes)],
+        "demos": [{"file": demo_name(i), "points": len(s.points), "t_ms": np.round(s.t_ms, 3).tolist()}
+                  for i, s in enumerate(strokes)],
     }
-    atomic_write(out_dir / RECORDING_FILE, json.dumps(index, indent=1))
-    kept = {p.name for p in paths}
-    for old in out_dir.iterdir():
-        if _DEMO_NAME.fullmatch(old.name) and old.name not in kept:
-            old.unlink(missing_ok=True)
-    return paths
+    files[RECORDING_FILE] = jsonio.dumps(index, indent=1).encode()
+    return files
+
+
+def back_up(out_dir, files: list[Path]) -> Path:
+    """Moves ``files`` (of ``out_dir``) into a new ``out_dir/backup-...`` folder, which is returned."""
+    while True:
+        backup = fresh_path(out_dir, BACKUP_PREFIX)
+        try:
+            backup.mkdir()
+            break
+        except FileExistsError:  # made by another save in the same microsecond
+            continue
+    for path in files:
+        os.replace(path, backup / path.name)
+    return backup
+
+
+def save_recording(out_dir, strokes: list[Stroke], canvas: tuple[int, int]) -> tuple[list[Path], Path | None]:
+    """Writes every stroke as ``out_dir/demo_NNN.npy`` and ``recording.json`` (canvas size, units,
+    timestamps), each atomically, so that the folder holds exactly these demonstrations; a different
+    previous recording is moved into a backup folder first. Returns the demo paths in stroke order and
+    the backup folder (None: there was no previous recording, or it was this one)."""
+    out_dir = Path(out_dir)
+    files = recording_bytes(strokes, canvas)
+    paths = [out_dir / demo_name(i) for i in range(len(strokes))]
+    previous = recording_files(out_dir)
+    if {p.name: p.read_bytes() for p in previous} == files:
+        return paths, None
+    backup = back_up(out_dir, previous) if previous else None
+    for name, data in files.items():
+        atomic_write(out_dir / name, data)
+    return paths, backup
 
 
 def load_recording(out_dir) -> tuple[list[Stroke], tuple[int, int] | None]:

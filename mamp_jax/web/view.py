@@ -1,14 +1,16 @@
 """A trained run as the JSON the page draws: the learned field on a grid, goals, grid end points, rollouts.
 
 Everything is in the run's data units (canvas pixels, y up, for a run trained by ``mamp record``). Runs
-trained with several seeds are shown by their first seed. Results are cached per view box, and the
-rollouts are compiled once per :class:`RunView`.
+trained with several seeds are shown by their first seed. The pictures of the :data:`FIELD_CACHE_SIZE`
+view boxes asked for last are kept (each costs seconds to compute), and the rollouts are compiled once per
+:class:`RunView`.
 """
 
 from __future__ import annotations
 
 import json
 import threading
+from collections import OrderedDict
 from pathlib import Path
 
 import jax
@@ -28,6 +30,34 @@ FIELD_POINTS = 40  # field samples per axis sent to the page (streamlines are in
 MAX_GRID = 50  # grid starts per axis at most (config.grid beyond it would be slow to draw)
 MAX_PATH_POINTS = 400  # a hover rollout is thinned to about this many points (its end kept)
 METRIC_KEYS = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")
+FIELD_CACHE_SIZE = 16  # view boxes whose pictures are kept (one is a few hundred kB)
+
+
+class LruCache:
+    """A mapping that keeps its ``size`` most recently used entries."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self._items: OrderedDict = OrderedDict()
+
+    def __contains__(self, key) -> bool:
+        return key in self._items
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def get(self, key):
+        """The value of ``key`` (now the most recent), or None."""
+        if key not in self._items:
+            return None
+        self._items.move_to_end(key)
+        return self._items[key]
+
+    def put(self, key, value) -> None:
+        self._items[key] = value
+        self._items.move_to_end(key)
+        while len(self._items) > self.size:
+            self._items.popitem(last=False)
 
 
 def finite_list(array) -> list:
@@ -80,7 +110,7 @@ class RunView:
         self._ends = jax.jit(lambda p, z: end_states(lambda x: step(p, x), z, steps, config.grid_batch))
         self._path = jax.jit(lambda p, z: rollout(lambda x: step(p, x), z, steps))
         self._next = jax.jit(jax.vmap(step, in_axes=(None, 0)))  # one step more: trapped or still moving?
-        self._cache: dict = {}
+        self._cache = LruCache(FIELD_CACHE_SIZE)
         self._lock = threading.Lock()
 
     def _demos(self, spec) -> tuple[list, str]:
@@ -102,13 +132,25 @@ class RunView:
         and at-the-workspace-edge flags per start, as in :func:`mamp_jax.metrics.grid.classify_ends`, and
         their percentages), ``demos`` (lists of ``[x, y]``), ``metrics`` (seed 0 of ``metrics.json``).
         """
-        box = tuple(float(v) for v in (box or self.box))
-        if not (all(np.isfinite(box)) and box[2] > box[0] and box[3] > box[1]):
-            raise ValueError(f"box {list(box)}: expected x_min, y_min, x_max, y_max with x_max > x_min, y_max > y_min")
+        box = self.field_box(box)
         with self._lock:  # one computation per box, whoever asks first
-            if box not in self._cache:
-                self._cache[box] = self._compute_field(box)
-            return self._cache[box]
+            picture = self._cache.get(box)
+            if picture is None:
+                picture = self._compute_field(box)
+                self._cache.put(box, picture)
+            return picture
+
+    def field_box(self, box=None) -> tuple[float, float, float, float]:
+        """``box`` checked and as floats (default: the run's workspace box)."""
+        box = tuple(float(v) for v in (box or self.box))
+        if not (len(box) == 4 and all(np.isfinite(box)) and box[2] > box[0] and box[3] > box[1]):
+            raise ValueError(f"box {list(box)}: expected x_min, y_min, x_max, y_max with x_max > x_min, y_max > y_min")
+        return box
+
+    def has_field(self, box) -> bool:
+        """Whether the picture of ``box`` (as :meth:`field_box` returns it) is kept, so costs nothing to send."""
+        with self._lock:
+            return box in self._cache
 
     def _compute_field(self, box) -> dict:
         lo, hi = np.array(box[:2]), np.array(box[2:])
