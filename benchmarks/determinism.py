@@ -17,7 +17,7 @@ from _common import report
 from mamp_jax.config import preset
 from mamp_jax.evaluate import evaluate, summarize
 from mamp_jax.methods import build_model
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.pipeline import prepare_spec, run_threshold
 from mamp_jax.train import fit_method, seed_keys
 
 METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")
@@ -39,7 +39,8 @@ def main():
     for _ in range(2):
         result = fit_method(config, prepared.dataset, seed_keys(0, args.seeds), desc="determinism")
         ev = evaluate(model, result.params, prepared.demos, prepared.lengths, grid=config.grid,
-                      grid_steps=config.grid_steps, threshold=config.threshold, grid_batch=config.grid_batch)
+                      grid_steps=config.grid_steps, threshold=run_threshold(config, prepared),
+                      grid_batch=config.grid_batch)
         runs.append((jax.device_get(result.params), summarize(ev)))
     (pa, ma), (pb, mb) = runs
     param_diff = max(float(np.max(np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64))))

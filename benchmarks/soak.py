@@ -21,7 +21,7 @@ from _common import report
 from mamp_jax.config import preset
 from mamp_jax.evaluate import evaluate
 from mamp_jax.methods import build_model
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.pipeline import prepare_spec, run_threshold
 from mamp_jax.train import fit_method, seed_keys
 
 
@@ -56,7 +56,7 @@ def main():
 
     t0 = time.perf_counter()
     ev = jax.block_until_ready(evaluate(model, result.params, prepared.demos, prepared.lengths, grid=args.grid,
-                                        grid_steps=args.steps, threshold=config.threshold,
+                                        grid_steps=args.steps, threshold=run_threshold(config, prepared),
                                         grid_batch=args.grid_batch, run_axes=1))
     grid_s = time.perf_counter() - t0
     end_mib = peak_mib()

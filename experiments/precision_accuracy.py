@@ -161,7 +161,8 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     table = {"summary": {"method": args.method, "data": args.data, "preset": args.preset,
                          "iterations": config.iterations, "seeds": args.seeds, "precisions": args.precisions,
-                         "grid": config.grid, "grid_steps": config.grid_steps, "threshold": config.threshold,
+                         "grid": config.grid, "grid_steps": config.grid_steps,
+                         "threshold": config.threshold or f"{config.threshold_pct:g} % of the workspace diagonal",
                          "device": device_description(), "python": platform.python_version(),
                          "date": time.strftime("%Y-%m-%d")}, "rows": {}, "max_change": {}}
     for precision in args.precisions:

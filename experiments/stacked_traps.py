@@ -48,6 +48,7 @@ from mamp_jax.data import denormalize, normalize  # noqa: E402
 from mamp_jax.evaluate import evaluate  # noqa: E402
 from mamp_jax.methods import build_model  # noqa: E402
 from mamp_jax.methods.stacked import single_goal_config  # noqa: E402
+from mamp_jax.metrics.threshold import threshold_value  # noqa: E402
 from mamp_jax.model import Params, goals_data_units, make_model  # noqa: E402
 from mamp_jax.pipeline import first_run  # noqa: E402
 from mamp_jax.plot import save_figure  # noqa: E402
@@ -99,8 +100,9 @@ def analyse(config, model, params, runs, run: int, meta: dict) -> tuple[dict, di
     p = first_run(params, run)
     data = first_run(runs, run)
     demos = denormalize(data.demos, data.x_min, data.x_max)
+    threshold = threshold_value(config, data.x_min, data.x_max)
     ev = evaluate(model, p, demos, data.lengths, grid=config.grid, grid_steps=config.grid_steps,
-                  threshold=config.threshold, grid_batch=config.grid_batch, run_axes=0)
+                  threshold=threshold, grid_batch=config.grid_batch, run_axes=0)
     g = ev.grid
     trapped = np.asarray(g.spurious & ~g.still_moving)
     ends = jnp.asarray(np.asarray(g.ends)[trapped])
@@ -123,13 +125,13 @@ def analyse(config, model, params, runs, run: int, meta: dict) -> tuple[dict, di
     at_edge = np.asarray(jnp.any((jnp.abs(z) >= 1.0 - 1e-4) & (raw * jnp.sign(z) > 0), axis=-1))
     head_on = ~at_edge & near & np.asarray((into_other > 0) & (into_own > 0))
     speed_own = np.asarray(jnp.linalg.norm(v_own, axis=-1))
-    own_equilibrium = ~at_edge & ~head_on & (speed_own <= config.threshold / 1000.0)
+    own_equilibrium = ~at_edge & ~head_on & (speed_own <= threshold / 1000.0)
     n_grid = int(np.asarray(g.spurious).size)
     n_trapped = int(trapped.sum())
     # Trapped ends closer than the threshold are one trap: its place, region, kind and how many starts it holds.
     points = []
     if n_trapped:
-        cells, first, counts = np.unique(np.round(np.asarray(ends) / config.threshold), axis=0, return_index=True,
+        cells, first, counts = np.unique(np.round(np.asarray(ends) / threshold), axis=0, return_index=True,
                                          return_counts=True)
         kind = np.select([at_edge, head_on, own_equilibrium], ["workspace edge", "head-on", "own equilibrium"],
                          "other")
@@ -144,7 +146,7 @@ def analyse(config, model, params, runs, run: int, meta: dict) -> tuple[dict, di
     report = {
         "params": meta.get("params_dir"), "run": run, "dataset": meta["datasets"][run // meta["seeds"]],
         "seed": meta["seed"] + run % meta["seeds"], "grid": config.grid, "grid_steps": config.grid_steps,
-        "threshold": config.threshold,
+        "threshold": threshold,
         "spurious_pct": float(g.spurious_pct), "still_moving_pct": float(g.still_moving_pct),
         "trapped": n_trapped, "trapped_pct": 100.0 * n_trapped / n_grid,
         "trapped_at_boundary": int(near.sum()), "trapped_head_on": int(head_on.sum()),

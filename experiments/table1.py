@@ -651,8 +651,10 @@ def table_from_runs(run_dirs) -> dict:
     runs = [read_run(d) for d in run_dirs]
     protocol = {}
     for r in runs:
-        info = r["metrics"]["run"]
-        values = {k: info[k] for k in ("grid", "grid_steps", "threshold", "iterations")}
+        info, config = r["metrics"]["run"], r["config"]
+        # The threshold as it was set: data units, or a share of each dataset's own workspace.
+        values = {k: info[k] for k in ("grid", "grid_steps", "iterations")}
+        values["threshold"] = config.threshold or f"{config.threshold_pct:g} % of the workspace diagonal"
         for k, v in values.items():
             if protocol.setdefault(k, (v, r["dir"]))[0] != v:
                 raise ValueError(f"run {r['dir']}: {k} {v} differs from run {protocol[k][1]}'s {protocol[k][0]} "
@@ -788,6 +790,11 @@ def per_dataset_table(datasets: list[str], units: list[str] | None, methods: dic
     return lines + [""]
 
 
+def _threshold_words(threshold) -> str:
+    """``12.5 data units``, or a relative threshold's own words (``1 % of the workspace diagonal``)."""
+    return f"{threshold} data units" if isinstance(threshold, (int, float)) else str(threshold)
+
+
 def markdown(table: dict) -> str:
     s = table["summary"]
     lines = ["# Table 1: multi-goal methods (means ± std over seeds and datasets)", "",
@@ -797,7 +804,7 @@ def markdown(table: dict) -> str:
                 f"dataset). " if s.get("max_points") else "")
              + "Grid "
              f"{s['grid']}x{s['grid']} over each dataset's workspace, {s['grid_steps']} Euler steps; a start is "
-             f"spurious if it ends farther than {s['threshold']} data units from every goal (data units: mm for "
+             f"spurious if it ends farther than {_threshold_words(s['threshold'])} from every goal (data units: mm for "
              f"synthetic and LASA sets, pixels for LAIR, neither for a mix of both, scaled to its parts' mean size)"
              + "; 'of which still moving': spurious starts that one more step still moves by more than "
                "1/1000 of the threshold (late, not trapped); 'at the edge': spurious starts held on the workspace "

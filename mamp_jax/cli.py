@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections import Counter
 
 from . import jsonio
@@ -133,6 +134,23 @@ def main(argv: list[str] | None = None) -> int:
 
     use_gpu_defaults()  # before the first JAX computation of a `mamp` process; see mamp_jax.xla_options
     use_compilation_cache()  # a later call with the same programs loads them (mamp_jax.compile_cache)
+    with warnings.catch_warnings():
+        warnings.showwarning = _warning_printer(args.command, warnings.showwarning)
+        return _command(args)
+
+
+def _warning_printer(command: str, fallback):
+    """``warnings.showwarning`` that prints the library's own warnings as one line, ``mamp CMD: warning: ...``
+    (the message names the input and the problem), and any other warning as Python does."""
+    def show(message, category, filename, lineno, file=None, line=None):
+        if category.__module__.startswith("mamp_jax"):
+            print(f"mamp {command}: warning: {message}", file=sys.stderr if file is None else file)
+        else:
+            fallback(message, category, filename, lineno, file, line)
+    return show
+
+
+def _command(args) -> int:
     try:
         if args.command == "train":
             return _train(args)
@@ -351,6 +369,9 @@ def run() -> None:
     crashes the process (a segmentation fault, exit 139). Every file is already written and closed then."""
     import os
 
+    from .interrupts import handle_ctrl_c
+
+    handle_ctrl_c()  # a Ctrl-C that lands in a garbage-collector callback is not swallowed
     try:
         code = main()
     except KeyboardInterrupt:  # a second Ctrl-C while the first one's checkpoint was being written

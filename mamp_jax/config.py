@@ -236,7 +236,11 @@ class Config:
     grid: int = 100
     grid_steps: int = 500
     grid_batch: int = 16_384
-    threshold: float = 2.0  # data units (mm for LASA): CONDOR's spurious-attractor threshold
+    # The spurious-attractor threshold (mamp_jax.metrics.threshold): an absolute distance in data units when
+    # > 0, else threshold_pct % of the workspace diagonal (the same in any unit). CONDOR's 2 mm on LASA is
+    # 2.2-2.9 % of its shapes' diagonals, so 2 % is at least as strict on every one of them.
+    threshold: float = 0.0
+    threshold_pct: float = 2.0
 
     def __post_init__(self):
         # Types first (a string where a number belongs would break the range checks below). ints are
@@ -286,10 +290,14 @@ class Config:
         if self.latent_dynamics == "partitioned" and self.n_goals != 2:
             problems.append(f"n_goals={self.n_goals} (latent_dynamics 'partitioned' has exactly 2 attractors)")
         for name in ("sigma", "double_well", "mapping_distance", "lyapunov_rate", "correction_band", "learning_rate",
-                     "threshold"):
+                     "threshold_pct"):
             if not getattr(self, name) > 0:
                 problems.append(f"{name}={getattr(self, name)} (must be > 0)")
-        for name in ("margin", "triplet_margin", "mapping_weight", "imitation_weight", "stability_weight",
+        if not math.isfinite(self.threshold):
+            problems.append(f"threshold={self.threshold} (data units, finite; 0 for threshold_pct of the workspace)")
+        if self.threshold_pct > 100:
+            problems.append(f"threshold_pct={self.threshold_pct} (a percentage of the workspace diagonal, <= 100)")
+        for name in ("threshold", "margin", "triplet_margin", "mapping_weight", "imitation_weight", "stability_weight",
                      "workspace_margin", "weight_decay", "fixed_gain", "correction_eps"):
             if getattr(self, name) < 0:
                 problems.append(f"{name}={getattr(self, name)} (must be >= 0)")

@@ -25,6 +25,7 @@ from .manifolds import Space, euclidean_mask, space_for
 from .metrics.curves import curve_metrics, rmse_batch
 from .metrics.grid import end_states
 from .metrics.pose import PoseErrors, space_errors, sphere_angle
+from .metrics.threshold import threshold_value
 from .model import Model, Params, goals_data_units
 from .rollout import rollout
 
@@ -104,8 +105,10 @@ def evaluate_pose(model: Model, params: Params, demos, lengths, config: Config, 
                   steps: int | None = None, run_axes: int = 1) -> PoseEvaluation:
     """:func:`evaluate_pose_one` vmapped over ``run_axes`` leading axes of ``params``, compiled once per
     model and settings (``config.eval_starts`` starts and ``config.grid_steps`` steps unless given)."""
+    s = params.stats  # one workspace for every run: the first's sets a relative threshold
+    x_min, x_max = (np.asarray(v).reshape(-1, model.dim)[0] for v in (s.x_min, s.x_max))
     fn = _compiled(model, n_starts or config.eval_starts, config.grid_steps if steps is None else steps,
-                   config.threshold, config.angle_threshold, config.grid_batch, run_axes)
+                   threshold_value(config, x_min, x_max), config.angle_threshold, config.grid_batch, run_axes)
     return fn(params, jnp.asarray(demos, jnp.float32), jnp.asarray(lengths))
 
 

@@ -7,6 +7,7 @@ import platform
 import re
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -34,6 +35,7 @@ from .distributed import is_main_process
 from .evaluate import Evaluation, evaluate, summarize
 from .methods import build_model
 from .metrics.latent import model_latent_attractors, summarize_latent
+from .metrics.threshold import ThresholdWarning, threshold_pct, threshold_value, threshold_warning
 from .model import Model, Params, goals_data_units
 from .run_folder import RunFolder, check_out_dir, claim, give_back, release_previous, run_status
 from .run_size import check_run_size
@@ -124,10 +126,32 @@ def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Confi
 
         return evaluate_contour(model, params, prepared.contour.theta, grid=grid or config.grid,
                                 grid_steps=config.grid_steps if grid_steps is None else grid_steps,
-                                threshold=config.threshold, grid_batch=config.grid_batch, run_axes=1)
+                                threshold=run_threshold(config, prepared), grid_batch=config.grid_batch,
+                                run_axes=1)
     return evaluate(model, params, prepared.demos, prepared.lengths, grid=grid or config.grid,
                     grid_steps=config.grid_steps if grid_steps is None else grid_steps,
-                    threshold=config.threshold, grid_batch=config.grid_batch, run_axes=1)
+                    threshold=run_threshold(config, prepared), grid_batch=config.grid_batch, run_axes=1)
+
+
+def run_threshold(config: Config, prepared: Prepared) -> float:
+    """The spurious threshold in data units on ``prepared``'s workspace (:mod:`mamp_jax.metrics.threshold`)."""
+    return threshold_value(config, prepared.dataset.x_min, prepared.dataset.x_max)
+
+
+def threshold_entry(config: Config, prepared: Prepared) -> dict:
+    """``metrics.json``'s record of the threshold: in data units, as % of the workspace diagonal, and whether
+    it was given in data units (``absolute``) or as that percentage."""
+    x_min, x_max = prepared.dataset.x_min, prepared.dataset.x_max
+    return {"threshold": run_threshold(config, prepared), "threshold_pct": threshold_pct(config, x_min, x_max),
+            "threshold_absolute": config.threshold > 0}
+
+
+def warn_threshold(config: Config, prepared: Prepared, stacklevel: int = 3) -> None:
+    """A :class:`~mamp_jax.metrics.threshold.ThresholdWarning` where an absolute threshold does not fit the
+    data (``stacklevel`` frames up: the caller of the public job)."""
+    problem = threshold_warning(config, prepared.dataset.x_min, prepared.dataset.x_max)
+    if problem:
+        warnings.warn(f"{prepared.name}: {problem}", ThresholdWarning, stacklevel=stacklevel)
 
 
 def data_crossings(prepared: Prepared) -> dict | None:
@@ -190,6 +214,7 @@ def _checked_job(config: Config, spec: str, n_seeds: int, seed: int, resume: boo
         raise ValueError(f"--seeds {n_seeds}: must be >= 1")
     prepared = prepare_spec(spec, config)  # bad data fails here, before anything is written
     check_run_size(config, n_seeds, prepared.dataset.dim)
+    warn_threshold(config, prepared, stacklevel=4)  # _checked_job <- train_job/tune <- the caller
     if jax.process_count() > 1 and (config.checkpoint_every or resume):
         raise ValueError("checkpoint_every and --resume work within one process only, not across "
                          f"{jax.process_count()} processes (jax.distributed): set checkpoint_every=0")
@@ -318,7 +343,7 @@ def _evaluate_and_write(job: _Job, out_dir: Path, params: Params, logs: dict, tr
             "first_chunk_seconds": training["first_chunk_seconds"], "eval_seconds": eval_seconds,
             "iterations_per_second": config.iterations / max(training["train_seconds"], 1e-9),
             "device": device_description(), "grid": config.grid, "grid_steps": config.grid_steps,
-            "threshold": config.threshold, "selected_iteration": training["selected_iteration"],
+            **threshold_entry(config, prepared), "selected_iteration": training["selected_iteration"],
             **({"skipped_steps": training["skipped_steps"]} if "skipped_steps" in training else {}),
             "resumed_from_iteration": training["resumed_from_iteration"],
             # A warm persistent cache (mamp_jax.compile_cache) takes the compile time out of train_seconds.
@@ -547,7 +572,7 @@ def _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run,
     written = [
         pose_paths_figure(plots_dir / "pose_paths.png", model, params, prepared, evaluation, run, steps=steps),
         plot.pose_errors(plots_dir / "pose_errors.png", np.asarray(ev.errors.position_error),
-                         np.asarray(ev.errors.angle_error), config.threshold, config.angle_threshold,
+                         np.asarray(ev.errors.angle_error), run_threshold(config, prepared), config.angle_threshold,
                          title=f"{prepared.name}: {len(ev.starts)} random start poses"),
     ]
     if logs:
@@ -653,6 +678,7 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
                          f"{np.asarray(params.stats.x_min).shape[-1]}")
     check_run_size(config.replace(grid=grid or config.grid), int(np.shape(params.stats.x_min)[0]),
                    prepared.dataset.dim)
+    warn_threshold(config, prepared)
     params = jax.tree.map(jnp.asarray, params)
     evaluation = evaluate_run(model, params, prepared, config, grid=grid, grid_steps=steps)
     metrics = summarize_any(evaluation)
@@ -660,7 +686,7 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
         metrics.update(workspace_scale(prepared.dataset, metrics))
     metrics.update(latent_entry(model, params, config))
     metrics["run"] = {"run_dir": str(run_dir), "data": spec, "name": prepared.name, "grid": grid or config.grid,
-                      "grid_steps": config.grid_steps if steps is None else steps, "threshold": config.threshold}
+                      "grid_steps": config.grid_steps if steps is None else steps, **threshold_entry(config, prepared)}
     if selection is not None:
         metrics["run"].update(dataset=selection.name, runs=[selection.start, selection.stop])
     out_file = Path(out_file) if out_file else Path(run_dir) / "evaluation.json"

@@ -22,6 +22,7 @@ from .data.types import denormalize
 from .evaluate import at_own_goal, held_at_own_goal
 from .metrics.curves import curve_metrics
 from .metrics.grid import classify_ends, end_states, grid_points
+from .metrics.threshold import spurious_threshold
 from .model import Model, Params, goals_data_units
 from .rollout import final_state, rollout
 
@@ -43,12 +44,14 @@ def score(model: Model, params: Params, data, config: Config) -> Score:
     grid_ends, reproduced_steps, held_ends = joint_rollout(
         step, starts, data.demos[:, 0], config.select_steps, T - 1,
         T - 1 + (config.select_steps if multi_goal_held else 0))
-    grid = classify_ends(starts, denormalize(grid_ends, s.x_min, s.x_max), goals_data_units(s), config.threshold)
+    grid = classify_ends(starts, denormalize(grid_ends, s.x_min, s.x_max), goals_data_units(s),
+                         spurious_threshold(config, s.x_min, s.x_max))
     full = jnp.concatenate([data.demos[:, :1], jnp.swapaxes(reproduced_steps, 0, 1)], axis=1)
     failures, error = jnp.sum(grid.spurious).astype(jnp.float32), _demo_error(full, data, config, s)
     if multi_goal_held:
         later = denormalize(held_ends, s.x_min, s.x_max)
-        held = at_own_goal(later, denormalize(data.demos[:, -1], s.x_min, s.x_max), s, config.threshold)
+        held = at_own_goal(later, denormalize(data.demos[:, -1], s.x_min, s.x_max), s,
+                           spurious_threshold(config, s.x_min, s.x_max))
         failures = failures + jnp.sum((data.lengths > 0) & ~held)
     return Score(failures, error)
 
@@ -106,7 +109,8 @@ def _score_grid_apart(model: Model, params: Params, data, config: Config, step) 
     else:
         starts = grid_points(config.select_grid, model.dim)
         ends = end_states(step, starts, config.select_steps)
-        grid = classify_ends(starts, denormalize(ends, s.x_min, s.x_max), goals_data_units(s), config.threshold)
+        grid = classify_ends(starts, denormalize(ends, s.x_min, s.x_max), goals_data_units(s),
+                         spurious_threshold(config, s.x_min, s.x_max))
         spurious = jnp.sum(grid.spurious).astype(jnp.float32)
     if hasattr(data, "theta"):  # the continuous case: every contour point is a goal, no demos to compare
         return Score(spurious, jnp.mean(grid.goal_distance))
@@ -115,7 +119,7 @@ def _score_grid_apart(model: Model, params: Params, data, config: Config, step) 
     failures, error = spurious, _demo_error(full, data, config, s)
     if config.select_held and s.goals.shape[0] > 1:
         held = held_at_own_goal(step, full[:, -1], denormalize(data.demos[:, -1], s.x_min, s.x_max), s,
-                                config.select_steps, config.threshold)
+                                config.select_steps, spurious_threshold(config, s.x_min, s.x_max))
         failures = failures + jnp.sum((data.lengths > 0) & ~held)
     return Score(failures, error)
 
@@ -125,7 +129,8 @@ def _curved_spurious(model: Model, params: Params, config: Config):
     from .evaluate_pose import random_start_errors
 
     _, _, errors = random_start_errors(model, params, jax.random.key(0), config.select_grid ** 3, config.select_steps,
-                                       config.threshold, config.angle_threshold)
+                                       spurious_threshold(config, params.stats.x_min, params.stats.x_max),
+                                       config.angle_threshold)
     return jnp.sum(~errors.converged).astype(jnp.float32)
 
 

@@ -48,10 +48,10 @@ DEFAULT_CANVAS = (640, 480)
 # Methods offered in the page: every one that learns a 2-D field from demonstrations ending at goals
 # ("continuous" learns a contour of goals and is left out).
 PAGE_METHODS = tuple(m for m in METHODS if m != "continuous")
-# Pixels are small units: the library's 2-unit spurious threshold is 0.25 % of a 640 x 480 canvas' diagonal,
-# far stricter than CONDOR's 2 mm on LASA's ~100 mm; 8 px is 1 %. Hand-drawn demos of one goal end a few
-# pixels apart, so each is bent onto its goal (end_at_goal). Both are shown, and editable, in the page.
-DEFAULT_SET = "threshold=8 end_at_goal=true"
+# The spurious threshold is 2 % of the canvas workspace by default (mamp_jax.metrics.threshold), so pixels
+# need no special value. Hand-drawn demos of one goal end a few pixels apart, so each is bent onto its goal
+# (end_at_goal). Shown, and editable, in the page.
+DEFAULT_SET = "end_at_goal=true"
 RUN_SUBDIR = "run"
 # The config values a training started from the page may take, [low, high] (the low ends are Config's own):
 # every preset fits, CONDOR's published settings among them, and no single value asks for more memory or

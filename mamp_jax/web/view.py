@@ -22,6 +22,7 @@ from ..data.types import denormalize, normalize
 from ..evaluate import saturation_box
 from ..methods import build_model
 from ..metrics.grid import classify_ends, end_states
+from ..metrics.threshold import threshold_value
 from ..model import goals_data_units
 from ..pipeline import field_on_grid, first_run, prepare_spec, select_cell_dataset
 from ..rollout import rollout
@@ -105,6 +106,8 @@ class RunView:
         if metrics_path.is_file():
             metrics = json.loads(metrics_path.read_text())
             self.metrics = {k: metrics[k]["per_seed"][0] for k in METRIC_KEYS if k in metrics}
+        # Data units; a relative threshold is a share of the run's workspace (mamp_jax.metrics.threshold).
+        self.threshold = threshold_value(config, self.params.stats.x_min, self.params.stats.x_max)
         steps = config.grid_steps
         step = self.model.step_normalized
         self._ends = jax.jit(lambda p, z: end_states(lambda x: step(p, x), z, steps, config.grid_batch))
@@ -163,11 +166,11 @@ class RunView:
         ends = denormalize(ends_norm, s.x_min, s.x_max)
         next_ends = denormalize(self._next(self.params, ends_norm), s.x_min, s.x_max)
         grid = jax.device_get(classify_ends(starts, ends, jnp.asarray(self.goals, jnp.float32),
-                                            self.config.threshold, next_ends=next_ends,
+                                            self.threshold, next_ends=next_ends,
                                             box=saturation_box(self.model, s)))
         at_edge = np.zeros(len(starts), bool) if grid.at_edge is None else np.asarray(grid.at_edge)
         run = {"run_dir": str(self.run_dir), "method": self.config.method, "data": self.meta.get("data"),
-               "iterations": self.config.iterations, "n_goals": len(self.goals), "threshold": self.config.threshold,
+               "iterations": self.config.iterations, "n_goals": len(self.goals), "threshold": self.threshold,
                "grid_steps": self.config.grid_steps, "status": self.meta.get("status")}
         return {
             "box": list(box), "xs": xs.tolist(), "ys": ys.tolist(),
@@ -199,4 +202,4 @@ class RunView:
         goal = int(np.argmin(distances))
         return {"start": [x, y], "path": shown.tolist(), "end": path[-1].tolist(), "steps": len(path) - 1,
                 "goal": goal, "distance": float(distances[goal]),
-                "spurious": bool(distances[goal] > self.config.threshold)}
+                "spurious": bool(distances[goal] > self.threshold)}
