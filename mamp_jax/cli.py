@@ -10,6 +10,7 @@ from collections import Counter
 
 from . import jsonio
 from .config import METHODS, PRESETS, parse_overrides, preset
+from .extras import MissingExtra, require
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -155,6 +156,7 @@ def _command(args) -> int:
         if args.command == "train":
             return _train(args)
         if args.command == "tune":
+            require("tune", "mamp tune")
             return _tune(args)
         if args.command == "evaluate":
             from .pipeline import evaluate_job
@@ -164,6 +166,7 @@ def _command(args) -> int:
             print(jsonio.dumps(metrics, indent=2))
             return 0
         if args.command in ("simulate", "robot-demos"):
+            require("robot", f"mamp {args.command}")
             from .robot.job import simulation_flags
 
             simulation_flags()
@@ -185,7 +188,7 @@ def _command(args) -> int:
             for path in plot_job(args.run, seed=args.seed, steps=args.steps, dataset=args.dataset):
                 print(path)
             return 0
-    except ValueError as err:
+    except (ValueError, MissingExtra) as err:
         print(f"mamp {args.command}: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:  # a folder that cannot be written, a full disk: the path and the reason

@@ -117,7 +117,8 @@ def test_the_same_demos_in_mm_m_and_km_give_the_same_metrics(metrics_by_unit):
 def test_the_metrics_json_records_the_threshold_in_data_units_and_as_a_share(metrics_by_unit):
     written = json.loads((metrics_by_unit["m"]["out_dir"] / "metrics.json").read_text())["run"]
     assert written["threshold"] == pytest.approx(metrics_by_unit["m"]["run"]["threshold"])
-    assert written["threshold_pct"] == pytest.approx(Config().threshold_pct, rel=1e-4) and written["threshold_absolute"] is False
+    assert written["threshold_pct"] == pytest.approx(Config().threshold_pct, rel=1e-4)
+    assert written["threshold_absolute"] is False
 
 
 def test_an_absolute_threshold_on_metres_data_warns_once_in_the_library(tmp_path):

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..extras import require
 from .preprocess import check_workspace, workspace_bounds
 from .types import Contour, denormalize, normalize
 
@@ -84,10 +85,9 @@ _STAR_INNER_RATIO = 0.4  # inner / outer radius of the five-pointed star (analyt
 
 
 def _cv2():
-    try:
-        import cv2
-    except ImportError as error:  # pragma: no cover - a dependency of the package
-        raise ImportError("contours from images need OpenCV: pip install opencv-python-headless") from error
+    require("image", "contours from images")
+    import cv2
+
     return cv2
 
 
