@@ -2,7 +2,7 @@
 
 ``CASES`` is the one table: ``(case name, trigger(tmp_path), regex of the message)``. Each trigger must raise
 ``ValueError`` whose message matches the regex, i.e. names the input (file, spec, key, demo) and the problem.
-The README's ``## Troubleshooting`` table lists every case name (checked below). Nothing here trains.
+The ``## Bad input`` table of ``docs/troubleshooting.md`` lists every case name (checked below). Nothing here trains.
 """
 
 from __future__ import annotations
@@ -324,9 +324,9 @@ def test_case_names_are_unique_and_regexes_compile():
 
 
 def _troubleshooting_section() -> str:
-    readme = (ROOT / "README.md").read_text()
-    match = re.search(r"^## Troubleshooting\n(.*?)(?=^## |\Z)", readme, re.S | re.M)
-    assert match, "README has no '## Troubleshooting' section"
+    page = (ROOT / "docs" / "troubleshooting.md").read_text()
+    match = re.search(r"^## Bad input\n(.*?)(?=^## |\Z)", page, re.S | re.M)
+    assert match, "docs/troubleshooting.md has no '## Bad input' section"
     return match.group(1)
 
 
@@ -335,9 +335,9 @@ def test_readme_troubleshooting_table_lists_every_case():
     rows = [line for line in section.splitlines() if line.startswith("| `")]
     listed = {re.match(r"\| `([^`]+)`", row).group(1) for row in rows}
     names = set(_names(CASES)) | set(_names(CLI_CASES))
-    assert not names - listed, f"cases missing from the README troubleshooting table: {sorted(names - listed)}"
+    assert not names - listed, f"cases missing from docs/troubleshooting.md's table: {sorted(names - listed)}"
     stale = listed - names
-    assert not stale, f"README troubleshooting rows with no test case: {sorted(stale)}"
+    assert not stale, f"docs/troubleshooting.md rows with no test case: {sorted(stale)}"
 
 # ---------------------------------------------------------------- the command line: exit code 2, stderr
 
