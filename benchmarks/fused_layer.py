@@ -4,8 +4,8 @@ Usage: ``python benchmarks/fused_layer.py [--seeds 1,32,64] [--rows 250] [--widt
 [--blocks 32x32,64x32x8]``.
 
 The networks' hidden layer is Dense -> LayerNorm -> GELU. XLA compiles it to two kernels (the GEMM, then
-one fusion of bias, normalisation, GELU and padding), and the profiles of the 64-seed ``multi_condor`` step
-(RESULTS.md, sessions 47 and 49) found its ~900 kernels bound by their latency, not their data. This script
+one fusion of bias, normalisation, GELU and padding), and the kernel profiles of the 64-seed ``multi_condor`` step
+(RESULTS.md, "Kernel profiles") find it bound by its kernels' memory traffic, not by launches. This script
 times a chain of ``--layers`` dependent layers (the same weights applied again and again, as an Euler rollout
 applies its networks), ``--seeds`` models vmapped, float16 activations with float32 accumulation and
 statistics, three ways: XLA on the model's own shapes, XLA on the padded shapes the kernel needs (Triton

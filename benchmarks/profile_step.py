@@ -163,8 +163,8 @@ def summarize(events: list[dict], iterations: int, top: int, device_pids=()) -> 
     if not any(by_module.values()):
         raise RuntimeError("the trace has no kernel events (no event names an hlo_module)")
     # GPU kernels never nest, but a CUDA graph's trace puts kernels that overlap on one timeline: only the
-    # CPU's events are reduced to their leaves (session 53: the leaves alone dropped a third of the kernel
-    # time of session 51's graph profiles and showed the dropped time as idle gaps).
+    # CPU's events are reduced to their leaves (on a graph's trace the leaves alone would drop about a third
+    # of the kernel time and show it as idle gaps).
     by_module = {module: [e for e in kernels if e["pid"] in device_pids]
                  + _leaves([e for e in kernels if e["pid"] not in device_pids])
                  for module, kernels in by_module.items()}

@@ -1,5 +1,5 @@
 """One checkpoint-selection round of S vmapped models: the grid and the demonstrations rolled out as one
-batch (``mamp_jax.selection.score``) against each set rolled out alone (the rollout before session 47).
+batch (``mamp_jax.selection.score``) against each set rolled out alone (``apart``).
 
 Usage: ``python benchmarks/selection_round.py [--method condor] [--size condor] [--seeds 1,120]
 [--data SPEC] [--set KEY=VALUE ...]``.

@@ -117,8 +117,8 @@ def data_unit(spec: str) -> str:
 # The table's size preset: CONDOR's networks and losses, fewer iterations (every method, dataset and seed
 # of the table has to fit the GPU budget), and demonstrations of at most about 250 points: the grid's 500
 # Euler steps must cover a demonstration's duration. LASA shapes have 1000 points, so at their recorded
-# speed a start at the far side of a two-shape workspace is still on its way after 500 steps: on the H100
-# (2026-12-15, 5000 iterations) multi_condor left 44-76 % of the grid "spurious" on the LASA/LAIR mixes and
+# speed a start at the far side of a two-shape workspace is still on its way after 500 steps: on a GPU
+# (5000 iterations) multi_condor left 44-76 % of the grid "spurious" on the LASA/LAIR mixes and
 # even one CONDOR per goal (stacked) 10-61 %; on the CPU (quick, Sshape+Angle) the same model had 40 %
 # at 500 steps, 1 % at 1000 and 0 % at 3000. Subsampled in time (one stride per dataset: LASA every 4th
 # point, LAIR every 2nd), 500 steps are twice a demonstration's length.

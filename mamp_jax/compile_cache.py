@@ -1,7 +1,7 @@
 """JAX's persistent compilation cache for mamp_jax's commands.
 
-A ``mamp`` call compiles its training, selection and evaluation programs afresh: on one H200 about 20 s of
-a one-seed ``multi_condor`` call's 119 s (benchmarks/RESULTS.md, session 55), and on the project's 2-core CPU
+A ``mamp`` call compiles its training, selection and evaluation programs afresh: on a GPU about a fifth of
+a one-seed ``multi_condor`` call (benchmarks/RESULTS.md, "Whole calls"), and on the project's 2-core CPU
 a third of a short ``quick`` call (35 against 25 s with the cache). Scripted sweeps call ``mamp`` again and
 again with the same shapes, so the commands keep JAX's compiled programs on disk and the next call with the
 same program, JAX, XLA flags and device loads them instead (those that took JAX's threshold, 1 s by

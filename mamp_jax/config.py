@@ -178,39 +178,38 @@ class Config:
     # With a 16-bit activation_dtype: the networks pad their rows (states per call) and widths to multiples
     # of align_layers once per call and slice their outputs (mamp_jax.nn), the same function; XLA otherwise
     # pads both operands of every float16 / bfloat16 GEMM whose dimensions are not multiples of 8 (the
-    # condor preset's width 300 and 250 states) for the tensor cores, one kernel each. 1: off. On an H200
-    # (session 51, float16, cuBLAS) 8 made 64 multi_condor seeds 1.08x faster (3.77x one seed's cost, against
-    # 4.14x), one seed 0.98x: benchmarks/RESULTS.md. Without a 16-bit activation_dtype it changes nothing.
+    # condor preset's width 300 and 250 states) for the tensor cores, one kernel each. 1: off. 8 is measured
+    # faster for vmapped 16-bit models on a GPU (benchmarks/RESULTS.md, "Layer options"). Without a 16-bit
+    # activation_dtype it changes nothing.
     align_layers: int = 8
     # With align_layers > 1 and a 16-bit activation_dtype: each dense layer whose input width is not a multiple
     # of align_layers carries its bias in its padded kernel against a column of ones in the padding
     # (mamp_jax.nn._run_aligned; no width grows for it), so the backward pass gets the bias gradient from
     # the weight-gradient GEMM rather than from a column-sum kernel per layer and step. The same function.
-    # On an H200 (session 53, float16, cuBLAS) 1.06x faster at 1 multi_condor seed, 1.07x at 64, 1.01x at
-    # 256 condor seeds (benchmarks/RESULTS.md). Without align_layers > 1 and a 16-bit dtype it changes nothing.
+    # Measured faster on a GPU from 1 to 256 vmapped models (benchmarks/RESULTS.md, "Layer options"). Without
+    # align_layers > 1 and a 16-bit dtype it changes nothing.
     fold_bias: bool = True
     # With align_layers > 1 and a 16-bit activation_dtype: every LayerNorm, and each hidden layer's
     # GELU(LayerNorm(.)) as one, gets a hand-written backward pass (mamp_jax.nn._lean_norm) that stores only
     # its input and two numbers per row and recomputes the normalisation and the GELU's tanh. The same
     # function; its gradient in float32. "on" / "off"; "auto": on for up to 16 models per device on a GPU,
-    # where it was measured faster (float16, cuBLAS, multi_condor: H100 1 seed 678 against 489 it/s, 1.38x;
-    # H200 1.37x at 1 seed, 1.14x at 4, 1.06x at 16), off for more (64 seeds 0.96-0.97x, 256 condor seeds
-    # 0.94-0.95x: XLA keeps a float32 cotangent between its passes) and on CPUs (not timed there):
-    # mamp_jax.train.uses_lean_norm_gelu, benchmarks/RESULTS.md.
+    # where it is measured faster, off for more (slower there: XLA keeps a float32 cotangent between its
+    # passes) and on CPUs (not timed there): mamp_jax.train.uses_lean_norm_gelu, benchmarks/RESULTS.md.
     lean_norm_gelu: str = "auto"
     # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
     # stores every step's activations for the backward pass; "step" stores only each step's input and
     # recomputes the networks' forward pass in the backward one; "dots" stores the matmul outputs and
     # recomputes the rest. More arithmetic for less stored activation memory; the same gradient; not with
-    # the tape. On one H100 it was 11-24 % slower (benchmarks/RESULTS.md), so it is for fitting more
+    # the tape. On a GPU it is measured slower (benchmarks/RESULTS.md), so it is for fitting more
     # vmapped seeds into memory, not for speed. "bfloat16" stores every activation, rounded to bfloat16
     # (the forward pass and the loss stay float32, the gradient is approximate): half the traffic between the
     # passes, with no recomputation.
     remat: str = "off"
     # Runs vmapped in one call (seeds, datasets) are split into this many groups whose steps are traced side
     # by side in one loop body (mamp_jax.train.chunk_program): independent, smaller kernel chains that a GPU's
-    # CUDA graph with concurrent regions may overlap. The same models; 1: one vmapped group (on an H100 2 and
-    # 4 groups were slower, 0.92x and 0.74x at 64 multi_condor seeds: benchmarks/RESULTS.md, session 48).
+    # CUDA graph with concurrent regions may overlap. The same models; 1: one vmapped group (2 and 4 groups
+    # are measured slower on a GPU: each smaller kernel costs about as much as the whole batch's;
+    # benchmarks/RESULTS.md).
     run_groups: int = 1
     # Checkpoint selection (CONDOR's protocol): every select_every iterations score the model on a
     # select_grid^dim grid (select_steps Euler steps) and on the demos; keep the best. 0 = keep the last.

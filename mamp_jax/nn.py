@@ -350,7 +350,7 @@ def _lean_norm_fwd(x, scale, offset, n_valid, dtype, gelu):
 def _lean_norm_bwd(n_valid, dtype, gelu, residuals, dh):
     # Autodiff of the composition stores float32 intermediates and the GELU's tanh; this keeps x alone and
     # recomputes them. XLA still writes dz (float32) once and reads it back for the row sums with dx and for
-    # the column sums (session 54's 64-seed profile), so the saving is in residuals, not in passes.
+    # the column sums (as the compiled 64-seed program shows), so the saving is in residuals, not in passes.
     x, mean, rstd, scale, offset = residuals
     xhat = (x.astype(jnp.float32) - mean) * rstd
     dz = dh.astype(jnp.float32)

@@ -75,9 +75,8 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
 
     ``runs`` is how many models one device trains at once (the vmapped seeds or datasets on it). With
     ``defer_weight_grads="auto"`` the tape is on for one model on a GPU/TPU only: there the step is
-    launch-bound and fewer kernels win (H100, condor preset: 404 against 367 it/s), while for many vmapped
-    models it is bandwidth-bound and the tape's concatenated activations cost more than they save (64
-    seeds: 3 117 against 3 891 model-it/s; 256: 3 261 against 4 199). Off on CPUs.
+    launch-bound and fewer kernels win, while for many vmapped models it is bandwidth-bound and the tape's
+    concatenated activations cost more than they save (both measured: benchmarks/RESULTS.md). Off on CPUs.
     """
     if runs < 1:
         raise ValueError(f"runs: {runs}; expected at least 1 model per device")
@@ -90,9 +89,8 @@ def uses_deferred_grads(config: Config, runs: int = 1) -> bool:
     return config.defer_weight_grads == "on" or (jax.default_backend() != "cpu" and runs == 1)
 
 
-# The most models per device that "auto" trains with the lean LayerNorm/GELU backward pass. Measured faster
-# at 1, 4 and 16 vmapped multi_condor seeds (H200, float16, cuBLAS: 1.37x, 1.14x, 1.06x), slower at 64
-# (0.96x H200, 0.97x H100) and at 256 condor seeds (0.95x, 0.94x): benchmarks/RESULTS.md, sessions 54-55.
+# The most models per device that "auto" trains with the lean LayerNorm/GELU backward pass: measured faster
+# on a GPU at 1, 4 and 16 vmapped models, slower at 64 and 256 (benchmarks/RESULTS.md, "Layer options").
 LEAN_NORM_GELU_MAX_RUNS = 16
 
 

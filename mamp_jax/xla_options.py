@@ -2,7 +2,7 @@
 
 XLA reads ``XLA_FLAGS`` once, when JAX starts its backends (the first computation), so these have to be
 in the environment before then. Per-program ``jax.jit(..., compiler_options=...)`` would be the gentler
-route, but on the H100 it did not give the speed-up (benchmarks/RESULTS.md, session 39), so the commands
+route, but on a GPU it does not give the speed-up (benchmarks/RESULTS.md), so the commands
 (``mamp``, ``experiments/``, ``benchmarks/``) set the flag for their own process; a library user calls
 :func:`use_gpu_defaults` first thing, or sets ``XLA_FLAGS`` themselves.
 """
@@ -14,8 +14,8 @@ import warnings
 
 # Lets a CUDA graph run its independent kernels concurrently. A training step is many small kernels with
 # two independent branches (imitation and stability rollouts), so the GPU idles between them otherwise.
-# Measured on one H100 (JAX 0.11.2): condor preset, one model, 408 -> 632 it/s; 64 vmapped seeds
-# 3 921 -> 4 236 model-it/s. The option only touches the GPU backend; XLA on the CPU parses and ignores it.
+# Measured much faster for one model on a GPU, a little for many vmapped seeds (benchmarks/RESULTS.md,
+# "Training step"). The option only touches the GPU backend; XLA on the CPU parses and ignores it.
 GPU_FLAGS = ("--xla_gpu_graph_enable_concurrent_region=true",)
 OPT_OUT = "MAMP_JAX_XLA_DEFAULTS"  # set to 0 (or false, off, no) to leave XLA_FLAGS alone
 
@@ -73,7 +73,7 @@ _hinted = False
 
 def hint_gpu_defaults() -> None:
     """Warns once per process when training runs on a GPU without :data:`GPU_FLAGS` (a library user who
-    did not call :func:`use_gpu_defaults`): on the H100 that leaves a third of the one-model speed unused."""
+    did not call :func:`use_gpu_defaults`): that leaves about a third of the one-model speed unused."""
     global _hinted
     if _hinted or not _on_gpu():
         return

@@ -319,27 +319,21 @@ def test_gradient_error_ranks_the_precision_options():
     assert bad.returncode != 0 and "unknown fp8" in bad.stderr
 
 
-def test_fastest_picks_the_fastest_256_seed_condor_row_of_a_dtype(tmp_path):
-    base = {"benchmark": "seed_scaling", "method": "condor", "seeds": 256, "remat": "off", "xla_flags": ""}
-    rows = [{**base, "activation_dtype": "float32", "model_iterations_per_second": 9000.0},
-            {**base, "activation_dtype": "float16", "model_iterations_per_second": 6000.0, "run_groups": 1},
-            {**base, "activation_dtype": "float16", "model_iterations_per_second": 6700.0, "run_groups": 2,
-             "xla_flags": "--xla_gpu_enable_triton_gemm=false"},
-            {**base, "activation_dtype": "float16", "seeds": 64, "model_iterations_per_second": 9900.0},
-            {**base, "method": "multi_condor", "activation_dtype": "float16", "model_iterations_per_second": 9e4}]
-    results = tmp_path / "results.jsonl"
-    results.write_text("".join(json.dumps(r) + "\n" for r in rows))
-    fastest = BENCH / "device" / "fastest.py"
-
-    def pick(*args):
-        out = subprocess.run([sys.executable, str(fastest), str(results), *args], capture_output=True, text=True)
-        return out.returncode, out.stdout.split(), out.stderr
-
-    assert pick()[1] == ["float32", "off", "0"]
-    assert pick("float16")[1] == ["float16", "off", "1"]
-    assert pick("float16", "groups")[1] == ["float16", "off", "1", "2"]
-    code, _, err = pick("bfloat16")
-    assert code != 0 and "no 256-seed condor seed_scaling row" in err
+def test_device_runner_runs_a_benchmark_and_leaves_its_rows_in_OUT(tmp_path):
+    runner = BENCH / "device" / "run.sh"
+    env = {k: v for k, v in os.environ.items() if k not in ("MAMP_BENCH_NO_RECORD", "MAMP_BENCH_OUT", "MODE")}
+    env.update(OUT=str(tmp_path), MAMP_RUN_READY="1", MAMP_BENCH_COMMIT="abc1234",
+               PYTHONPATH=os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]))
+    out = subprocess.run(["bash", str(runner), "grid_eval", "--preset", "tiny", "--grid", "4,8", "--steps", "3",
+                          "--repeats", "1"], cwd=ROOT, capture_output=True, text=True, env=env)
+    assert out.returncode == 0, out.stdout + out.stderr
+    rows = [json.loads(line) for line in (tmp_path / "results.jsonl").read_text().splitlines()]
+    assert [r["grid_points"] for r in rows] == [16, 64] and {r["commit"] for r in rows} == {"abc1234"}
+    assert "### Grid throughput" in (tmp_path / "RESULTS.md").read_text()
+    assert "python3 benchmarks/grid_eval.py" in out.stdout and "== exit 0" in out.stdout
+    bad = subprocess.run(["bash", str(runner), "no_such_benchmark"], cwd=ROOT, capture_output=True, text=True,
+                         env=env)
+    assert bad.returncode == 2 and "no benchmarks/no_such_benchmark.py" in bad.stderr
 
 
 def test_fused_layer_kernel_is_the_padded_reference_layer(tmp_path):
