@@ -31,6 +31,9 @@ def test_a_second_call_loads_the_programs_the_first_stored(tmp_path):
     cache = tmp_path / "cache"
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}  # the tests' own cache
     env["MAMP_JAX_COMPILATION_CACHE"] = str(cache)
+    # Every program stored, however fast it compiled: JAX stores only those that took over 1 s by default, and
+    # on a loaded machine a program near that line is stored by one call and not by the other.
+    env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
     first, stored = _train(tmp_path / "a", cache, env)
     assert first["compilation_cache"] == str(cache)
     assert any(name.endswith("-cache") for name in stored)  # the compiled programs
