@@ -11,6 +11,7 @@ import pytest
 optuna = pytest.importorskip("optuna")
 
 from mamp_jax import tune as tu  # noqa: E402
+from mamp_jax import tune_objective  # noqa: E402
 from mamp_jax.cli import _base_config, _parser, main  # noqa: E402
 from mamp_jax.config import Config, preset  # noqa: E402
 
@@ -109,7 +110,7 @@ def test_a_numerical_fault_prunes_the_trial_with_its_message(tmp_path, monkeypat
         raise NumericalFault("training stopped: non-finite loss at iteration 7", 7, {"loss": [float("nan")]}, [0],
                              Progress(None, 0, {}))
 
-    monkeypatch.setattr(tu, "fit_method", diverge)
+    monkeypatch.setattr(tune_objective, "fit_method", diverge)  # where make_objective looks it up
     space = tu.SearchSpace.from_dict({"learning_rate": {"low": 1e-4, "high": 1e-3}})
     study = tu.tune(_tiny_config(), DATA, 2, space=space, out_dir=tmp_path, progress=False)
     assert [t.state for t in study.trials] == [optuna.trial.TrialState.PRUNED] * 2  # the study went on
