@@ -27,7 +27,7 @@ def output_dir() -> Path:
 
 def benchmark_dataset(config, spec: str = "lasa:Sshape"):
     """The preprocessed dataset the benchmarks train on (LASA Sshape: 7 demos x 1000 points)."""
-    from mamp_jax.pipeline import prepare_spec
+    from mamp_jax.prepared import prepare_spec
 
     return prepare_spec(spec, config)
 
@@ -45,7 +45,7 @@ def timed(fn, *args, repeats: int = 3):
 
 def report(name: str, figures: dict) -> None:
     """Prints ``figures`` as JSON and appends it to ``results.jsonl`` in :func:`output_dir`."""
-    from mamp_jax.pipeline import device_description
+    from mamp_jax.device import device_description
 
     row = {"benchmark": name, "device": device_description(), "jax": jax.__version__,
            "date": time.strftime("%Y-%m-%d"), "commit": _commit(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
@@ -101,7 +101,7 @@ def append_table(title: str, rows: list[dict], columns: list[str], note: str = "
     """Appends ``rows`` as a Markdown table to ``RESULTS.md`` under a heading that names the machine, the
     device, the versions and the date (skipped under ``MAMP_BENCH_NO_RECORD``, as the tests run it); it goes
     to :func:`output_dir`."""
-    from mamp_jax.pipeline import cpu_model, device_description
+    from mamp_jax.device import cpu_model, device_description
 
     if os.environ.get("MAMP_BENCH_NO_RECORD") or not rows:
         return

@@ -41,15 +41,14 @@ _LAYERS = {"bf16_layers": (jnp.bfloat16, None), "bf16_hidden": (jnp.bfloat16, jn
 
 def gradient(config, data, net, variant: str | None):
     """The float32 gradient of one training loss of ``config`` at ``net`` under ``variant`` (None: float32)."""
+    layers, last = _LAYERS.get(variant, (None, None))
     method = make_method(config.replace(remat="bfloat16") if variant == "bf16_stored" else config,
-                         data.demos.shape[-1])
+                         data.demos.shape[-1], nn.Layers(layers, last))
     stats = stats_from_dataset(data)
     scale = config.loss_scale if variant in ("fp16_layers", "fp16_hidden") else 1.0
-    layers, last = _LAYERS.get(variant, (None, None))
 
     def loss(net):
-        with nn.activations(layers, last):
-            return method.loss(net, stats, jax.random.key(1), data, 0)[0] * scale
+        return method.loss(net, stats, jax.random.key(1), data, 0)[0] * scale
 
     grad = jax.grad(loss)
     if variant in ("tf32_matmuls", "bf16_matmuls"):

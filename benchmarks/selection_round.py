@@ -23,9 +23,9 @@ from _common import append_table, benchmark_dataset, compile_and_time, int_list,
 from train_sweep import DEFAULT_DATA, GOAL_SETS
 
 from mamp_jax.config import parse_overrides, preset
+from mamp_jax.device import device_description
 from mamp_jax.methods import build_model
 from mamp_jax.model import stats_from_dataset
-from mamp_jax.pipeline import device_description
 from mamp_jax.selection import _score_grid_apart, score
 
 

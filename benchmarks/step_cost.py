@@ -28,11 +28,10 @@ import jax.numpy as jnp
 from _common import append_table, benchmark_dataset, int_list, report, settings_suffix
 from train_sweep import DEFAULT_DATA, GOAL_SETS
 
-from mamp_jax import nn
 from mamp_jax.config import parse_overrides, preset
 from mamp_jax.methods import make_method
 from mamp_jax.model import stats_from_dataset
-from mamp_jax.train import layer_dtypes, make_trainer, seed_keys
+from mamp_jax.train import make_trainer, seed_keys, training_layers
 
 
 def step_cost(config, spec: str, seeds: int) -> dict:
@@ -53,15 +52,15 @@ def step_cost(config, spec: str, seeds: int) -> dict:
 def residual_bytes(config, spec: str) -> int:
     """Bytes of the residuals that ``jax.vjp`` of one model's loss keeps for its backward pass (traced only)."""
     data = jax.tree.map(jnp.asarray, benchmark_dataset(config, spec).dataset)
-    method = make_method(config, data.demos.shape[-1])
+    # The networks at the training step's layers (dtype and layer options).
+    method = make_method(config, data.demos.shape[-1], training_layers(config))
     stats = stats_from_dataset(data)
     net = jax.eval_shape(lambda k: method.model.init(k, stats).net, jax.random.key(0))
 
     def backward(net):  # the vjp closure is a pytree whose leaves are the residuals
         return jax.vjp(lambda n: method.loss(n, stats, jax.random.key(1), data, 0)[0], net)[1]
 
-    with nn.activations(*layer_dtypes(config)):  # the layers' dtypes, as the training step sets them
-        return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree.leaves(jax.eval_shape(backward, net)))
+    return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree.leaves(jax.eval_shape(backward, net)))
 
 
 RESULTS = Path(__file__).with_name("results.jsonl")

@@ -29,11 +29,10 @@ def main():
     ap.add_argument("--unroll", type=int, choices=(0, 1), default=None, help="override config.unroll")
     ap.add_argument("--shared", type=int, choices=(0, 1), default=None, help="override config.shared_rollout")
     ap.add_argument("--narrow", type=int, choices=(0, 1), default=1,
-                    help="0: 2-4-wide tapped layers as matmuls (mamp_jax.tape.NARROW = 0), to measure that form")
+                    help="0: 2-4-wide tapped layers as matmuls (the tape's narrow=0), to measure that form")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
     args = ap.parse_args()
-    if not args.narrow:
-        tape.NARROW = 0
+    narrow = tape.NARROW if args.narrow else 0
 
     # Time the training iterations alone: checkpoint selection (every 1000 iterations) is off here.
     config = preset(args.preset).replace(select_every=0, **parse_overrides(args.set))
@@ -42,7 +41,7 @@ def main():
     if args.shared is not None:
         config = config.replace(shared_rollout=bool(args.shared))
     data = jax.tree.map(jnp.asarray, benchmark_dataset(config, args.data).dataset)
-    trainer = make_trainer(config, data.demos.shape[-1], runs=args.seeds)
+    trainer = make_trainer(config, data.demos.shape[-1], runs=args.seeds, narrow=narrow)
     if args.seeds == 1:  # the single-model program, as `mamp train` runs it
         state = jax.jit(trainer.init)(jax.random.key(0), data)
         run = jax.jit(lambda s, d: trainer.run(s, d, args.chunk))
@@ -61,7 +60,7 @@ def main():
         "unroll": config.unroll, "shared_rollout": config.shared_rollout,
         "deferred_weight_grads": uses_deferred_grads(config, args.seeds),
         "lean_norm_gelu": uses_lean_norm_gelu(config, args.seeds), "flat_optimizer": config.flat_optimizer,
-        "narrow_dense": tape.NARROW, "matmul_precision": config.matmul_precision,
+        "narrow_dense": narrow, "matmul_precision": config.matmul_precision,
         "activation_dtype": config.activation_dtype,
         "overrides": args.set,
         "iterations_per_second": round(its, 2),

@@ -25,10 +25,13 @@ from mamp_jax import jsonio
 from mamp_jax.checkpoint import atomic_write, save_params
 from mamp_jax.config import parse_overrides, preset
 from mamp_jax.data import LASA_NAMES
+from mamp_jax.device import device_description
 from mamp_jax.evaluate import evaluate
 from mamp_jax.model import goals_data_units, make_model
-from mamp_jax.pipeline import device_description, field_on_grid, first_run, prepare_spec
 from mamp_jax.plot import save_figure
+from mamp_jax.prepared import prepare_spec
+from mamp_jax.run_metrics import first_run
+from mamp_jax.run_plots import field_on_grid
 from mamp_jax.train import fit, seed_keys
 
 RESULTS = Path(__file__).with_name("results")

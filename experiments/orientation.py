@@ -28,10 +28,12 @@ from pathlib import Path
 from mamp_jax import jsonio
 from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import PRESETS, parse_overrides, preset
+from mamp_jax.device import device_description
 from mamp_jax.evaluate_pose import evaluate_pose, summarize_pose
 from mamp_jax.methods import build_model
-from mamp_jax.pipeline import device_description, pose_paths_figure, prepare_spec
 from mamp_jax.plot import _plt, save_figure
+from mamp_jax.prepared import prepare_spec
+from mamp_jax.run_plots import pose_paths_figure
 from mamp_jax.train import fit_method, seed_keys
 
 RESULTS = Path(__file__).with_name("results")

@@ -155,7 +155,8 @@ def figure(path: Path, table: dict) -> None:
 
 def main(argv=None) -> dict:
     args = parse_args(argv)
-    from mamp_jax.pipeline import device_description, train_job
+    from mamp_jax.device import device_description
+    from mamp_jax.pipeline import train_job
 
     config = base_config(args)
     out = Path(args.out)

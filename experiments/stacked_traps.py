@@ -50,8 +50,8 @@ from mamp_jax.methods import build_model  # noqa: E402
 from mamp_jax.methods.stacked import single_goal_config  # noqa: E402
 from mamp_jax.metrics.threshold import threshold_value  # noqa: E402
 from mamp_jax.model import Params, goals_data_units, make_model  # noqa: E402
-from mamp_jax.pipeline import first_run  # noqa: E402
 from mamp_jax.plot import save_figure  # noqa: E402
+from mamp_jax.run_metrics import first_run  # noqa: E402
 
 # An end is "at" a boundary when it lies within this many of its own last step lengths of it, or within
 # this fraction of the goals' spacing, whichever is larger (a trapped end moves < threshold / 1000 a step).

@@ -58,11 +58,14 @@ from mamp_jax.checkpoint import atomic_write, load_run, save_run
 from mamp_jax.config import PRESETS, Config, parse_overrides, preset
 from mamp_jax.data import denormalize
 from mamp_jax.data.preprocess import stack_datasets
+from mamp_jax.device import device_description
 from mamp_jax.evaluate import evaluate
 from mamp_jax.methods import build_model
 from mamp_jax.model import goals_data_units
-from mamp_jax.pipeline import device_description, field_on_grid, first_run, prepare_spec
 from mamp_jax.plot import field_panel, save_figure
+from mamp_jax.prepared import prepare_spec
+from mamp_jax.run_metrics import first_run
+from mamp_jax.run_plots import field_on_grid
 from mamp_jax.train import fit_method, seed_keys
 
 RESULTS = Path(__file__).with_name("results")

@@ -30,10 +30,13 @@ import numpy as np
 from mamp_jax import jsonio
 from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import PRESETS, parse_overrides, preset
+from mamp_jax.device import device_description
 from mamp_jax.evaluate_contour import evaluate_contour, summarize_contour
 from mamp_jax.methods import build_model
-from mamp_jax.pipeline import device_description, field_on_grid, first_run, prepare_spec
 from mamp_jax.plot import _plt, contour_panel, save_figure
+from mamp_jax.prepared import prepare_spec
+from mamp_jax.run_metrics import first_run
+from mamp_jax.run_plots import field_on_grid
 from mamp_jax.train import fit, seed_keys
 
 RESULTS = Path(__file__).with_name("results")

@@ -26,10 +26,13 @@ from tqdm.auto import tqdm
 from mamp_jax import jsonio
 from mamp_jax.config import parse_overrides, preset
 from mamp_jax.data import synthetic_n_goals
+from mamp_jax.device import device_description
 from mamp_jax.evaluate import evaluate
 from mamp_jax.model import Params, goals_data_units, make_model, stats_from_dataset
-from mamp_jax.pipeline import device_description, field_on_grid, latent_entry, prepare_spec
 from mamp_jax.plot import field_panel, save_figure
+from mamp_jax.prepared import prepare_spec
+from mamp_jax.run_metrics import latent_entry
+from mamp_jax.run_plots import field_on_grid
 from mamp_jax.train import make_trainer
 
 RESULTS = Path(__file__).with_name("results")

@@ -11,6 +11,7 @@ from collections import Counter
 from . import jsonio
 from .config import METHODS, PRESETS, parse_overrides, preset
 from .extras import MissingExtra, require
+from .registry import method_spec
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -303,19 +304,19 @@ def _base_config(args):
     overrides = parse_overrides(args.set)
     if args.goals is not None:
         overrides["n_goals"] = args.goals
-    elif args.method != "condor" and args.data.startswith("synthetic:"):
+    elif method_spec(args.method).goals != "one" and args.data.startswith("synthetic:"):
         from .data import synthetic_n_goals
 
         overrides["n_goals"] = synthetic_n_goals(args.data.partition(":")[2].partition("?")[0])
     if args.data.startswith("poses:"):  # the built-in pose sets: 2 goal poses, their own state space
         from .data.poses import pose_set_space
 
-        if args.goals is None and args.method != "puma":
+        if args.goals is None and method_spec(args.method).multi_goal:
             overrides["n_goals"] = 2
         overrides.setdefault("space", pose_set_space(args.data.partition(":")[2].partition("?")[0]))
     if args.iterations is not None:
         overrides["iterations"] = args.iterations
-    if args.method == "continuous" and not args.data.startswith(("image:", "shape:")):
+    if not method_spec(args.method).demonstrations and not args.data.startswith(("image:", "shape:")):
         overrides.setdefault("imitation_weight", 1.0)  # demonstrations given: imitate them (circle through goals)
     return preset(args.preset, args.method).replace(**overrides)
 

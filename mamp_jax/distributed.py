@@ -9,6 +9,7 @@ The program is the same on every process: each one calls :func:`initialize` firs
 from __future__ import annotations
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -53,3 +54,63 @@ def to_host(tree):
         return np.asarray(x)
 
     return jax.tree.map(one, tree)
+
+
+RUN_AXIS = "runs"
+
+
+def run_mesh(devices=None):
+    """A one-axis :class:`jax.sharding.Mesh` (axis ``"runs"``) over ``devices`` (a list, a count of
+    ``jax.devices()``, or ``"all"``), or None for one device / None."""
+    from jax.sharding import Mesh
+
+    if devices is None:
+        return None
+    if devices == "all":
+        devices = jax.devices()
+    elif isinstance(devices, int):
+        available = jax.devices()
+        if not 1 <= devices <= len(available):
+            raise ValueError(f"devices={devices}: this process has {len(available)} device(s) "
+                             f"({available[0].platform}); on the CPU, simulate more with "
+                             "JAX_NUM_CPU_DEVICES=N (set before JAX starts)")
+        devices = available[:devices]
+    devices = list(devices)
+    return Mesh(np.array(devices), (RUN_AXIS,)) if len(devices) > 1 else None
+
+
+def run_sharding(mesh, ndim: int):
+    """The sharding of an array whose leading axis is the run axis: split over the mesh, the rest whole."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    return NamedSharding(mesh, PartitionSpec(RUN_AXIS, *([None] * (ndim - 1))))
+
+
+def shard_runs(mesh, keys, data, data_axis=None):
+    """``keys`` (and ``data`` when batched over runs) padded to a multiple of the mesh size and placed with the
+    run axis split over the mesh; unbatched data is replicated."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    n_devices = mesh.devices.size
+    pad = -keys.shape[0] % n_devices
+    if pad:
+        keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], pad, axis=0)])
+        if data_axis is not None:
+            data = jax.tree.map(lambda a: jnp.concatenate([a, jnp.repeat(a[-1:], pad, axis=0)]), data)
+    keys = _place(keys, run_sharding(mesh, keys.ndim))
+    if data_axis is None:
+        data = jax.tree.map(lambda a: _place(a, NamedSharding(mesh, PartitionSpec())), data)
+    else:
+        data = jax.tree.map(lambda a: _place(a, run_sharding(mesh, a.ndim)), data)
+    return keys, data
+
+
+def _place(x, sharding):
+    """``x`` laid out by ``sharding``; over several processes the same host value on each one becomes one
+    global array (device_put takes host values there, not arrays already on a device)."""
+    if jax.process_count() == 1:
+        return jax.device_put(x, sharding)
+    if jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key):
+        raw = jax.device_put(np.asarray(jax.random.key_data(x)), sharding)
+        return jax.random.wrap_key_data(raw, impl=jax.random.key_impl(x))
+    return jax.device_put(np.asarray(x), sharding)

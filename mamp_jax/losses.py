@@ -16,7 +16,7 @@ def _sq_dist(a, b):
     return jnp.sum((a - b) ** 2, axis=-1)
 
 
-def imitation(step: Callable, windows, unroll: int | bool = 1):
+def imitation(step: Callable, windows, unroll: int | bool | str = 1):
     """Mean squared error of an Euler rollout against demonstration windows.
 
     The rollout starts at ``windows[:, 0]`` and runs ``window - 1`` steps; gradients flow through the
@@ -29,7 +29,7 @@ def imitation(step: Callable, windows, unroll: int | bool = 1):
     return window_mse(imitation_rollout(step, windows, unroll), windows)
 
 
-def imitation_rollout(step: Callable, windows, unroll: int | bool = 1):
+def imitation_rollout(step: Callable, windows, unroll: int | bool | str = 1):
     """``(window - 1, batch, dim)`` states of the rollout from ``windows[:, 0]`` (the start excluded)."""
     return rollout(step, windows[:, 0], windows.shape[1] - 1, unroll=unroll)[1:]
 

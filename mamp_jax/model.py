@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from . import dynamics, manifolds, nn
 from .config import Config
 from .data.types import denormalize, normalize
+from .rollout import PYTHON
 
 
 class Stats(NamedTuple):
@@ -60,15 +61,29 @@ class Model(NamedTuple):
     policy: Callable  # (params, x) -> next state in data units
     config: Config
     dim: int
+    layers: nn.Layers  # how the networks compute (float32 unless a trainer asks otherwise)
+
+    def unroll(self, unroll: int | bool = 1) -> int | bool | str:
+        """The ``unroll`` of a rollout of this model's step: ``"python"`` when its layers are tapped."""
+        return PYTHON if self.layers.tape is not None else unroll
 
 
-def make_model(config: Config, dim: int) -> Model:
-    """Builds the model functions for ``dim``-dimensional states."""
+def config_layers(config: Config, dtype=None, output_dtype=None) -> nn.Layers:
+    """The :class:`~mamp_jax.nn.Layers` of ``config``'s layer options (``align_layers``, ``fold_bias``,
+    ``lean_norm_gelu="on"``) at ``dtype`` (``None``: float32 Flax modules, where those options do nothing)."""
+    if dtype is None:
+        return nn.FLOAT32
+    return nn.Layers(dtype, output_dtype, config.align_layers, config.fold_bias, config.lean_norm_gelu == "on")
+
+
+def make_model(config: Config, dim: int, layers: nn.Layers | None = None) -> Model:
+    """Builds the model functions for ``dim``-dimensional states; ``layers``: how the networks compute
+    (default: float32, :func:`config_layers`)."""
+    layers = config_layers(config) if layers is None else layers
     curve = config.latent_dynamics in dynamics.CURVE_FIELDS
     net_init, encode_net, decode_net, gains_net, beta_net = nn.build(
         config.hidden, config.n_layers, config.latent_dim, dim, config.adaptive_gains,
-        linear_output=config.encoder_output == "linear", beta_net=curve, align=config.align_layers,
-        fold_bias=config.fold_bias, lean_norm_gelu=config.lean_norm_gelu == "on",
+        linear_output=config.encoder_output == "linear", beta_net=curve, layers=layers,
     )
     field = (dynamics.CURVE_FIELDS if curve else dynamics.FIELDS)[config.latent_dynamics]
     # States with sphere parts (PUMA's R^3 x S^3 poses): the box holds the Euclidean coordinates only, and the
@@ -126,7 +141,7 @@ def make_model(config: Config, dim: int) -> Model:
     encode, velocity, policy = data_unit_functions(encode_normalized, step_normalized)
 
     return Model(init, encode_normalized, velocity_normalized, step_normalized, step_with_latent, latent_field,
-                 latent_goals, encode, velocity, policy, config, dim)
+                 latent_goals, encode, velocity, policy, config, dim, layers)
 
 
 def data_unit_functions(encode_normalized: Callable, step_normalized: Callable):
@@ -157,5 +172,5 @@ def goals_data_units(stats: Stats):
     return denormalize(stats.goals, stats.x_min, stats.x_max)
 
 
-__all__ = ["Model", "Params", "Stats", "data_unit_functions", "goals_data_units", "make_model",
+__all__ = ["Model", "Params", "Stats", "config_layers", "data_unit_functions", "goals_data_units", "make_model",
            "stats_from_dataset"]

@@ -7,17 +7,14 @@ normalise the latent state they read.
 
 from __future__ import annotations
 
-import contextlib
+import dataclasses
 import functools
-import threading
 from collections.abc import Sequence
 from typing import Any
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-
-from . import tape
 
 # CONDOR was tuned with PyTorch's default Linear initialisation: weights and biases uniform in
 # +-1/sqrt(fan_in). Using it keeps the published hyperparameters meaningful.
@@ -33,36 +30,40 @@ def _dense(features: int, fan_in: int, dtype=None) -> nn.Dense:
     return nn.Dense(features, dtype=dtype, kernel_init=_kernel_init, bias_init=_bias_init(fan_in))
 
 
-_local = threading.local()
+@dataclasses.dataclass(frozen=True)
+class Layers:
+    """How the networks compute their layers: the same function, only speed and rounding differ.
 
-
-@contextlib.contextmanager
-def activations(dtype, output_dtype=None):
-    """Trace-time context: the networks traced inside it compute their layers in ``dtype`` (e.g.
-    ``jnp.bfloat16``) from float32 parameters and return float32; ``None`` keeps float32 (the default).
-    ``output_dtype``: the dtype of each network's last layer instead (e.g. float32: the latent state and
-    the decoded output are then not rounded to bfloat16, whose 8-bit mantissa cannot resolve the small
-    differences a field near its goal is made of).
-
-    Mixed precision for training (``Config.activation_dtype``): the activations and their cotangents are
-    the step's memory traffic, so halving their size is what speeds a bandwidth-bound step up.
+    Attributes:
+        dtype: the layers' computation dtype from float32 parameters (``jnp.bfloat16``, ``jnp.float16``);
+            ``None``: float32 through the Flax modules (evaluation, and training by default). The outputs
+            are float32 either way, so the latent field, Euler steps and losses downstream stay float32.
+        output_dtype: the dtype of each network's last layer instead (e.g. float32: the latent state and the
+            decoded output are then not rounded to bfloat16, whose 8-bit mantissa cannot resolve the small
+            differences a field near its goal is made of); ``None``: ``dtype``.
+        align, fold_bias, lean_norm_gelu: with ``dtype`` set, the padded layer path (:func:`_run_aligned`).
+        tape: a :class:`mamp_jax.tape.Tape` that every layer is recorded on (deferred weight gradients), or
+            ``None``. Tapped networks are float32 and must not run inside a ``lax`` loop body.
     """
-    previous = getattr(_local, "dtypes", (None, None))
-    _local.dtypes = (dtype, output_dtype if dtype is not None else None)
-    try:
-        yield
-    finally:
-        _local.dtypes = previous
+
+    dtype: Any = None
+    output_dtype: Any = None
+    align: int = 1
+    fold_bias: bool = False
+    lean_norm_gelu: bool = False
+    tape: Any = None
+
+    def __post_init__(self):
+        if self.align < 1:
+            raise ValueError(f"Layers.align: {self.align}; expected at least 1")
+        if self.tape is not None and self.dtype is not None:
+            raise ValueError(f"Layers: a tape records float32 layers, not dtype={self.dtype}")
+
+    def replace(self, **changes) -> Layers:
+        return dataclasses.replace(self, **changes)
 
 
-def activation_dtype():
-    """The dtype set by the innermost :func:`activations` context, or ``None``."""
-    return getattr(_local, "dtypes", (None, None))[0]
-
-
-def output_dtype():
-    """The last layers' dtype set by the innermost :func:`activations` context, or ``None`` (that of the others)."""
-    return getattr(_local, "dtypes", (None, None))[1]
+FLOAT32 = Layers()
 
 
 def _last(module) -> Any:
@@ -130,10 +131,11 @@ class BetaNet(nn.Module):
 
 
 def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains: bool, linear_output: bool = False,
-          beta_net: bool = False, align: int = 1, fold_bias: bool = False, lean_norm_gelu: bool = False):
-    """Returns ``(init, encode, decode, gains, beta)`` pure functions over a dict of Flax variables.
+          beta_net: bool = False, layers: Layers = FLOAT32):
+    """Returns ``(init, encode, decode, gains, beta)`` pure functions over a dict of Flax variables, computed
+    as ``layers`` says (:class:`Layers`; the parameters and the function are the same for every choice).
 
-    ``align`` > 1: inside an :func:`activations` context (mixed-precision training) each network pads its
+    ``layers.align`` > 1 (with ``layers.dtype``, mixed-precision training): each network pads its
     input's rows and every layer's width to multiples of ``align`` once, computes on the padded shapes and
     slices its output (:func:`_run_aligned`): the same function, but float16 / bfloat16 GEMMs whose
     dimensions are multiples of 8 need no pad kernel around each of them (XLA adds one for the tensor
@@ -160,34 +162,28 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
             net["beta"] = beta_module.init(k_beta, jnp.zeros((latent_dim,)))["params"]
         return net
 
-    # While a tape records (mamp_jax.tape: deferred weight gradients in training) the networks run as the
-    # plain functions below, the same arithmetic as the Flax modules with every layer tapped.
-    def apply(module, layers, params, inputs):
-        dtype = activation_dtype()
+    dtype, tape = layers.dtype, layers.tape
+
+    def apply(module, sequence, params, inputs):
+        if tape is not None:  # the plain layer functions, every layer tapped (mamp_jax.tape)
+            return sequence(params, inputs, tape.dense_layer, tape.norm_layer)
         if dtype is None:
             return module.apply({"params": params}, inputs)
-        # The latent field, Euler steps and losses downstream stay float32.
-        if align > 1:
-            out = _run_aligned(layers, params, inputs, align, dtype, output_dtype() or dtype, fold_bias,
-                               lean_norm_gelu)
+        if layers.align > 1:
+            out = _run_aligned(sequence, params, inputs, layers.align, dtype, layers.output_dtype or dtype,
+                               layers.fold_bias, layers.lean_norm_gelu)
         else:
-            out = module.clone(dtype=dtype, output_dtype=output_dtype()).apply({"params": params}, inputs)
+            out = module.clone(dtype=dtype, output_dtype=layers.output_dtype).apply({"params": params}, inputs)
         return out.astype(jnp.result_type(inputs, jnp.float32))
 
     def encode(net, x):
-        if tape.active():
-            return _encoder_tapped(net["encoder"], x, n_layers, encoder.linear_output)
-        layers = functools.partial(_encoder, n_layers=n_layers, linear_output=encoder.linear_output)
-        return apply(encoder, layers, net["encoder"], x)
+        sequence = functools.partial(_encoder, n_layers=n_layers, linear_output=encoder.linear_output)
+        return apply(encoder, sequence, net["encoder"], x)
 
     def decode(net, y):
-        if tape.active():
-            return _decoder_tapped(net["decoder"], y, n_layers)
         return apply(decoder, functools.partial(_decoder, n_layers=n_layers), net["decoder"], y)
 
     def gains(net, y):
-        if tape.active():
-            return _gains_tapped(net["gains"], y)
         return apply(gain_net, _gains, net["gains"], y)
 
     def beta(net, y):
@@ -196,24 +192,17 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
     return init, encode, decode, gains, beta
 
 
-def _normalize(x, epsilon: float = 1e-6, n_valid: int | None = None):
-    """Flax ``LayerNorm``'s statistics (fast variance, clipped at zero) without its scale and bias; with
-    ``n_valid``, over the first ``n_valid`` columns (the rest zero padding, which adds nothing to the sums)."""
+def layer_normalize(x, epsilon: float = 1e-6, n_valid: int | None = None):
+    """LayerNorm without its scale and bias, with Flax ``LayerNorm``'s statistics (fast variance, clipped at
+    zero); with ``n_valid``, over the first ``n_valid`` columns (the rest zero padding, which adds nothing to
+    the sums)."""
     mean, rstd = _norm_stats(x, x.shape[-1] if n_valid is None else n_valid, epsilon)
     return (x - mean) * rstd
 
 
-def _norm(p, x, path):
-    return tape.affine(p, _normalize(x), path)
-
-
-def _tapped_dense(p, x, path, last=False):
-    return tape.dense(p, x, path)
-
-
 # The networks' layer sequences, written once over two layer functions: ``dense(p, x, path, last)`` (``last``:
-# the network's output layer) and ``norm(p, x, path)`` (LayerNorm). The tape binds tape.dense and _norm; the
-# aligned path (_run_aligned) its padded layers.
+# the network's output layer) and ``norm(p, x, path)`` (LayerNorm). A tape binds its tapped layers, the
+# aligned path (_run_aligned) its padded ones.
 def _gelu_of_norm(norm, norm_gelu, p, x, path):
     """GELU(LayerNorm(x)): through ``norm_gelu(p, x, path)`` where the aligned path binds one, else composed."""
     return nn.gelu(norm(p, x, path)) if norm_gelu is None else norm_gelu(p, x, path)
@@ -242,18 +231,6 @@ def _gains(p, y, dense, norm, norm_gelu=None):
     h = _gelu_of_norm(norm, norm_gelu, p["LayerNorm_1"], dense(p["Dense_0"], y, ("gains", "Dense_0")),
                       ("gains", "LayerNorm_1"))
     return nn.sigmoid(dense(p["Dense_1"], h, ("gains", "Dense_1"), last=True))
-
-
-def _encoder_tapped(p, x, n_layers: int, linear_output: bool):
-    return _encoder(p, x, _tapped_dense, _norm, n_layers, linear_output)
-
-
-def _decoder_tapped(p, y, n_layers: int):
-    return _decoder(p, y, _tapped_dense, _norm, n_layers)
-
-
-def _gains_tapped(p, y):
-    return _gains(p, y, _tapped_dense, _norm)
 
 
 def _round_up(n: int, multiple: int) -> int:
@@ -311,7 +288,7 @@ def _run_aligned(layers, params, x, align: int, dtype, last_dtype, fold_bias: bo
         scale, offset = padded_affine(p, h)
         if lean_norm_gelu:
             return _lean_norm(h, scale, offset, p["scale"].shape[0], jnp.dtype(dtype), False)
-        normalized = _normalize(h.astype(jnp.float32), n_valid=p["scale"].shape[0])
+        normalized = layer_normalize(h.astype(jnp.float32), n_valid=p["scale"].shape[0])
         return (normalized * scale + offset).astype(dtype)
 
     def norm_gelu(p, h, path):

@@ -2,21 +2,17 @@
 
 from __future__ import annotations
 
-import os
-import platform
-import re
 import sys
 import time
-import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import jsonio, plot
+from . import jsonio
 from .checkpoint import (
     CONFIG_FILE,
     PARAMS_FILE,
@@ -29,165 +25,26 @@ from .checkpoint import (
     write_meta,
 )
 from .config import Config
-from .data import Dataset, denormalize, load_spec, prepare
-from .data.crossings import crossing_pairs
+from .device import device_description
 from .distributed import is_main_process
-from .evaluate import Evaluation, evaluate, summarize
+from .evaluate import Evaluation
 from .methods import build_model
-from .metrics.latent import model_latent_attractors, summarize_latent
-from .metrics.threshold import ThresholdWarning, threshold_pct, threshold_value, threshold_warning
-from .model import Model, Params, goals_data_units
+from .model import Model, Params
+from .prepared import Prepared, prepare_spec
+from .run_cells import cell_runs, run_spec, safe_name
 from .run_folder import RunFolder, check_out_dir, claim, give_back, release_previous, run_status
+from .run_metrics import (
+    data_crossings,
+    evaluate_run,
+    latent_entry,
+    summarize_any,
+    threshold_entry,
+    warn_threshold,
+    workspace_scale,
+)
+from .run_plots import write_plots
 from .run_size import check_run_size
 from .train import FitResult, NumericalFault, Progress, fit_method, seed_keys
-
-# Methods whose latent system is a designed field with one attractor per goal (the Multi-Condor family).
-MULTI_LATENT = ("multi_condor", "multi_condor_no_tf", "multi_condor_stability_tf", "multi_condor_bc")
-
-
-class Prepared(NamedTuple):
-    dataset: Dataset  # normalised, for training (a ContinuousData for the continuous case)
-    demos: np.ndarray  # (n_demos, T, dim) the same demonstrations in data units, edge-padded
-    lengths: np.ndarray  # (n_demos,)
-    name: str
-    contour: Any = None  # the Contour of the continuous case, else None
-
-
-def prepare_spec(spec: str, config: Config) -> Prepared:
-    """Loads a data spec (``lasa:NAME``, ``synthetic:NAME``, ``files:GLOB``; for the continuous method
-    ``image:PATH``, ``image:builtin/NAME`` or ``shape:NAME``) and preprocesses it."""
-    if config.method == "continuous":
-        return _prepare_contour(spec, config)
-    raw, name = load_spec(spec)
-    dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
-                      resample=config.resample or None, smoothing=config.smoothing, source=spec, space=config.space,
-                      max_points=config.max_points or None, end_at_goal=config.end_at_goal)
-    demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
-    return Prepared(dataset, demos, np.asarray(dataset.lengths), name)
-
-
-CONTOUR_PREFIXES = ("image:", "shape:")
-
-
-def _prepare_contour(spec: str, config: Config) -> Prepared:
-    """A contour spec (``image:``/``shape:``), or demonstrations: then the goal curve is the circle through
-    their ``n_goals`` goals (the thesis' Fig. 31) and the demonstrations are imitated too."""
-    from .data.shapes import load_contour_spec
-    from .methods.continuous import circle_through_goals, continuous_data
-
-    if spec.startswith(CONTOUR_PREFIXES):
-        contour, name = load_contour_spec(spec, n_points=config.contour_points)
-        empty = np.zeros((0, 2, 2), np.float32)
-        return Prepared(continuous_data(contour, config), empty, np.zeros(0, np.int32), name, contour)
-    raw, name = load_spec(spec)
-    dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
-                      resample=config.resample or None, smoothing=config.smoothing, source=spec,
-                      max_points=config.max_points or None, end_at_goal=config.end_at_goal)
-    contour, dataset = circle_through_goals(dataset, config, source=spec)
-    demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
-    return Prepared(continuous_data(contour, config, dataset), demos, np.asarray(dataset.lengths),
-                    f"{name} (circle through {config.n_goals} goals)", contour)
-
-
-def cpu_model(cpuinfo: str | Path = "/proc/cpuinfo") -> str:
-    """The host CPU's model name (Linux ``/proc/cpuinfo``, else :func:`platform.processor`), or ``"unknown"``.
-
-    Records name it because XLA compiles for the host's instruction set: the same seed trains to a
-    different model on another CPU model (bit-identical only on the same one)."""
-    try:
-        for line in Path(cpuinfo).read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() == "model name" and value.strip():
-                return value.strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
-def device_description() -> str:
-    """``platform:kind xN (host)``, e.g. ``gpu:NVIDIA H200 x1 (vm)``; on CPU the kind is the CPU model and its
-    core count, e.g. ``cpu:AMD EPYC (2 cores) x1 (vm)``."""
-    dev = jax.devices()[0]
-    kind = getattr(dev, "device_kind", dev.platform)
-    if dev.platform == "cpu":
-        kind = f"{cpu_model()} ({os.cpu_count()} cores)"
-    where = f"{jax.process_count()} processes" if jax.process_count() > 1 else platform.node()
-    return f"{dev.platform}:{kind} x{jax.device_count()} ({where})"
-
-
-def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Config, *, grid=None,
-                 grid_steps=None) -> Evaluation:
-    if config.space != "euclidean":  # sphere parts: random start poses instead of a grid
-        from .evaluate_pose import evaluate_pose
-
-        return evaluate_pose(model, params, prepared.demos, prepared.lengths, config, steps=grid_steps)
-    if prepared.contour is not None:
-        from .evaluate_contour import evaluate_contour
-
-        return evaluate_contour(model, params, prepared.contour.theta, grid=grid or config.grid,
-                                grid_steps=config.grid_steps if grid_steps is None else grid_steps,
-                                threshold=run_threshold(config, prepared), grid_batch=config.grid_batch,
-                                run_axes=1)
-    return evaluate(model, params, prepared.demos, prepared.lengths, grid=grid or config.grid,
-                    grid_steps=config.grid_steps if grid_steps is None else grid_steps,
-                    threshold=run_threshold(config, prepared), grid_batch=config.grid_batch, run_axes=1)
-
-
-def run_threshold(config: Config, prepared: Prepared) -> float:
-    """The spurious threshold in data units on ``prepared``'s workspace (:mod:`mamp_jax.metrics.threshold`)."""
-    return threshold_value(config, prepared.dataset.x_min, prepared.dataset.x_max)
-
-
-def threshold_entry(config: Config, prepared: Prepared) -> dict:
-    """``metrics.json``'s record of the threshold: in data units, as % of the workspace diagonal, and whether
-    it was given in data units (``absolute``) or as that percentage."""
-    x_min, x_max = prepared.dataset.x_min, prepared.dataset.x_max
-    return {"threshold": run_threshold(config, prepared), "threshold_pct": threshold_pct(config, x_min, x_max),
-            "threshold_absolute": config.threshold > 0}
-
-
-def warn_threshold(config: Config, prepared: Prepared, stacklevel: int = 3) -> None:
-    """A :class:`~mamp_jax.metrics.threshold.ThresholdWarning` where an absolute threshold does not fit the
-    data (``stacklevel`` frames up: the caller of the public job)."""
-    problem = threshold_warning(config, prepared.dataset.x_min, prepared.dataset.x_max)
-    if problem:
-        warnings.warn(f"{prepared.name}: {problem}", ThresholdWarning, stacklevel=stacklevel)
-
-
-def data_crossings(prepared: Prepared) -> dict | None:
-    """For planar multi-goal demonstrations, how many pairs of demonstrations with different goals cross
-    (:func:`mamp_jax.data.crossings.crossing_pairs`): ``crossing_pairs`` and ``pairs_of_different_goals``.
-    None for other data (one goal, a contour, more than 2 dimensions)."""
-    dataset = prepared.dataset
-    if not isinstance(dataset, Dataset) or dataset.dim != 2 or len(prepared.demos) < 2:
-        return None
-    goal_ids = np.asarray(dataset.goal_ids)
-    if len(np.unique(goal_ids)) < 2:
-        return None
-    demos = [d[:n] for d, n in zip(prepared.demos, prepared.lengths)]
-    n_ids = np.bincount(goal_ids)
-    return {"crossing_pairs": len(crossing_pairs(demos, goal_ids)),
-            "pairs_of_different_goals": int((len(goal_ids) ** 2 - np.sum(n_ids ** 2)) // 2)}
-
-
-def latent_entry(model: Model, params: Params, config: Config) -> dict:
-    """``{"latent_attractors": ...}`` for a Multi-Condor model's designed multi-goal latent field (whether
-    each latent goal keeps its own attractor, :mod:`mamp_jax.metrics.latent`); empty for other methods."""
-    if config.method not in MULTI_LATENT or config.n_goals < 2 or config.latent_dynamics == "single":
-        return {}
-    return {"latent_attractors": summarize_latent(model_latent_attractors(model, params))}
-
-
-def workspace_scale(dataset: Dataset, metrics: dict) -> dict:
-    """The data's scale, so distances compare across datasets of different units and sizes: ``workspace``
-    (``x_min``/``x_max``, the normalisation box in data units, and its ``diagonal``) and ``rmse_relative``,
-    the RMSE as a percentage of that diagonal (mean/std/per_seed like ``rmse``)."""
-    x_min, x_max = np.asarray(dataset.x_min, dtype=float), np.asarray(dataset.x_max, dtype=float)
-    diagonal = float(np.linalg.norm(x_max - x_min))
-    per_seed = [100.0 * v / diagonal for v in metrics["rmse"]["per_seed"]]
-    return {"workspace": {"x_min": x_min.tolist(), "x_max": x_max.tolist(), "diagonal": diagonal},
-            "rmse_relative": {"mean": float(np.mean(per_seed)), "std": float(np.std(per_seed)),
-                              "per_seed": per_seed}}
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -456,205 +313,9 @@ def _save_losses(path: Path, logs: dict) -> None:
     atomic_write(path, buffer.getvalue())
 
 
-def first_run(tree, index: int = 0):
-    """The ``index``-th run of a pytree with a leading run axis."""
-    return jax.tree.map(lambda a: a[index], tree)
-
-
-def field_on_grid(model: Model, params: Params, bounds, n: int = 60):
-    """``(xs, ys, velocity (n, n, 2))`` of a 2-D model on an ``n x n`` grid over ``bounds`` (data units)."""
-    lo, hi = np.asarray(bounds[0]), np.asarray(bounds[1])
-    xs = np.linspace(lo[0], hi[0], n)
-    ys = np.linspace(lo[1], hi[1], n)
-    X, Y = np.meshgrid(xs, ys)
-    points = jnp.asarray(np.stack([X, Y], -1), jnp.float32)
-    velocity = jax.jit(model.velocity)(params, points)
-    return xs, ys, np.asarray(velocity)
-
-
-def summarize_any(evaluation) -> dict:
-    """:func:`~mamp_jax.evaluate.summarize`, or its continuous-case counterpart for a contour evaluation."""
-    from .evaluate_contour import ContourEvaluation, summarize_contour
-    from .evaluate_pose import PoseEvaluation, summarize_pose
-
-    if isinstance(evaluation, PoseEvaluation):
-        return summarize_pose(evaluation)
-    return summarize_contour(evaluation) if isinstance(evaluation, ContourEvaluation) else summarize(evaluation)
-
-
-def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evaluation: Evaluation,
-                logs: dict | None = None, run: int = 0, subdir: str | None = None,
-                steps: int | None = None) -> list[Path]:
-    """Writes the standard figures of run ``run`` (seed index) under ``out_dir/plots`` (``/subdir`` if given).
-
-    ``steps``: the Euler steps the evaluation was rolled for, when not the config's ``grid_steps`` (the pose
-    figure rolls its paths again and must match)."""
-    plots_dir = Path(out_dir) / "plots" / (subdir or "")
-    if prepared.contour is not None:
-        return _write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, run)
-    if model.config.space != "euclidean":
-        return _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps)
-    p = first_run(params, run)
-    ev = jax.device_get(first_run(evaluation, run))
-    goals = np.asarray(goals_data_units(p.stats))
-    bounds = (np.asarray(p.stats.x_min), np.asarray(p.stats.x_max))
-    demos, lengths = prepared.demos, prepared.lengths
-    written = [
-        plot.demonstrations(plots_dir / "demonstrations.png", demos, lengths, goals, bounds,
-                            title=f"{prepared.name}: demonstrations"),
-        plot.reproductions(plots_dir / "reproductions.png", demos, lengths, np.asarray(ev.reproductions), goals,
-                           bounds, title=f"{prepared.name}: reproductions"),
-        plot.basins(plots_dir / "grid_basins.png", np.asarray(ev.grid.starts), np.asarray(ev.grid.ends),
-                    np.asarray(ev.grid.nearest_goal), np.asarray(ev.grid.spurious), goals, bounds,
-                    title=f"{prepared.name}: grid",
-                    still_moving=ev.grid.still_moving, at_edge=ev.grid.at_edge),
-    ]
-    if model.dim == 2:
-        xs, ys, vel = field_on_grid(model, p, bounds)
-        written.append(plot.vector_field(plots_dir / "vector_field.png", xs, ys, vel, demos, lengths, goals, bounds,
-                                         title=f"{prepared.name}: learned vector field"))
-    if logs:
-        written.append(plot.losses(plots_dir / "losses.png", logs))
-    return written
-
-
-def _write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, run) -> list[Path]:
-    from .data.types import denormalize as to_data
-
-    p = first_run(params, run)
-    ev = jax.device_get(first_run(evaluation, run))
-    s = p.stats
-    bounds = (np.asarray(s.x_min), np.asarray(s.x_max))
-    contour = np.asarray(goals_data_units(s))
-    negatives = np.asarray(to_data(prepared.contour.negatives, s.x_min, s.x_max))
-    latent = np.asarray(jax.jit(model.encode_normalized)(p, s.goals))
-    xs, ys, vel = field_on_grid(model, p, bounds)
-    written = [plot.contour_figure(plots_dir / "contour_field.png", xs, ys, vel, contour,
-                                   np.asarray(prepared.contour.theta), negatives, np.asarray(ev.grid.ends),
-                                   np.asarray(ev.grid.spurious), latent, bounds,
-                                   title=f"{prepared.name}: learned field, grid ends",
-                                   demos=prepared.demos, lengths=prepared.lengths)]
-    if logs:
-        written.append(plot.losses(plots_dir / "losses.png", logs))
-    return written
-
-
-def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n_paths: int = 60,
-                      steps: int | None = None) -> Path:
-    """``plot.pose_paths`` of run ``run``: its demonstrations and reproductions, the paths from the first
-    ``n_paths`` of the evaluation's random starts (``steps`` Euler steps, default the config's ``grid_steps``),
-    and their angle to the goal they reached over time."""
-    from .data.types import denormalize as to_data
-    from .data.types import normalize as to_norm
-    from .manifolds import space_for
-    from .metrics.pose import sphere_angle
-    from .rollout import rollout
-
-    p = first_run(params, run)
-    ev = jax.device_get(first_run(evaluation, run))
-    s, config = p.stats, model.config
-    goals = np.asarray(goals_data_units(s))
-    z0 = to_norm(jnp.asarray(ev.starts[:n_paths]), s.x_min, s.x_max)
-    n_steps = config.grid_steps if steps is None else steps
-    paths = to_data(jax.jit(lambda q, z: rollout(lambda x: model.step_normalized(q, x), z, n_steps))(p, z0),
-                    s.x_min, s.x_max)
-    paths = np.asarray(jnp.swapaxes(paths, 0, 1))
-    reached = np.asarray(ev.errors.nearest[:n_paths])
-    angles = np.asarray(sphere_angle(jnp.asarray(paths), jnp.asarray(goals[reached])[:, None],
-                                     space_for(config.space, model.dim)))
-    return plot.pose_paths(path, prepared.demos, prepared.lengths, np.asarray(ev.reproductions), paths, reached,
-                           np.asarray(ev.errors.converged[:n_paths]), goals, angles, title=prepared.name)
-
-
-def _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps=None) -> list[Path]:
-    ev = jax.device_get(first_run(evaluation, run))
-    config = model.config
-    written = [
-        pose_paths_figure(plots_dir / "pose_paths.png", model, params, prepared, evaluation, run, steps=steps),
-        plot.pose_errors(plots_dir / "pose_errors.png", np.asarray(ev.errors.position_error),
-                         np.asarray(ev.errors.angle_error), run_threshold(config, prepared), config.angle_threshold,
-                         title=f"{prepared.name}: {len(ev.starts)} random start poses"),
-    ]
-    if logs:
-        written.append(plot.losses(plots_dir / "losses.png", logs))
-    return written
-
-
 def _check_steps(steps: int | None) -> None:
     if steps is not None and steps < 0:
         raise ValueError(f"--steps {steps}: must be >= 0")
-
-
-def _run_spec(run_dir, meta: dict, data_option: bool = True) -> str:
-    """The data spec a run was trained on, from its config.json; a clear error where it names none
-    (``data_option``: whether the command takes ``--data`` instead)."""
-    if meta.get("data"):
-        return meta["data"]
-    fix = "pass --data SPEC to evaluate every run on that data" if data_option else "use mamp evaluate --data SPEC"
-    if meta.get("specs"):  # a Table 1 cell kept with table1.py --save-params: one block of runs per dataset
-        datasets = ", ".join(meta.get("datasets", meta["specs"]))
-        raise ValueError(f"run {run_dir}: a Table 1 cell (runs over {datasets}, dataset-major) names no single "
-                         f"data spec; pass --dataset NAME to take one dataset's runs, or {fix}; for a "
-                         f"stacked_condor cell, experiments/stacked_traps.py CELL --run R explains its traps")
-    raise ValueError(f"run {run_dir}: config.json names no data; {fix}")
-
-
-def _safe_name(name: str) -> str:
-    """``name`` as one folder name."""
-    return re.sub(r"[^\w.+=-]", "_", name)
-
-
-class CellSelection(NamedTuple):
-    """One dataset's block of runs in a Table 1 cell: runs ``start .. stop - 1`` of its params."""
-
-    name: str
-    index: int  # in the cell's datasets
-    start: int
-    stop: int
-    spec: str | None  # None where the cell's spec names a folder it does not record
-
-
-def select_cell_dataset(run_dir, meta: dict, dataset: str) -> CellSelection:
-    """The runs of ``dataset`` (a name from the cell's ``datasets``, or its index) in a Table 1 cell written by
-    ``table1.py --save-params`` (runs dataset-major: run r belongs to dataset r // seeds)."""
-    specs = meta.get("specs")
-    if not specs:
-        raise ValueError(f"--dataset {dataset}: run {run_dir} is not a Table 1 cell (its config.json lists no "
-                         f"datasets); --dataset applies to folders written by table1.py --save-params")
-    names = list(meta.get("datasets", specs))
-    if dataset in names:
-        index = names.index(dataset)
-    elif dataset.lstrip("-").isdigit() and 0 <= int(dataset) < len(names):
-        index = int(dataset)
-    else:
-        raise ValueError(f"--dataset {dataset}: run {run_dir} holds no such dataset (valid: "
-                         f"{', '.join(names)}, or an index 0..{len(names) - 1})")
-    seeds = int(meta.get("seeds", 1))
-    spec = meta.get("resolved_specs", specs)[index]
-    return CellSelection(names[index], index, index * seeds, (index + 1) * seeds, None if "{" in spec else spec)
-
-
-def _cell_runs(run_dir, params, meta: dict, dataset: str | None, spec: str | None, data_option: bool = True):
-    """``(params, spec, selection)``: the params and data spec a command works on, one dataset's block of a
-    Table 1 cell when ``dataset`` is given (or when the cell holds one dataset and no ``spec`` is given)."""
-    chosen = dataset
-    if dataset is None and spec is None and len(meta.get("specs") or ()) == 1:
-        dataset = "0"  # a one-dataset cell: its runs, on its data
-    if dataset is None:
-        return params, spec, None
-    sel = select_cell_dataset(run_dir, meta, dataset)
-    n_runs = int(np.shape(params.stats.x_min)[0])
-    if sel.stop > n_runs:
-        raise ValueError(f"--dataset {dataset}: run {run_dir} holds {n_runs} runs, fewer than its datasets x seeds "
-                         f"({len(meta['specs'])} x {meta.get('seeds', 1)})")
-    if spec is None and sel.spec is None:
-        what = f"--dataset {chosen}" if chosen is not None else f"run {run_dir}"
-        raise ValueError(f"{what}: the cell's spec {meta['specs'][sel.index]!r} names a folder the cell does not "
-                         f"record (saved before table1.py kept resolved specs); "
-                         + ("pass --data SPEC with that folder" if data_option else
-                            "use mamp evaluate --dataset NAME --data SPEC with that folder"))
-    params = jax.tree.map(lambda a: a[sel.start:sel.stop], params)
-    return params, spec or sel.spec, sel
 
 
 def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, steps: int | None = None,
@@ -669,8 +330,8 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
     if out_file is not None and Path(out_file).is_dir():
         raise ValueError(f"--out {out_file}: is a folder; give a file name, e.g. {Path(out_file) / 'evaluation.json'}")
     params, config, meta = load_run(run_dir)
-    params, spec, selection = _cell_runs(run_dir, params, meta, dataset, spec)
-    spec = spec or _run_spec(run_dir, meta)
+    params, spec, selection = cell_runs(run_dir, params, meta, dataset, spec)
+    spec = spec or run_spec(run_dir, meta)
     prepared = prepare_spec(spec, config)
     model = build_model(config, prepared.dataset.dim)
     if prepared.dataset.dim != np.asarray(params.stats.x_min).shape[-1]:
@@ -705,18 +366,18 @@ def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None,
     dataset's runs of a Table 1 cell (see :func:`select_cell_dataset`), drawn under ``RUN/plots/<NAME>/``.
     """
     params, config, meta = load_run(run_dir)
-    params, spec, selection = _cell_runs(run_dir, params, meta, dataset, None, data_option=False)
+    params, spec, selection = cell_runs(run_dir, params, meta, dataset, None, data_option=False)
     first_seed = int(meta.get("seed", 0))
     n_seeds = np.shape(params.stats.x_min)[0]  # saved params always carry the leading run axis
     if seed is not None and not first_seed <= seed < first_seed + n_seeds:
         raise ValueError(f"--seed {seed}: run {run_dir} holds seeds {first_seed}..{first_seed + n_seeds - 1}")
     _check_steps(steps)
-    prepared = prepare_spec(spec or _run_spec(run_dir, meta, data_option=False), config)
+    prepared = prepare_spec(spec or run_spec(run_dir, meta, data_option=False), config)
     model = build_model(config, prepared.dataset.dim)
     params = jax.tree.map(jnp.asarray, params)
     evaluation = evaluate_run(model, params, prepared, config, grid_steps=steps)
     if selection is not None and len(meta["specs"]) > 1:  # one dataset of several: never the cell's own figures
-        subdir = _safe_name(selection.name) + ("" if seed is None else f"/seed{seed}") + (
+        subdir = safe_name(selection.name) + ("" if seed is None else f"/seed{seed}") + (
             "" if steps is None else f"_steps{steps}")
         seed = first_seed if seed is None else seed
         return write_plots(run_dir, model, params, prepared, evaluation, None, run=seed - first_seed, subdir=subdir,
@@ -732,3 +393,6 @@ def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None,
     subdir = f"seed{seed}" + ("" if steps is None else f"_steps{steps}")
     return write_plots(run_dir, model, params, prepared, evaluation, None, run=seed - first_seed, subdir=subdir,
                        steps=steps)
+
+
+__all__ = ["RunInterrupted", "evaluate_job", "plot_job", "resume_job", "train_job"]

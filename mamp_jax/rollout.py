@@ -7,16 +7,15 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from . import tape
+PYTHON = "python"
+"""``unroll=PYTHON``: the loop written out in Python, for steps that must not run in a ``lax`` loop body (a
+:mod:`~mamp_jax.tape`'s tapped layers); the compiled program is the same as with ``unroll=True``."""
 
 
-def rollout(step: Callable, x0, n_steps: int, unroll: int | bool = 1):
-    """Trajectory ``(n_steps + 1, *x0.shape)`` starting with ``x0`` (any leading batch axes).
-
-    While a :mod:`~mamp_jax.tape` records, the loop is unrolled in Python (a tapped layer must not run in a
-    ``lax`` loop body); the compiled program is the same as with ``unroll=True``.
-    """
-    if tape.active():
+def rollout(step: Callable, x0, n_steps: int, unroll: int | bool | str = 1):
+    """Trajectory ``(n_steps + 1, *x0.shape)`` starting with ``x0`` (any leading batch axes); ``unroll`` as
+    :func:`jax.lax.scan`'s, or :data:`PYTHON`."""
+    if unroll == PYTHON:
         xs = [x0]
         for _ in range(n_steps):
             xs.append(step(xs[-1]))

@@ -13,31 +13,37 @@ by arithmetic, so :func:`deferred_grad` moves every weight cotangent out of the 
 * after the backward pass the weight gradients are ``concat(x).T @ concat(delta)`` (one matmul per weight,
   over all its uses), ``sum(delta)`` for biases, ``sum(n * delta)`` for LayerNorm scales.
 
-The result equals ``jax.grad`` of the same loss (the same sum, reordered). The tape is a trace-time
-context: :func:`active` tells the network functions (:mod:`mamp_jax.nn`) and rollouts
-(:mod:`mamp_jax.rollout`) to record; nothing of it exists in the compiled program. A tapped layer must not
-run inside a ``lax`` loop body (its tap would be shared by all iterations; the saved input would leak the
-loop's tracer, which JAX reports as an error): rollouts unroll in Python while a tape is active.
+The result equals ``jax.grad`` of the same loss (the same sum, reordered). The tape is an explicit
+trace-time recorder: :func:`deferred_grad` takes a function that builds the loss from a :class:`Tape`, and
+the loss's networks get it as ``nn.Layers(tape=...)``; nothing of it exists in the compiled program. A
+tapped layer must not run inside a ``lax`` loop body (its tap would be shared by all iterations; the saved
+input would leak the loop's tracer, which JAX reports as an error), so a tapped loss unrolls its rollouts in
+Python (``rollout(..., unroll="python")``).
 """
 
 from __future__ import annotations
 
-import contextlib
-import threading
 from collections.abc import Callable
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 
-_local = threading.local()
+from .nn import layer_normalize
+
+NARROW = 4
+"""The default ``narrow`` of :class:`Tape`: a tapped dense layer with at most this many inputs or outputs (the
+task-space ends of the encoder and decoder: 2 or 3 coordinates) is computed as broadcast products and sums
+instead of a matmul."""
 
 
-class _Tape:
-    """Trace-time recorder. ``taps is None``: record shapes only (the :func:`jax.eval_shape` pass)."""
+class Tape:
+    """Trace-time recorder of one tapped loss. ``taps is None``: record shapes only (the
+    :func:`jax.eval_shape` pass). ``narrow``: see :data:`NARROW` (0: every layer a matmul)."""
 
-    def __init__(self, taps=None):
+    def __init__(self, taps=None, narrow: int = NARROW):
         self.taps = taps
+        self.narrow = narrow
         self.shapes: list[jax.ShapeDtypeStruct] = []
         self.saved: list[jax.Array] = []
         self.records: list[tuple[tuple[str, ...], str]] = []
@@ -53,71 +59,45 @@ class _Tape:
         self.saved.append(saved)
         return out + self.taps[i]
 
+    def dense_layer(self, params, x, path: tuple[str, ...], last: bool = False):
+        """``x @ kernel + bias`` of a Flax ``Dense`` parameter dict, tapped."""
+        kernel, bias = jax.lax.stop_gradient((params["kernel"], params["bias"]))
+        return self.add(narrow_matmul(x, kernel, self.narrow) + bias, x, path, "dense")
 
-@contextlib.contextmanager
-def _recording(taps=None):
-    previous = getattr(_local, "tape", None)
-    _local.tape = tape = _Tape(taps)
-    try:
-        yield tape
-    finally:
-        _local.tape = previous
-
-
-def active() -> _Tape | None:
-    """The tape being recorded at this point of tracing, or ``None``."""
-    return getattr(_local, "tape", None)
+    def norm_layer(self, params, x, path: tuple[str, ...]):
+        """Flax ``LayerNorm`` of ``x`` with its parameter dict, the affine part tapped."""
+        normalized = layer_normalize(x)
+        scale, bias = jax.lax.stop_gradient((params["scale"], params["bias"]))
+        return self.add(normalized * scale + bias, normalized, path, "affine")
 
 
-NARROW = 4
-"""A tapped dense layer with at most this many inputs or outputs (the task-space ends of the encoder and
-decoder: 2 or 3 coordinates) is computed as broadcast products and sums instead of a matmul."""
-
-
-def dense(params, x, path: tuple[str, ...]):
-    """``x @ kernel + bias`` (a Flax ``Dense`` parameter dict), tapped when a tape is active."""
-    tape = active()
-    if tape is None:
-        return x @ params["kernel"] + params["bias"]
-    kernel, bias = jax.lax.stop_gradient((params["kernel"], params["bias"]))
-    return tape.add(_narrow_matmul(x, kernel) + bias, x, path, "dense")
-
-
-def _narrow_matmul(x, kernel):
-    """``x @ kernel``; where a side is at most :data:`NARROW` wide, as a broadcast product and a sum.
+def narrow_matmul(x, kernel, narrow: int = NARROW):
+    """``x @ kernel``; where a side is at most ``narrow`` wide, as a broadcast product and a sum.
 
     A matmul with 2 contracted or 2 output features is one more GPU kernel (and one more in the backward
     pass) whose latency costs as much as a 300-wide one; written elementwise, XLA fuses it (and its
     transpose) into the neighbouring LayerNorm/GELU kernels. Same sum, in float32.
     """
-    if min(kernel.shape) <= NARROW:
+    if min(kernel.shape) <= narrow:
         return jnp.sum(x[..., :, None] * kernel, axis=-2)
     return x @ kernel
 
 
-def affine(params, normalized, path: tuple[str, ...]):
-    """``normalized * scale + bias`` (a Flax ``LayerNorm`` parameter dict), tapped when a tape is active."""
-    tape = active()
-    if tape is None:
-        return normalized * params["scale"] + params["bias"]
-    scale, bias = jax.lax.stop_gradient((params["scale"], params["bias"]))
-    return tape.add(normalized * scale + bias, normalized, path, "affine")
-
-
-def deferred_grad(loss: Callable) -> Callable:
+def deferred_grad(tapped_loss: Callable[[Tape], Callable], narrow: int = NARROW) -> Callable:
     """``jax.grad(loss, has_aux=True)`` with the weight gradients of tapped layers taken after the backward
-    pass (see the module docstring). ``loss(params, *args) -> (scalar, aux)``; ``params`` is a dict tree
-    whose tapped layers are addressed by the ``path`` their network functions pass."""
+    pass (see the module docstring). ``tapped_loss(tape)`` returns the loss ``(params, *args) -> (scalar,
+    aux)`` whose networks record on ``tape`` (``nn.Layers(tape=tape)``); ``params`` is a dict tree whose
+    tapped layers are addressed by the ``path`` their network functions pass."""
 
     def grad(params, *args):
-        with _recording() as recorder:
-            jax.eval_shape(lambda p: loss(p, *args), params)
+        recorder = Tape(narrow=narrow)
+        jax.eval_shape(lambda p: tapped_loss(recorder)(p, *args), params)
         taps = [jnp.zeros(s.shape, s.dtype) for s in recorder.shapes]
         records: list = []
 
         def tapped(params, taps):
-            with _recording(taps) as tape:
-                value, aux = loss(params, *args)
+            tape = Tape(taps, narrow)
+            value, aux = tapped_loss(tape)(params, *args)
             if len(tape.records) != len(taps):
                 raise RuntimeError(f"tape: {len(tape.records)} tapped uses, {len(taps)} recorded")
             records[:] = tape.records

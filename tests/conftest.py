@@ -81,7 +81,7 @@ def tiny_config():
 @pytest.fixture(scope="session")
 def two_goal_data(tiny_config):
     """Synthetic two-goal demonstrations, preprocessed (normalised) for training."""
-    from mamp_jax.pipeline import prepare_spec
+    from mamp_jax.prepared import prepare_spec
 
     return prepare_spec("synthetic:two_goals?n_points=60", tiny_config)
 

@@ -8,7 +8,7 @@ import jax
 import numpy as np
 
 from mamp_jax.config import preset
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.prepared import prepare_spec
 from mamp_jax.train import fit, seed_keys
 
 out = {"devices": len(jax.devices())}

@@ -9,23 +9,25 @@ import pytest
 
 from mamp_jax import nn
 from mamp_jax.config import Config, preset
-from mamp_jax.model import make_model, stats_from_dataset
+from mamp_jax.model import config_layers, make_model, stats_from_dataset
 
 WIDTH, LATENT = 20, 12  # neither a multiple of 8
 
 
-def _networks(align, fold_bias=False):
-    return nn.build(hidden=WIDTH, n_layers=3, latent_dim=LATENT, dim=2, adaptive_gains=True, align=align,
-                    fold_bias=fold_bias)
+def _networks(align, fold_bias=False, lean_norm_gelu=False, hidden=WIDTH, latent_dim=LATENT):
+    """``at(dtype)``: the networks' ``(init, encode, decode, gains, beta)`` with these layer options at
+    ``dtype`` (``None``: the float32 Flax modules)."""
+    options = nn.Layers(align=align, fold_bias=fold_bias, lean_norm_gelu=lean_norm_gelu)
+    return lambda dtype: nn.build(hidden=hidden, n_layers=3, latent_dim=latent_dim, dim=2, adaptive_gains=True,
+                                  layers=options.replace(dtype=dtype))
 
 
 def _forward(networks, dtype):
-    _, encode, decode, gains, _ = networks
+    _, encode, decode, gains, _ = networks(dtype)
 
     def run(net, x):
-        with nn.activations(dtype):
-            y = encode(net, x)
-            return y, decode(net, y), gains(net, y)
+        y = encode(net, x)
+        return y, decode(net, y), gains(net, y)
 
     return run
 
@@ -34,7 +36,7 @@ def _forward(networks, dtype):
 @pytest.mark.parametrize("shape", [(13, 2), (3, 5, 2), (2,)])
 def test_aligned_networks_compute_the_same_function_and_gradients(shape, fold_bias):
     plain, aligned = _networks(1), _networks(8, fold_bias)
-    net = plain[0](jax.random.key(0))
+    net = plain(None)[0](jax.random.key(0))
     x = jax.random.normal(jax.random.key(1), shape)
     want = _forward(plain, jnp.float32)(net, x)
     got = _forward(aligned, jnp.float32)(net, x)
@@ -72,7 +74,7 @@ def _dot_shapes(fn, *args):
 
 def test_aligned_float16_gemms_have_dimensions_that_are_multiples_of_8():
     plain, aligned = _networks(1), _networks(8)
-    net = plain[0](jax.random.key(0))
+    net = plain(None)[0](jax.random.key(0))
     x = jax.random.normal(jax.random.key(1), (250, 2))
     want = _forward(plain, jnp.float16)(net, x)
     got = _forward(aligned, jnp.float16)(net, x)
@@ -106,7 +108,7 @@ def test_folded_biases_take_their_gradient_from_the_gemm():
     """With fold_bias the backward pass has one column sum fewer per dense layer (8 in the three networks):
     the bias gradients come out of the weight-gradient GEMMs, whose dimensions stay multiples of 8."""
     aligned, folded = _networks(8), _networks(8, fold_bias=True)
-    net = aligned[0](jax.random.key(0))
+    net = aligned(None)[0](jax.random.key(0))
     x = jax.random.normal(jax.random.key(1), (250, 2))
 
     def loss(networks):
@@ -122,10 +124,9 @@ def test_folded_biases_take_their_gradient_from_the_gemm():
 def test_folding_grows_no_width():
     """Layers of widths that are multiples of 8 have no padded column to hold the ones: they add their bias
     as usual, and every GEMM keeps the shape it has without fold_bias (only the 2-wide input is folded)."""
-    build = lambda fold: nn.build(hidden=24, n_layers=3, latent_dim=16, dim=2, adaptive_gains=True,  # noqa: E731
-                                  align=8, fold_bias=fold)
+    build = lambda fold: _networks(8, fold, hidden=24, latent_dim=16)  # noqa: E731
     aligned, folded = build(False), build(True)
-    net = aligned[0](jax.random.key(0))
+    net = aligned(None)[0](jax.random.key(0))
     x = jax.random.normal(jax.random.key(1), (250, 2))
     forward = lambda networks: lambda net: _forward(networks, jnp.float16)(net, x)  # noqa: E731
     assert _dot_shapes(forward(folded), net) == _dot_shapes(forward(aligned), net)
@@ -138,10 +139,9 @@ def test_lean_norm_gelu_backward_matches_autodiff(dtype):
     """The hand-written backward pass of GELU(LayerNorm(.)) (Config.lean_norm_gelu) gives autodiff's
     gradients: to float32 rounding at float32, and within float16's rounding at float16 (its backward
     arithmetic is float32, autodiff's float16)."""
-    build = lambda lean: nn.build(hidden=WIDTH, n_layers=3, latent_dim=LATENT, dim=2,  # noqa: E731
-                                  adaptive_gains=True, align=8, lean_norm_gelu=lean)
+    build = lambda lean: _networks(8, lean_norm_gelu=lean)  # noqa: E731
     composed, lean = build(False), build(True)
-    net = composed[0](jax.random.key(0))
+    net = composed(None)[0](jax.random.key(0))
     x = jax.random.normal(jax.random.key(1), (13, 2))
 
     def summed(networks):
@@ -161,12 +161,11 @@ def test_lean_norm_gelu_backward_matches_autodiff(dtype):
 def test_lean_norm_gelu_keeps_fewer_residuals():
     """What the backward pass keeps: the layer inputs and two numbers per row instead of autodiff's float32
     intermediates and the GELU's tanh."""
-    build = lambda lean: nn.build(hidden=WIDTH, n_layers=3, latent_dim=LATENT, dim=2,  # noqa: E731
-                                  adaptive_gains=True, align=8, lean_norm_gelu=lean)
+    build = lambda lean: _networks(8, lean_norm_gelu=lean)  # noqa: E731
     x = jax.random.normal(jax.random.key(1), (250, 2))
 
     def residual_bytes(networks):
-        net = networks[0](jax.random.key(0))
+        net = networks(None)[0](jax.random.key(0))
         vjp = jax.eval_shape(lambda n: jax.vjp(lambda n: sum(jnp.sum(o) for o in _forward(networks, jnp.float16)(n, x)),
                                                n)[1], net)
         return sum(leaf.size * leaf.dtype.itemsize for leaf in jax.tree.leaves(vjp))
@@ -197,19 +196,18 @@ def test_lean_norm_gelu_auto_is_on_for_few_models_on_a_gpu(monkeypatch, tiny_con
     data = jax.tree.map(jnp.asarray, two_goal_data.dataset)
 
     def traces_lean(runs):  # the trainer's networks at its 16-bit layers (the gradient inlines custom_vjp's)
-        model = make_trainer(config, 2, runs=runs).method.model
+        trainer = make_trainer(config, 2, runs=runs)
+        model = make_model(config, 2, trainer.layers)
         params = model.init(jax.random.key(0), stats_from_dataset(data))
-        with nn.activations(jnp.float16):
-            jaxpr = jax.make_jaxpr(lambda p: model.step_normalized(p, data.demos[0, :5]))(params)
-        return "custom_vjp_call" in str(jaxpr)
+        return "custom_vjp_call" in str(jax.make_jaxpr(lambda p: model.step_normalized(p, data.demos[0, :5]))(params))
 
     assert traces_lean(1) and traces_lean(16) and not traces_lean(17)
 
 
 def test_outside_mixed_precision_the_networks_are_the_flax_modules():
-    """Evaluation (float32, no activations context) runs the Flax modules even with align_layers: the
-    padded path is for the 16-bit training step only."""
-    aligned = _networks(8)
+    """Evaluation (float32 layers) runs the Flax modules even with align_layers: the padded path is for the
+    16-bit training step only."""
+    aligned = _networks(8)(None)
     net = aligned[0](jax.random.key(0))
     x = jnp.ones((13, 2))
     shapes = _dot_shapes(lambda n: aligned[1](n, x), net)
@@ -220,12 +218,12 @@ def test_config_passes_align_layers_to_the_model(two_goal_data):
     with pytest.raises(ValueError, match="align_layers=0"):
         Config(align_layers=0)
     config = preset("tiny").replace(align_layers=8, hidden=20, latent_dim=12)
-    model, plain = make_model(config, 2), make_model(config.replace(align_layers=1), 2)
+    model = make_model(config, 2, config_layers(config, jnp.float32))
+    plain = make_model(config.replace(align_layers=1), 2, config_layers(config.replace(align_layers=1), jnp.float32))
     params = plain.init(jax.random.key(0), stats_from_dataset(two_goal_data.dataset))
     z = jax.random.uniform(jax.random.key(1), (10, 2), minval=-1, maxval=1)
-    with nn.activations(jnp.float32):
-        np.testing.assert_allclose(model.step_normalized(params, z), plain.step_normalized(params, z), atol=1e-6)
-        shapes = _dot_shapes(lambda p: model.step_normalized(p, z), params)
+    np.testing.assert_allclose(model.step_normalized(params, z), plain.step_normalized(params, z), atol=1e-6)
+    shapes = _dot_shapes(lambda p: model.step_normalized(p, z), params)
     assert shapes and all(d % 8 == 0 for pair in shapes for shape in pair for d in shape)
 
 

@@ -24,7 +24,8 @@ from mamp_jax.data import (
     load_spec,
     prepare,
 )
-from mamp_jax.pipeline import _run_spec, prepare_spec, select_cell_dataset
+from mamp_jax.prepared import prepare_spec
+from mamp_jax.run_cells import run_spec, select_cell_dataset
 
 ROOT = Path(__file__).resolve().parents[1]
 LAIR = Path("/work/shared/datasets/lair")
@@ -254,11 +255,11 @@ CASES = [
     ("unknown-preset", lambda d: preset("huge"), r"unknown preset 'huge' \(valid: condor"),
     ("grid-too-large-for-dimension", lambda d: _evaluate_grid(100, dim=6), r"grid=100 in 6-D is 1000000000000 starts"),
     ("grid-below-2", lambda d: _evaluate_grid(1, dim=2), r"grid=1 in 2-D .*need >= 2 per axis"),
-    ("evaluate-run-without-data", lambda d: _run_spec(d / "run", {}), r"run .*run: config.json names no data; "
+    ("evaluate-run-without-data", lambda d: run_spec(d / "run", {}), r"run .*run: config.json names no data; "
      r"pass --data SPEC"),
-    ("plot-run-without-data", lambda d: _run_spec(d / "run", {}, data_option=False),
+    ("plot-run-without-data", lambda d: run_spec(d / "run", {}, data_option=False),
      r"run .*run: config.json names no data; use mamp evaluate --data SPEC"),
-    ("evaluate-table1-cell", lambda d: _run_spec(d / "cell", {"specs": ["lasa:Sshape", "lasa:Leaf_1"],
+    ("evaluate-table1-cell", lambda d: run_spec(d / "cell", {"specs": ["lasa:Sshape", "lasa:Leaf_1"],
                                                              "datasets": ["Sshape", "Leaf_1"]}),
      r"cell: a Table 1 cell \(runs over Sshape, Leaf_1, dataset-major\) names no single data spec; "
      r"pass --dataset NAME to take one dataset's runs, or pass --data SPEC"),

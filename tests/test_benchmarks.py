@@ -60,7 +60,7 @@ def test_train_sweep_moves_one_axis_at_a_time():
 
 def test_selection_round_times_the_joint_and_the_separate_rollouts(tmp_path):
     # A seed_scaling row of this device for 2 seeds gives the round's share of its training iterations.
-    from mamp_jax.pipeline import device_description
+    from mamp_jax.device import device_description
 
     row = {"benchmark": "seed_scaling", "device": device_description(), "method": "condor", "size": "tiny",
            "seeds": 2, "model_iterations_per_second": 1000.0}

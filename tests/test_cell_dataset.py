@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from mamp_jax.cli import main
-from mamp_jax.pipeline import evaluate_job, plot_job, select_cell_dataset
+from mamp_jax.pipeline import evaluate_job, plot_job
+from mamp_jax.run_cells import select_cell_dataset
 
 SPEC_A = "synthetic:two_goals?n_points=60"
 SPEC_B = "synthetic:two_goals?n_points=60&seed=5"
@@ -80,7 +81,7 @@ def test_plot_one_dataset_draws_under_its_name(cell):
 
 def test_viewer_shows_the_first_datasets_demonstrations(cell):
     from mamp_jax.config import Config
-    from mamp_jax.pipeline import prepare_spec
+    from mamp_jax.prepared import prepare_spec
     from mamp_jax.web.view import RunView
 
     view = RunView(cell)

@@ -9,7 +9,7 @@ import numpy as np
 from mamp_jax.cli import main
 from mamp_jax.config import preset
 from mamp_jax.methods.continuous import circle_through_goals
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.prepared import prepare_spec
 
 FAST = ["--preset", "tiny", "--iterations", "60", "--no-progress", "--set", "chunk=30", "grid=6", "grid_steps=20"]
 

@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 
 from mamp_jax.config import preset
 from mamp_jax.data.crossings import count_crossings, crossing_pairs
-from mamp_jax.pipeline import data_crossings, prepare_spec
+from mamp_jax.prepared import prepare_spec
+from mamp_jax.run_metrics import data_crossings
 
 ROOT = Path(__file__).resolve().parents[1]
 

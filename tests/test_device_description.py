@@ -5,7 +5,7 @@ import os
 import jax
 import pytest
 
-from mamp_jax.pipeline import cpu_model, device_description
+from mamp_jax.device import cpu_model, device_description
 
 
 def test_cpu_model_reads_the_model_name_line(tmp_path):

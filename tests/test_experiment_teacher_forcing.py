@@ -32,7 +32,7 @@ def test_writes_one_entry_per_decay_and_snapshot_with_the_latent_check(tf_script
 
 def test_snapshots_do_not_depend_on_the_chunking(tf_script):
     from mamp_jax.config import preset
-    from mamp_jax.pipeline import prepare_spec
+    from mamp_jax.prepared import prepare_spec
 
     config = preset("tiny", "multi_condor").replace(select_every=0, iterations=6)
     prepared = prepare_spec("synthetic:two_goals", config)

@@ -9,7 +9,7 @@ from mamp_jax.config import preset
 from mamp_jax.metrics import latent_attractors, model_latent_attractors
 from mamp_jax.metrics.latent import DRIFT_TOLERANCE, summarize_latent
 from mamp_jax.model import make_model, stats_from_dataset
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.prepared import prepare_spec
 
 
 def _gaussian(gain=0.1, sigma=1.0):

@@ -8,7 +8,7 @@ from mamp_jax import loss_scale, nn
 from mamp_jax.config import Config, preset
 from mamp_jax.methods import make_method
 from mamp_jax.model import stats_from_dataset
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.prepared import prepare_spec
 from mamp_jax.train import make_trainer
 
 
@@ -46,9 +46,10 @@ def _gradient_error(method, spec, dtype, scale):
     net = m.model.init(jax.random.key(0), stats).net
 
     def grad(dtype, scale):
+        loss = make_method(config, data.demos.shape[-1], nn.Layers(dtype)).loss
+
         def f(net):
-            with nn.activations(dtype):
-                return m.loss(net, stats, jax.random.key(1), data, 3)[0] * scale
+            return loss(net, stats, jax.random.key(1), data, 3)[0] * scale
         return jax.jit(jax.grad(f))(net)
 
     flat = lambda t: jnp.concatenate([x.ravel() for x in jax.tree.leaves(t)])  # noqa: E731

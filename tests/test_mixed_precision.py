@@ -24,18 +24,23 @@ def test_bad_combinations_are_named():
     Config(activation_dtype="bfloat16", matmul_precision="bfloat16", defer_weight_grads="off")  # allowed
 
 
-def test_layers_compute_in_bfloat16_and_return_float32():
-    init, encode, decode, gains, _ = nn.build(hidden=32, n_layers=3, latent_dim=16, dim=2, adaptive_gains=True)
-    net = init(jax.random.key(0))
-    x = jax.random.normal(jax.random.key(1), (64, 2))
+def _forward(layers=nn.FLOAT32):
+    """``(init, forward)`` of the three networks at ``layers``."""
+    init, encode, decode, gains, _ = nn.build(hidden=32, n_layers=3, latent_dim=16, dim=2, adaptive_gains=True,
+                                              layers=layers)
 
     def forward(net, x):
         y = encode(net, x)
         return y, decode(net, y), gains(net, y)
 
-    def low(net, x):
-        with nn.activations(jnp.bfloat16):
-            return forward(net, x)
+    return init, forward
+
+
+def test_layers_compute_in_bfloat16_and_return_float32():
+    init, forward = _forward()
+    _, low = _forward(nn.Layers(jnp.bfloat16))
+    net = init(jax.random.key(0))
+    x = jax.random.normal(jax.random.key(1), (64, 2))
 
     full, mixed = forward(net, x), low(net, x)
     for a, b in zip(full, mixed):
@@ -44,24 +49,19 @@ def test_layers_compute_in_bfloat16_and_return_float32():
         assert 0 < float(jnp.max(jnp.abs(a - b))) < 0.05 * float(jnp.max(jnp.abs(a))) + 1e-3
     assert "bf16" in jax.jit(low).lower(net, x).as_text()
     assert "bf16" not in jax.jit(forward).lower(net, x).as_text()
-    assert nn.activation_dtype() is None  # the context is gone
 
 
 def test_hidden_bfloat16_keeps_the_last_layers_float32():
-    """``activations(bf16, float32)``: every network's last layer (and so its output) unrounded: the
-    decoder's output equals float32 arithmetic on its bf16 last hidden layer, and the last matmuls are f32."""
-    init, encode, decode, gains, _ = nn.build(hidden=32, n_layers=3, latent_dim=16, dim=2, adaptive_gains=True)
+    """``Layers(bf16, float32)``: every network's last layer (and so its output) unrounded: the decoder's
+    output equals float32 arithmetic on its bf16 last hidden layer, and the last matmuls are f32."""
+    init, float32 = _forward()
     net = init(jax.random.key(0))
     x = jax.random.normal(jax.random.key(1), (64, 2))
 
     def forward(net, x, last=None):
-        with nn.activations(jnp.bfloat16, last):
-            y = encode(net, x)
-            return y, decode(net, y), gains(net, y)
+        return _forward(nn.Layers(jnp.bfloat16, last))[1](net, x)
 
-    full, low, hidden = forward(net, x, None), forward(net, x, None), forward(net, x, jnp.float32)
-    with nn.activations(None):
-        full = (encode(net, x),)
+    full, low, hidden = float32(net, x), forward(net, x, None), forward(net, x, jnp.float32)
     y_low, y_hidden = low[0], hidden[0]
     assert y_hidden.dtype == jnp.float32
     # The bf16 encoder's output is on bfloat16's grid; the hidden-only one's is not.
@@ -72,7 +72,6 @@ def test_hidden_bfloat16_keeps_the_last_layers_float32():
     text = jax.jit(lambda n, x: forward(n, x, jnp.float32)).lower(net, x).as_text()
     dots = [line for line in text.splitlines() if "dot_general" in line]
     assert any("bf16" in d for d in dots) and any("bf16" not in d.split("->")[-1] for d in dots)
-    assert nn.output_dtype() is None
 
 
 def test_the_tape_is_off_with_bfloat16_layers(monkeypatch):

@@ -11,7 +11,7 @@ from mamp_jax.evaluate import evaluate, evaluate_one, summarize
 from mamp_jax.methods import build_model
 from mamp_jax.metrics.grid import classify_ends
 from mamp_jax.model import Params, Stats, goals_data_units, stats_from_dataset
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.prepared import prepare_spec
 
 
 def _nearest(points, goals):

@@ -16,7 +16,7 @@ from mamp_jax.evaluate_pose import evaluate_pose, orientation_curves, summarize_
 from mamp_jax.methods import build_model, make_method
 from mamp_jax.metrics.pose import space_errors
 from mamp_jax.model import stats_from_dataset
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.prepared import prepare_spec
 from mamp_jax.train import fit_method, seed_keys
 
 

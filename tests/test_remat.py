@@ -8,7 +8,7 @@ import pytest
 from mamp_jax.config import preset
 from mamp_jax.methods import make_method
 from mamp_jax.model import stats_from_dataset
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.prepared import prepare_spec
 from mamp_jax.train import uses_deferred_grads
 
 

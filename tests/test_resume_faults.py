@@ -8,7 +8,7 @@ import numpy as np
 import optax
 import pytest
 
-from mamp_jax import pipeline, train
+from mamp_jax import pipeline, trainer
 from mamp_jax.checkpoint import TRAIN_STATE_FILE, load_progress, save_progress
 from mamp_jax.cli import main
 from mamp_jax.config import preset
@@ -110,10 +110,10 @@ def test_cli_resume_after_a_kill_gives_the_same_run_directory(tmp_path, monkeypa
 
 
 def _poisoned_make_method(bad_step: int):
-    real = train.make_method
+    real = trainer.make_method
 
-    def make_method(config, dim):
-        method = real(config, dim)
+    def make_method(config, dim, layers=None):
+        method = real(config, dim, layers)
 
         def loss(net, stats, key, data, step):
             value, aux = method.loss(net, stats, key, data, step)
@@ -126,7 +126,7 @@ def _poisoned_make_method(bad_step: int):
 
 
 def test_nan_stops_training_at_its_iteration_and_keeps_the_last_good_state(monkeypatch, two_goal_data):
-    monkeypatch.setattr(train, "make_method", _poisoned_make_method(37))  # step 37 = the 38th iteration
+    monkeypatch.setattr(trainer, "make_method", _poisoned_make_method(37))  # step 37 = the 38th iteration
     config = preset("tiny", "multi_condor").replace(**SMALL)
     with pytest.raises(NumericalFault, match="non-finite loss at iteration 38") as info:
         fit(config, two_goal_data.dataset, seed_keys(0, 2), progress=False)
@@ -138,7 +138,7 @@ def test_nan_stops_training_at_its_iteration_and_keeps_the_last_good_state(monke
 
 
 def test_cli_nan_exits_3_with_fault_report_and_last_good_checkpoint(monkeypatch, tmp_path, capsys):
-    monkeypatch.setattr(train, "make_method", _poisoned_make_method(70))
+    monkeypatch.setattr(trainer, "make_method", _poisoned_make_method(70))
     out = tmp_path / "nan"
     assert main(_cli_args(out)) == 3
     assert "non-finite loss at iteration 71" in capsys.readouterr().err

@@ -32,7 +32,7 @@ def test_grouped_runs_train_the_models_of_one_vmapped_group(tiny_config, two_goa
 
 def test_grouped_runs_split_stacked_datasets_with_their_runs(tiny_config):
     from mamp_jax.data.preprocess import stack_datasets
-    from mamp_jax.pipeline import prepare_spec
+    from mamp_jax.prepared import prepare_spec
 
     config = tiny_config.replace(iterations=20, chunk=20, select_every=0)
     sets = [prepare_spec(f"synthetic:two_goals?n_points=60&seed={s}", config).dataset for s in range(3)]

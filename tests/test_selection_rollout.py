@@ -8,7 +8,7 @@ import pytest
 
 from mamp_jax.methods import build_model
 from mamp_jax.model import stats_from_dataset
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.prepared import prepare_spec
 from mamp_jax.rollout import final_state, rollout
 from mamp_jax.selection import _score_grid_apart, joint_rollout, score
 

@@ -10,7 +10,7 @@ from mamp_jax import nn, tape
 from mamp_jax.config import preset
 from mamp_jax.methods import make_method
 from mamp_jax.model import stats_from_dataset
-from mamp_jax.pipeline import prepare_spec
+from mamp_jax.prepared import prepare_spec
 from mamp_jax.rollout import rollout
 from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads
 
@@ -22,6 +22,11 @@ def _setup(method, spec, n_goals=1, **overrides):
     m = make_method(config, data.demos.shape[-1])
     net = m.model.init(jax.random.key(0), stats_from_dataset(data)).net
     return m, net, (stats_from_dataset(data), jax.random.key(1), data, 7)
+
+
+def _tapped(m):
+    """The loss of method ``m`` with its networks recording on a given tape."""
+    return lambda t: make_method(m.model.config, m.model.dim, nn.Layers(tape=t)).loss
 
 
 def _assert_same_gradient(got, ref):
@@ -43,7 +48,7 @@ def _assert_same_gradient(got, ref):
 def test_deferred_gradient_equals_autodiff(method, spec, n_goals, overrides):
     m, net, args = _setup(method, spec, n_goals, **overrides)
     g_ref, aux_ref = jax.jit(jax.grad(m.loss, has_aux=True))(net, *args)
-    g_def, aux_def = jax.jit(tape.deferred_grad(m.loss))(net, *args)
+    g_def, aux_def = jax.jit(tape.deferred_grad(_tapped(m)))(net, *args)
     assert jax.tree.structure(g_ref) == jax.tree.structure(g_def)
     _assert_same_gradient(g_def, g_ref)
     assert float(aux_ref["loss"]) == pytest.approx(float(aux_def["loss"]), rel=1e-5)  # summation order
@@ -56,43 +61,55 @@ def test_deferred_gradient_under_vmap_over_seeds():
     keys = seed_keys(0, 2)
     nets = jax.vmap(lambda k: m.model.init(k, stats).net)(keys)
     ref = jax.jit(jax.vmap(lambda n, k: jax.grad(m.loss, has_aux=True)(n, stats, k, data, step)[0]))(nets, keys)
-    got = jax.jit(jax.vmap(lambda n, k: tape.deferred_grad(m.loss)(n, stats, k, data, step)[0]))(nets, keys)
+    got = jax.jit(jax.vmap(lambda n, k: tape.deferred_grad(_tapped(m))(n, stats, k, data, step)[0]))(nets, keys)
     _assert_same_gradient(got, ref)
 
 
 def test_tapped_networks_match_flax_modules():
     init, encode, decode, gains, _ = nn.build(32, 3, 16, 2, adaptive_gains=True)
+    _, *tapped = nn.build(32, 3, 16, 2, adaptive_gains=True, layers=nn.Layers(tape=tape.Tape()))
     net = init(jax.random.key(3))
     x = jax.random.uniform(jax.random.key(4), (5, 2), minval=-1, maxval=1)
     y = encode(net, x)
+    for fn, tapped_fn, arg in ((encode, tapped[0], x), (decode, tapped[1], y), (gains, tapped[2], y)):
+        np.testing.assert_allclose(tapped_fn(net, arg), fn(net, arg), rtol=1e-5, atol=1e-6)
 
-    def tapped(fn, arg):
-        with tape._recording():
-            return fn(net, arg)
 
-    for fn, arg in ((encode, x), (decode, y), (gains, y)):
-        np.testing.assert_allclose(tapped(fn, arg), fn(net, arg), rtol=1e-5, atol=1e-6)
+def test_a_tape_takes_no_low_precision_layers():
+    with pytest.raises(ValueError, match="tape records float32 layers"):
+        nn.Layers(jnp.bfloat16, tape=tape.Tape())
 
 
 def test_tapped_layer_inside_lax_loop_is_an_error():
-    init, encode, _, _, _ = nn.build(8, 2, 4, 4, adaptive_gains=False)
+    init = nn.build(8, 2, 4, 4, adaptive_gains=False)[0]
     net = init(jax.random.key(0))
 
-    def loss(net, x):  # a scan over the encoder: its tap would be shared by all iterations
-        def body(c, _):
-            return encode(net, c), None
-        return jnp.sum(jax.lax.scan(body, x, None, length=3)[0]), {}
+    def tapped_loss(t):
+        encode = nn.build(8, 2, 4, 4, adaptive_gains=False, layers=nn.Layers(tape=t))[1]
+
+        def loss(net, x):  # a scan over the encoder: its tap would be shared by all iterations
+            def body(c, _):
+                return encode(net, c), None
+            return jnp.sum(jax.lax.scan(body, x, None, length=3)[0]), {}
+
+        return loss
 
     with pytest.raises(Exception, match="(?i)tracer|tape"):
-        tape.deferred_grad(loss)(net, jnp.ones((2, 4)))
+        tape.deferred_grad(tapped_loss)(net, jnp.ones((2, 4)))
 
 
-def test_rollout_unrolls_while_recording():
+def test_a_python_rollout_equals_the_scan():
     step = lambda x: 0.5 * x + 1.0
     x0 = jnp.array([[2.0, -2.0]])
-    with tape._recording():
-        recorded = rollout(step, x0, 4)
-    np.testing.assert_allclose(recorded, rollout(step, x0, 4))
+    np.testing.assert_allclose(rollout(step, x0, 4, unroll="python"), rollout(step, x0, 4))
+    text = str(jax.make_jaxpr(lambda x: rollout(step, x, 4, unroll="python"))(x0))
+    assert "scan" not in text and "scan" in str(jax.make_jaxpr(lambda x: rollout(step, x, 4))(x0))
+
+
+def test_a_tapped_model_rolls_out_in_python():
+    config = preset("tiny", "multi_condor").replace(n_goals=2)
+    assert make_method(config, 2).model.unroll(3) == 3
+    assert make_method(config, 2, nn.Layers(tape=tape.Tape())).model.unroll(3) == "python"
 
 
 def test_when_deferred_grads_are_used():
@@ -130,9 +147,9 @@ def test_narrow_dense_equals_matmul_with_its_gradient(shape):
     x = jax.random.normal(jax.random.key(0), (7, 5, shape[0]))
     w = jax.random.normal(jax.random.key(1), shape)
     g = jax.random.normal(jax.random.key(2), (7, 5, shape[1]))
-    np.testing.assert_allclose(tape._narrow_matmul(x, w), x @ w, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(tape.narrow_matmul(x, w), x @ w, rtol=1e-5, atol=1e-5)
     vjp_ref = jax.vjp(lambda a, b: a @ b, x, w)[1](g)
-    vjp_got = jax.vjp(tape._narrow_matmul, x, w)[1](g)
+    vjp_got = jax.vjp(tape.narrow_matmul, x, w)[1](g)
     for ref, got in zip(vjp_ref, vjp_got):
         np.testing.assert_allclose(got, ref, rtol=1e-4, atol=1e-4)
 
@@ -140,7 +157,7 @@ def test_narrow_dense_equals_matmul_with_its_gradient(shape):
 def test_narrow_dense_leaves_no_matmul_in_the_program():
     """Not vacuous: a (.., 2) @ (2, 300) layer compiles without a dot, a 32 x 32 one with one."""
     x = jnp.ones((4, 2))
-    hlo = lambda w: jax.jit(tape._narrow_matmul).lower(x if w.shape[0] == 2 else jnp.ones((4, 32)), w).as_text()
+    hlo = lambda w: jax.jit(tape.narrow_matmul).lower(x if w.shape[0] == 2 else jnp.ones((4, 32)), w).as_text()
     assert "dot_general" not in hlo(jnp.ones((2, 300)))
     assert "dot_general" in hlo(jnp.ones((32, 32)))
 

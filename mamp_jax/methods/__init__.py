@@ -1,41 +1,55 @@
-"""Learning methods: each assembles a model and its loss from the shared pieces."""
+"""Learning methods: each assembles a model and its loss from the shared pieces, by its registered family
+(:mod:`mamp_jax.registry`)."""
 
 from ..config import Config
 from ..model import Model, make_model
+from ..nn import Layers
+from ..registry import method_names, method_spec
 from .condor import Method as Method
 from .condor import make_condor as make_condor
 
 # Multi-Condor and its ablations are CONDOR's loss around a multi-goal field with some weights at zero.
-CONDOR_FAMILY = ("condor", "multi_condor", "multi_condor_no_tf", "multi_condor_stability_tf", "multi_condor_bc")
-_FACTORIES = {name: make_condor for name in CONDOR_FAMILY}
+CONDOR_FAMILY = method_names(family="condor")
 
 
-def make_method(config: Config, dim: int) -> Method:
-    """The :class:`Method` named by ``config.method`` for ``dim``-dimensional states."""
-    if config.method == "stable_node":
+def _family_factory(family: str):
+    if family == "condor":
+        return make_condor
+    if family == "stable_node":
         from .stable_node import make_stable_node
 
-        return make_stable_node(config, dim)
-    if config.method == "continuous":
+        return make_stable_node
+    if family == "continuous":
         from .continuous import make_continuous
 
-        return make_continuous(config, dim)
-    if config.method in ("puma", "multi_puma"):
+        return make_continuous
+    if family == "puma":
         from .puma import make_puma
 
-        return make_puma(config, dim)
-    if config.method not in _FACTORIES:
+        return make_puma
+    return None
+
+
+def make_method(config: Config, dim: int, layers: Layers | None = None) -> Method:
+    """The :class:`Method` named by ``config.method`` for ``dim``-dimensional states; ``layers``: how its
+    networks compute (:class:`~mamp_jax.nn.Layers`; default float32)."""
+    family = method_spec(config.method).family
+    factory = _family_factory(family)
+    if factory is None:
         raise ValueError(f"method {config.method!r} has no single-model loss (it is trained by fit_method)")
-    return _FACTORIES[config.method](config, dim)
+    if family == "stable_node":  # its networks are its own, always float32
+        return factory(config, dim)
+    return factory(config, dim, layers)
 
 
 def build_model(config: Config, dim: int) -> Model:
     """The model a trained run of ``config.method`` is evaluated with (policy, field, encoder)."""
-    if config.method == "stacked_condor":
+    family = method_spec(config.method).family
+    if family == "stacked":
         from .stacked import make_stacked_model
 
         return make_stacked_model(config, dim)
-    if config.method == "stable_node":
+    if family == "stable_node":
         return make_method(config, dim).model
     return make_model(config, dim)
 

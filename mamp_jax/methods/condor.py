@@ -16,7 +16,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .. import losses
+from .. import losses, nn
 from ..config import Config
 from ..model import Model, Params, make_model
 from ..rollout import rollout
@@ -115,9 +115,10 @@ def stored_in_bfloat16(fn: Callable) -> Callable:
     return wrapped
 
 
-def make_condor(config: Config, dim: int) -> Method:
-    """CONDOR, or Multi-Condor when ``config.latent_dynamics`` is a multi-goal field."""
-    model = make_model(config, dim)
+def make_condor(config: Config, dim: int, layers: nn.Layers | None = None) -> Method:
+    """CONDOR, or Multi-Condor when ``config.latent_dynamics`` is a multi-goal field; ``layers``: how its
+    networks compute (:class:`~mamp_jax.nn.Layers`, default float32)."""
+    model = make_model(config, dim, layers)
     use_imitation = config.imitation_weight > 0
     use_stability = config.stability_weight > 0
     use_mapping = config.mapping_weight > 0
@@ -133,7 +134,8 @@ def make_condor(config: Config, dim: int) -> Method:
         zero = jnp.zeros((), jnp.float32)
         imitation = losses.window_mse(predicted, windows) if use_imitation else zero
         if use_stability:
-            y_latent = rollout(lambda y: y + model.latent_field(params, y, latent_goals), y_task[0], horizon)
+            y_latent = rollout(lambda y: y + model.latent_field(params, y, latent_goals), y_task[0], horizon,
+                               unroll=model.unroll())
             margin = config.margin if config.stability_loss == "contrastive" else config.triplet_margin
             stability = losses.stability(y_task, y_latent, config.stability_loss, margin,
                                          config.latent_step_margin)
@@ -161,15 +163,15 @@ def make_condor(config: Config, dim: int) -> Method:
         step_with_latent = rematerialised(model.step_with_latent, params, config.remat)
         goals = params.stats.goals
         if not use_stability:
-            predicted = losses.imitation_rollout(step, windows, unroll=config.unroll)
+            predicted = losses.imitation_rollout(step, windows, unroll=model.unroll(config.unroll))
             return predicted, None, model.latent_goals(params)
         if not use_imitation:
-            states = rollout(step, jnp.concatenate([x0, goals]), horizon)
+            states = rollout(step, jnp.concatenate([x0, goals]), horizon, unroll=model.unroll())
             y = model.encode_normalized(params, states)
             return None, y[:, :x0.shape[0]], y[0, x0.shape[0]:]
         if not (config.shared_rollout and horizon + 1 <= n_imitation):
-            predicted = losses.imitation_rollout(step, windows, unroll=config.unroll)
-            y_task = model.encode_normalized(params, rollout(step, x0, horizon))
+            predicted = losses.imitation_rollout(step, windows, unroll=model.unroll(config.unroll))
+            y_task = model.encode_normalized(params, rollout(step, x0, horizon, unroll=model.unroll()))
             return predicted, y_task, model.latent_goals(params)
         # The first horizon + 1 steps advance the imitation starts, the stability starts (and, in the first
         # step, the goals) as one batch; psi of each state comes with its step.
@@ -183,7 +185,7 @@ def make_condor(config: Config, dim: int) -> Method:
                 y, z = y[:2 * batch], z[:2 * batch]
             head.append(z[:batch])
             y_task.append(y[batch:])
-        tail = rollout(step, z[:batch], n_imitation - horizon - 1, unroll=config.unroll)[1:]
+        tail = rollout(step, z[:batch], n_imitation - horizon - 1, unroll=model.unroll(config.unroll))[1:]
         return jnp.concatenate([jnp.stack(head), tail]), jnp.stack(y_task), latent_goals
 
     return Method(model, loss)

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import losses
+from .. import losses, nn
 from ..config import Config
 from ..data.types import Contour, Dataset, denormalize, normalize
 from ..model import Params, make_model
@@ -129,11 +129,12 @@ def circle_through_goals(data: Dataset, config: Config, source: str = "demos") -
     return contour, _rebox(data, lo, hi)
 
 
-def make_continuous(config: Config, dim: int = 2) -> Method:
-    """The continuous-case method: stability + contrastive norm + orientation (+ imitation) losses."""
+def make_continuous(config: Config, dim: int = 2, layers: nn.Layers | None = None) -> Method:
+    """The continuous-case method: stability + contrastive norm + orientation (+ imitation) losses;
+    ``layers``: how its networks compute (default float32)."""
     if dim != 2:
         raise ValueError(f"the continuous case is defined for 2-D contours, got dim {dim}")
-    model = make_model(config, dim)
+    model = make_model(config, dim, layers)
     horizon = config.stability_window - 1
     batch = config.batch_size
 
@@ -143,7 +144,8 @@ def make_continuous(config: Config, dim: int = 2) -> Method:
         on_curve = jax.random.randint(k_curve, (batch,), 0, data.goals.shape[0])
         curve, theta = data.goals[on_curve], data.theta[on_curve]
         x0 = jax.random.uniform(k_space, (batch, dim), minval=-1.0, maxval=1.0)
-        states = rollout(lambda z: model.step_normalized(params, z), x0, horizon)  # (horizon + 1, B, 2)
+        # (horizon + 1, B, 2)
+        states = rollout(lambda z: model.step_normalized(params, z), x0, horizon, unroll=model.unroll())
         points = [states.reshape(-1, dim), curve]
         ring = None
         if config.hard_negatives:
@@ -156,7 +158,8 @@ def make_continuous(config: Config, dim: int = 2) -> Method:
         # Negatives: hard ones near the curve and the random workspace starts.
         y_negative = jnp.concatenate([y[(horizon + 2) * batch:], y_task[0]])
 
-        y_latent = rollout(lambda v: v + model.latent_field(params, v, y_curve), y_task[0], horizon)
+        y_latent = rollout(lambda v: v + model.latent_field(params, v, y_curve), y_task[0], horizon,
+                           unroll=model.unroll())
         stability = losses.stability(y_task, y_latent, config.stability_loss, config.margin,
                                      config.latent_step_margin)
         # The remaining components' equilibrium: 0, or the contour's mean latent goal ("circle_mean").
@@ -176,7 +179,7 @@ def make_continuous(config: Config, dim: int = 2) -> Method:
         if data.demos is not None and config.imitation_weight > 0:
             windows = sample_windows(k_demo, data.demos, batch)
             predicted = losses.imitation_rollout(lambda z: model.step_normalized(params, z), windows,
-                                                 unroll=config.unroll)
+                                                 unroll=model.unroll(config.unroll))
             imitation = losses.window_mse(predicted, windows)
             total = total + config.imitation_weight * imitation
             logs["imitation"] = imitation

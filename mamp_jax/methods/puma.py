@@ -19,7 +19,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .. import losses, manifolds, puma
+from .. import losses, manifolds, nn, puma
 from ..config import Config
 from ..model import Params, make_model
 from ..rollout import rollout
@@ -38,9 +38,10 @@ def sample_starts(key, n: int, space: manifolds.Space, goals):
     return manifolds.canonical_quaternions(manifolds.uniform_states(key, n, space), goals, space)
 
 
-def make_puma(config: Config, dim: int) -> Method:
-    """PUMA (``config.method == "puma"``, one goal) or multi-goal PUMA (``"multi_puma"``)."""
-    model = make_model(config, dim)
+def make_puma(config: Config, dim: int, layers: nn.Layers | None = None) -> Method:
+    """PUMA (``config.method == "puma"``, one goal) or multi-goal PUMA (``"multi_puma"``); ``layers``: how its
+    networks compute (default float32)."""
+    model = make_model(config, dim, layers)
     space = manifolds.space_for(config.space, dim)
     in_box = manifolds.euclidean_mask(space)
     task_distance, latent_distance = distances(config, dim)
@@ -72,12 +73,13 @@ def make_puma(config: Config, dim: int) -> Method:
 
         if use_imitation:
             windows = sample_windows(k_demo, data, config.batch_size)
-            imitation = losses.window_mse(losses.imitation_rollout(step_fn, windows, unroll=config.unroll), windows)
+            predicted = losses.imitation_rollout(step_fn, windows, unroll=model.unroll(config.unroll))
+            imitation = losses.window_mse(predicted, windows)
         else:
             imitation = zero
 
         x0 = sample_starts(k_space, config.batch_size, space, stats.goals)
-        xs = rollout(step_fn, x0, horizon)  # (horizon + 1, batch, dim)
+        xs = rollout(step_fn, x0, horizon, unroll=model.unroll())  # (horizon + 1, batch, dim)
         ys = model.encode_normalized(params, xs)
         latent_goals = model.latent_goals(params)
         goal_ids = selected_goals(params, x0, ys[0], latent_goals, data)

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import losses
+from .. import losses, nn
 from ..config import Config
 from ..model import Model, Params, data_unit_functions
 from .condor import Method, sample_windows
@@ -187,7 +187,7 @@ def make_stable_node(config: Config, dim: int) -> Method:
     encode, velocity, policy = data_unit_functions(to_latent, step_normalized)
 
     model = Model(init, to_latent, velocity_normalized, step_normalized, step_with_latent, latent_field,
-                  latent_goals, encode, velocity, policy, config, dim)
+                  latent_goals, encode, velocity, policy, config, dim, nn.FLOAT32)
     n_steps = config.window - 1
 
     def loss(net, stats, key, data, step=0):

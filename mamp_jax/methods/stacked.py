@@ -98,4 +98,4 @@ def make_stacked_model(config: Config, dim: int) -> Model:
     encode, velocity, policy = data_unit_functions(encode_normalized, step_normalized)
 
     return Model(init, encode_normalized, velocity_normalized, step_normalized, step_with_latent, latent_field,
-                 latent_goals, encode, velocity, policy, config, dim)
+                 latent_goals, encode, velocity, policy, config, dim, sub.layers)

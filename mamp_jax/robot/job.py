@@ -62,7 +62,7 @@ def policy_of(run_dir):
     3-D position model or 7-D pose model (``R3xS3``) in ``run_dir``, and its kind."""
     from ..checkpoint import load_run
     from ..methods import build_model
-    from ..pipeline import first_run
+    from ..run_metrics import first_run
     from . import simulate as sim
 
     params, config, _ = load_run(run_dir)

@@ -17,13 +17,14 @@ Endpoints (bodies and answers are JSON; an error answer is ``{"error": message}`
   not computed yet costs seconds of CPU, so at most :data:`FIELD_BURST` of them at once, refilled one per
   :data:`FIELD_REFILL_S` seconds (else 429 with ``retry_after``);
 - ``POST /api/trajectory`` ``{"x", "y"}``: the rollout from a point, data units (:meth:`RunView.trajectory`).
+
+The checks of each request (its limits, the field rate, :class:`ApiError`) are :mod:`~mamp_jax.web.checks`.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import numbers
 import os
 import shlex
 import threading
@@ -31,7 +32,12 @@ import time
 import traceback
 from pathlib import Path
 
-from ..config import METHODS, PRESETS, parse_overrides, preset
+from ..config import PRESETS, parse_overrides, preset
+from ..registry import method_names
+from .checks import FIELD_BURST, FIELD_REFILL_S, TRAIN_LIMITS, ApiError, TokenBucket, _integer, _number
+from .checks import MAX_ACTIVATIONS as MAX_ACTIVATIONS
+from .checks import limits_problem as limits_problem
+from .checks import parse_box as parse_box
 from .demos import (
     UNITS,
     check_canvas,
@@ -47,100 +53,12 @@ from .demos import (
 DEFAULT_CANVAS = (640, 480)
 # Methods offered in the page: every one that learns a 2-D field from demonstrations ending at goals
 # ("continuous" learns a contour of goals and is left out).
-PAGE_METHODS = tuple(m for m in METHODS if m != "continuous")
+PAGE_METHODS = method_names(demonstrations=True)
 # The spurious threshold is 2 % of the canvas workspace by default (mamp_jax.metrics.threshold), so pixels
 # need no special value. Hand-drawn demos of one goal end a few pixels apart, so each is bent onto its goal
 # (end_at_goal). Shown, and editable, in the page.
 DEFAULT_SET = "end_at_goal=true"
 RUN_SUBDIR = "run"
-# The config values a training started from the page may take, [low, high] (the low ends are Config's own):
-# every preset fits, CONDOR's published settings among them, and no single value asks for more memory or
-# time than a laptop has. `mamp train` itself has no such limits.
-TRAIN_LIMITS = {
-    "iterations": (1, 200_000), "n_goals": (1, 20), "chunk": (1, 10_000),
-    "hidden": (1, 1024), "latent_dim": (1, 1024), "n_layers": (1, 8), "flow_hidden": (1, 1024),
-    "flow_layers": (1, 16), "batch_size": (1, 4096), "window": (2, 500), "stability_window": (2, 500),
-    "resample": (0, 10_000), "max_points": (0, 100_000), "contour_points": (8, 100_000),
-    "grid": (1, 300), "grid_steps": (0, 20_000), "grid_batch": (1, 65_536), "eval_starts": (1, 100_000),
-    "select_grid": (1, 100), "select_steps": (0, 20_000), "select_points": (2, 10_000),
-    "run_groups": (1, 16), "align_layers": (1, 256),
-}
-# batch_size x window x max(hidden, latent_dim) x n_layers: a rough count of the activations one training
-# step keeps for its backward pass; 2**28 float32 values are 1 GiB (the condor preset needs 3.4 M).
-MAX_ACTIVATIONS = 2**28
-FIELD_BURST, FIELD_REFILL_S = 5, 10.0  # new field boxes at once, and seconds until one more may be asked
-
-
-class ApiError(Exception):
-    """An answer other than 200: ``status``, a message for the page and, for a 429, ``retry_after`` seconds."""
-
-    def __init__(self, status: int, message: str, retry_after: int | None = None):
-        super().__init__(message)
-        self.status = status
-        self.retry_after = retry_after
-
-
-class TokenBucket:
-    """At most ``burst`` takes at once, refilled at one per ``refill_s`` seconds of ``clock``."""
-
-    def __init__(self, burst: int, refill_s: float, clock=time.monotonic):
-        self.burst, self.refill_s, self.clock = burst, refill_s, clock
-        self._tokens, self._since = float(burst), clock()
-        self._lock = threading.Lock()
-
-    def take(self) -> float:
-        """Takes one: 0.0 if there was one, else the seconds until there is (nothing taken)."""
-        with self._lock:
-            now = self.clock()
-            self._tokens = min(self.burst, self._tokens + (now - self._since) / self.refill_s)
-            self._since = now
-            if self._tokens >= 1:
-                self._tokens -= 1
-                return 0.0
-            return (1 - self._tokens) * self.refill_s
-
-
-def _integer(value, name: str, limits: tuple[int, int]) -> int:
-    low, high = limits
-    if isinstance(value, str) and value.strip().lstrip("-").isdigit():
-        value = int(value)
-    if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and low <= value <= high
-            and float(value).is_integer()):
-        raise ApiError(400, f"{name} {value!r}: must be a whole number in [{low}, {high}]")
-    return int(value)
-
-
-def limits_problem(config) -> str | None:
-    """Why ``config`` is beyond :data:`TRAIN_LIMITS` or :data:`MAX_ACTIVATIONS`, or None."""
-    for name, (low, high) in TRAIN_LIMITS.items():
-        value = getattr(config, name)
-        if not low <= value <= high:
-            return f"{name}={value}: must be in [{low}, {high}] for a training started from the page"
-    activations = config.batch_size * config.window * max(config.hidden, config.latent_dim) * config.n_layers
-    if activations > MAX_ACTIVATIONS:
-        return (f"batch_size x window x max(hidden, latent_dim) x n_layers = {activations}: at most "
-                f"{MAX_ACTIVATIONS} for a training started from the page (about 1 GiB of activations per step)")
-    return None
-
-
-def parse_box(text: str | None) -> tuple[float, float, float, float] | None:
-    """``x_min,y_min,x_max,y_max`` -> a tuple of 4 numbers (None for no box)."""
-    if not text:
-        return None
-    try:
-        box = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        box = ()
-    if len(box) != 4:
-        raise ApiError(400, f"box {text!r}: expected x_min,y_min,x_max,y_max")
-    return box
-
-
-def _number(payload: dict, key: str) -> float:
-    value = payload.get(key)
-    if not (isinstance(value, numbers.Real) and not isinstance(value, bool) and abs(value) < 1e30):
-        raise ApiError(400, f"{key} {value!r}: expected a finite number")
-    return float(value)
 
 
 class App:
@@ -334,7 +252,7 @@ class App:
                     raise ApiError(400, f"{stroke_label(i)} has {len(stroke.points)} points, fewer than the training "
                                         f"window (window={config.window}): draw it longer or slower, or lower the "
                                         "window (--set window=N)")
-        from ..pipeline import prepare_spec
+        from ..prepared import prepare_spec
 
         prepare_spec(demo_spec(self.out_dir), config)  # e.g. more goals than distinct end points
         command = ["mamp", "train", "--method", method, "--data", demo_spec(self.out_dir), "--preset", size,

@@ -24,8 +24,12 @@ from ..methods import build_model
 from ..metrics.grid import classify_ends, end_states
 from ..metrics.threshold import threshold_value
 from ..model import goals_data_units
-from ..pipeline import field_on_grid, first_run, prepare_spec, select_cell_dataset
+from ..prepared import prepare_spec
+from ..registry import method_spec
 from ..rollout import rollout
+from ..run_cells import select_cell_dataset
+from ..run_metrics import first_run
+from ..run_plots import field_on_grid
 
 FIELD_POINTS = 40  # field samples per axis sent to the page (streamlines are integrated there)
 MAX_GRID = 50  # grid starts per axis at most (config.grid beyond it would be slow to draw)
@@ -80,7 +84,7 @@ class RunView:
             raise ValueError(f"run {self.run_dir}: no such folder")
         params, config, meta = load_run(self.run_dir)
         dim = int(np.asarray(params.stats.x_min).shape[-1])
-        if dim != 2 or config.space != "euclidean" or config.method == "continuous":
+        if dim != 2 or config.space != "euclidean" or not method_spec(config.method).demonstrations:
             what = f"dimension {dim}" if dim != 2 else f"space {config.space!r}, method {config.method!r}"
             raise ValueError(f"run {self.run_dir}: the viewer draws 2-D multi-goal runs in the plane; this one has "
                              f"{what}")

@@ -1,0 +1,113 @@
+"""What a run's ``metrics.json`` holds: the evaluation its method calls for (grid, random start poses or
+contour), its summary, and the entries beside it (threshold, data crossings, latent attractors, scale)."""
+
+from __future__ import annotations
+
+import warnings
+
+import jax
+import numpy as np
+
+from .config import Config
+from .data import Dataset
+from .data.crossings import crossing_pairs
+from .evaluate import Evaluation, evaluate, summarize
+from .metrics.latent import model_latent_attractors, summarize_latent
+from .metrics.threshold import ThresholdWarning, threshold_pct, threshold_value, threshold_warning
+from .model import Model, Params
+from .prepared import Prepared
+from .registry import method_spec
+
+
+def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Config, *, grid=None,
+                 grid_steps=None) -> Evaluation:
+    if config.space != "euclidean":  # sphere parts: random start poses instead of a grid
+        from .evaluate_pose import evaluate_pose
+
+        return evaluate_pose(model, params, prepared.demos, prepared.lengths, config, steps=grid_steps)
+    if prepared.contour is not None:
+        from .evaluate_contour import evaluate_contour
+
+        return evaluate_contour(model, params, prepared.contour.theta, grid=grid or config.grid,
+                                grid_steps=config.grid_steps if grid_steps is None else grid_steps,
+                                threshold=run_threshold(config, prepared), grid_batch=config.grid_batch,
+                                run_axes=1)
+    return evaluate(model, params, prepared.demos, prepared.lengths, grid=grid or config.grid,
+                    grid_steps=config.grid_steps if grid_steps is None else grid_steps,
+                    threshold=run_threshold(config, prepared), grid_batch=config.grid_batch, run_axes=1)
+
+
+def run_threshold(config: Config, prepared: Prepared) -> float:
+    """The spurious threshold in data units on ``prepared``'s workspace (:mod:`mamp_jax.metrics.threshold`)."""
+    return threshold_value(config, prepared.dataset.x_min, prepared.dataset.x_max)
+
+
+def threshold_entry(config: Config, prepared: Prepared) -> dict:
+    """``metrics.json``'s record of the threshold: in data units, as % of the workspace diagonal, and whether
+    it was given in data units (``absolute``) or as that percentage."""
+    x_min, x_max = prepared.dataset.x_min, prepared.dataset.x_max
+    return {"threshold": run_threshold(config, prepared), "threshold_pct": threshold_pct(config, x_min, x_max),
+            "threshold_absolute": config.threshold > 0}
+
+
+def warn_threshold(config: Config, prepared: Prepared, stacklevel: int = 3) -> None:
+    """A :class:`~mamp_jax.metrics.threshold.ThresholdWarning` where an absolute threshold does not fit the
+    data (``stacklevel`` frames up: the caller of the public job)."""
+    problem = threshold_warning(config, prepared.dataset.x_min, prepared.dataset.x_max)
+    if problem:
+        warnings.warn(f"{prepared.name}: {problem}", ThresholdWarning, stacklevel=stacklevel)
+
+
+def data_crossings(prepared: Prepared) -> dict | None:
+    """For planar multi-goal demonstrations, how many pairs of demonstrations with different goals cross
+    (:func:`mamp_jax.data.crossings.crossing_pairs`): ``crossing_pairs`` and ``pairs_of_different_goals``.
+    None for other data (one goal, a contour, more than 2 dimensions)."""
+    dataset = prepared.dataset
+    if not isinstance(dataset, Dataset) or dataset.dim != 2 or len(prepared.demos) < 2:
+        return None
+    goal_ids = np.asarray(dataset.goal_ids)
+    if len(np.unique(goal_ids)) < 2:
+        return None
+    demos = [d[:n] for d, n in zip(prepared.demos, prepared.lengths)]
+    n_ids = np.bincount(goal_ids)
+    return {"crossing_pairs": len(crossing_pairs(demos, goal_ids)),
+            "pairs_of_different_goals": int((len(goal_ids) ** 2 - np.sum(n_ids ** 2)) // 2)}
+
+
+def latent_entry(model: Model, params: Params, config: Config) -> dict:
+    """``{"latent_attractors": ...}`` for a Multi-Condor model's designed multi-goal latent field (whether
+    each latent goal keeps its own attractor, :mod:`mamp_jax.metrics.latent`); empty for other methods."""
+    if not method_spec(config.method).latent_goals or config.n_goals < 2 or config.latent_dynamics == "single":
+        return {}
+    return {"latent_attractors": summarize_latent(model_latent_attractors(model, params))}
+
+
+def workspace_scale(dataset: Dataset, metrics: dict) -> dict:
+    """The data's scale, so distances compare across datasets of different units and sizes: ``workspace``
+    (``x_min``/``x_max``, the normalisation box in data units, and its ``diagonal``) and ``rmse_relative``,
+    the RMSE as a percentage of that diagonal (mean/std/per_seed like ``rmse``)."""
+    x_min, x_max = np.asarray(dataset.x_min, dtype=float), np.asarray(dataset.x_max, dtype=float)
+    diagonal = float(np.linalg.norm(x_max - x_min))
+    per_seed = [100.0 * v / diagonal for v in metrics["rmse"]["per_seed"]]
+    return {"workspace": {"x_min": x_min.tolist(), "x_max": x_max.tolist(), "diagonal": diagonal},
+            "rmse_relative": {"mean": float(np.mean(per_seed)), "std": float(np.std(per_seed)),
+                              "per_seed": per_seed}}
+
+
+def first_run(tree, index: int = 0):
+    """The ``index``-th run of a pytree with a leading run axis."""
+    return jax.tree.map(lambda a: a[index], tree)
+
+
+def summarize_any(evaluation) -> dict:
+    """:func:`~mamp_jax.evaluate.summarize`, or its continuous-case counterpart for a contour evaluation."""
+    from .evaluate_contour import ContourEvaluation, summarize_contour
+    from .evaluate_pose import PoseEvaluation, summarize_pose
+
+    if isinstance(evaluation, PoseEvaluation):
+        return summarize_pose(evaluation)
+    return summarize_contour(evaluation) if isinstance(evaluation, ContourEvaluation) else summarize(evaluation)
+
+
+__all__ = ["data_crossings", "evaluate_run", "first_run", "latent_entry", "run_threshold", "summarize_any",
+           "threshold_entry", "warn_threshold", "workspace_scale"]
