@@ -74,7 +74,7 @@ LAIR = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "lair"
 # The table's groups: number of goals and datasets. "2" and "3" are the thesis' halves: demonstrations
 # whose starts lie next to another goal's paths but whose paths never cross another goal's (the integral
 # curves of a first-order field never meet, so where two goals' demonstrations cross a policy can follow
-# one of them at most; mamp_jax.data.crossings counts such pairs, tests/test_crossings.py checks these
+# one of them at most; mamp_jax.data.crossings counts such pairs, tests/data/test_crossings.py checks these
 # groups). The "-cross" groups keep the mixes of earlier runs, whose shapes are drawn over one another
 # (at spacing 0.6, 49 of 49 Sshape/Angle demo pairs cross, 49 of 147 Angle/Sshape/CShape, 96 of 196
 # mountain/G_angle and 1 of 245 LShape/mountain/JShape; at 0.8 and 0.7 the last two have none): there a

@@ -31,8 +31,8 @@ from mamp_jax import jsonio
 from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import PRESETS, parse_overrides, preset
 from mamp_jax.device import device_description
-from mamp_jax.evaluate_contour import evaluate_contour, summarize_contour
 from mamp_jax.methods import build_model
+from mamp_jax.methods.continuous_evaluation import evaluate_contour, summarize_contour
 from mamp_jax.plot import _plt, contour_panel, save_figure
 from mamp_jax.prepared import prepare_spec
 from mamp_jax.run_metrics import first_run

@@ -19,10 +19,10 @@ from .data import load_spec as load_spec
 from .data import prepare as prepare
 from .evaluate import evaluate as evaluate
 from .evaluate import summarize as summarize
-from .evaluate_contour import evaluate_contour as evaluate_contour
-from .evaluate_contour import summarize_contour as summarize_contour
 from .methods.continuous import ContinuousData as ContinuousData
 from .methods.continuous import continuous_data as continuous_data
+from .methods.continuous_evaluation import evaluate_contour as evaluate_contour
+from .methods.continuous_evaluation import summarize_contour as summarize_contour
 from .model import Model as Model
 from .model import Params as Params
 from .model import Stats as Stats

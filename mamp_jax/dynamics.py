@@ -213,7 +213,7 @@ def _circle_plane(y, beta, radial: str):
     ``r = 0`` (no atan2 needed). ``radial``: ``"logistic"`` is ``rdot = beta r (1 - r)``, attracting onto
     ``r = 1`` from both sides; ``"squared"`` is the thesis' printed ``rdot = beta r (1 - r)^2``, which is
     positive on both sides of ``r = 1``: it pulls states from inside onto the circle but pushes states
-    outside it farther out (kept to show that, see ``tests/test_continuous.py``).
+    outside it farther out (kept to show that, see ``tests/methods/test_continuous.py``).
     """
     plane = y[..., :2]
     r = jnp.sqrt(jnp.sum(plane**2, axis=-1, keepdims=True) + 1e-12)

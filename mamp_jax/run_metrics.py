@@ -11,7 +11,7 @@ import numpy as np
 from .config import Config
 from .data import Dataset
 from .data.crossings import crossing_pairs
-from .evaluate import Evaluation, evaluate, summarize
+from .evaluate import Evaluation
 from .metrics.latent import model_latent_attractors, summarize_latent
 from .metrics.threshold import ThresholdWarning, threshold_pct, threshold_value, threshold_warning
 from .model import Model, Params
@@ -21,20 +21,13 @@ from .registry import method_spec
 
 def evaluate_run(model: Model, params: Params, prepared: Prepared, config: Config, *, grid=None,
                  grid_steps=None) -> Evaluation:
-    if config.space != "euclidean":  # sphere parts: random start poses instead of a grid
-        from .evaluate_pose import evaluate_pose
+    """The evaluation ``config.method`` calls for (:func:`mamp_jax.methods.evaluation.evaluator`) of a trained
+    run (a leading run axis on ``params``); ``grid``/``grid_steps`` default to the config's."""
+    from .methods.evaluation import evaluator
 
-        return evaluate_pose(model, params, prepared.demos, prepared.lengths, config, steps=grid_steps)
-    if prepared.contour is not None:
-        from .evaluate_contour import evaluate_contour
-
-        return evaluate_contour(model, params, prepared.contour.theta, grid=grid or config.grid,
-                                grid_steps=config.grid_steps if grid_steps is None else grid_steps,
-                                threshold=run_threshold(config, prepared), grid_batch=config.grid_batch,
-                                run_axes=1)
-    return evaluate(model, params, prepared.demos, prepared.lengths, grid=grid or config.grid,
-                    grid_steps=config.grid_steps if grid_steps is None else grid_steps,
-                    threshold=run_threshold(config, prepared), grid_batch=config.grid_batch, run_axes=1)
+    return evaluator(config).evaluate(model, params, prepared, config, grid=grid or config.grid,
+                                      grid_steps=config.grid_steps if grid_steps is None else grid_steps,
+                                      threshold=run_threshold(config, prepared))
 
 
 def run_threshold(config: Config, prepared: Prepared) -> float:
@@ -100,13 +93,10 @@ def first_run(tree, index: int = 0):
 
 
 def summarize_any(evaluation) -> dict:
-    """:func:`~mamp_jax.evaluate.summarize`, or its continuous-case counterpart for a contour evaluation."""
-    from .evaluate_contour import ContourEvaluation, summarize_contour
-    from .evaluate_pose import PoseEvaluation, summarize_pose
+    """The ``metrics.json`` entries of any method's evaluation (:mod:`mamp_jax.methods.evaluation`)."""
+    from .methods.evaluation import summarize_result
 
-    if isinstance(evaluation, PoseEvaluation):
-        return summarize_pose(evaluation)
-    return summarize_contour(evaluation) if isinstance(evaluation, ContourEvaluation) else summarize(evaluation)
+    return summarize_result(evaluation)
 
 
 __all__ = ["data_crossings", "evaluate_run", "first_run", "latent_entry", "run_threshold", "summarize_any",

@@ -126,7 +126,7 @@ def _score_grid_apart(model: Model, params: Params, data, config: Config, step) 
 
 def _curved_spurious(model: Model, params: Params, config: Config):
     """Number of ``select_grid**3`` random starts (fixed key) that do not end at a goal pose."""
-    from .evaluate_pose import random_start_errors
+    from .methods.puma_evaluation import random_start_errors
 
     _, _, errors = random_start_errors(model, params, jax.random.key(0), config.select_grid ** 3, config.select_steps,
                                        spurious_threshold(config, params.stats.x_min, params.stats.x_max),

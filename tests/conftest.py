@@ -14,7 +14,7 @@ os.environ.setdefault("MENAGERIE_ROOT", os.path.join(os.path.dirname(__file__), 
 
 # One XLA compilation cache for the whole session, the subprocesses the tests start included (they inherit
 # the variables): many tests train the same tiny programs, and on 2 CPU cores compiling them is most of the
-# time (tests/test_resume_faults.py with tests/test_cli.py: 209 s without, 131 s with). Compiled programs
+# time (tests/jobs/test_resume_faults.py with tests/jobs/test_cli.py: 209 s without, 131 s with). Compiled programs
 # are looked up, never changed, so results are those of a fresh compilation. A folder of your own
 # (JAX_COMPILATION_CACHE_DIR) is used as it is and kept.
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:

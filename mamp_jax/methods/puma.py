@@ -3,7 +3,7 @@
 No latent system is designed: the encoder psi and the decoder phi are trained so that psi of every task-space
 rollout approaches psi of a goal (a triplet loss: each step closer by at least a margin), with distances that
 fit the geometry (Euclidean, or great-circle on the latent sphere, eq. 15-17). With several goals each sampled
-start is assigned one by a selection function (:mod:`mamp_jax.puma`): (a) the nearest goal in task space,
+start is assigned one by a selection function (:mod:`mamp_jax.methods.puma_losses`): (a) the nearest goal in task space,
 (b) the nearest latent goal, or (c), the default, the goal of the demonstration whose point is nearest in
 latent space (eq. 18-19). States may have sphere parts (R^3 x S^3 for a position and a unit quaternion,
 ``config.space``); they move by the exponential map, and the boundary loss (thesis 3.3.3) keeps the Euclidean
@@ -19,10 +19,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .. import losses, manifolds, nn, puma
+from .. import losses, manifolds, nn
 from ..config import Config
 from ..model import Params, make_model
 from ..rollout import rollout
+from . import puma_losses
 from .condor import Method, sample_windows
 
 
@@ -58,12 +59,12 @@ def make_puma(config: Config, dim: int, layers: nn.Layers | None = None) -> Meth
         if latent_goals.shape[0] == 1:
             return jnp.zeros(x0.shape[0], jnp.int32)
         if config.goal_selection == "task":
-            return puma.select_goal_task(x0, params.stats.goals, select_task)
+            return puma_losses.select_goal_task(x0, params.stats.goals, select_task)
         y0 = jax.lax.stop_gradient(y0)
         if config.goal_selection == "latent":
-            return puma.select_goal_latent(y0, jax.lax.stop_gradient(latent_goals), select_latent)
+            return puma_losses.select_goal_latent(y0, jax.lax.stop_gradient(latent_goals), select_latent)
         demo_latents = jax.lax.stop_gradient(model.encode_normalized(params, data.demos))
-        return puma.select_goal_demo(y0, demo_latents, data.goal_ids, select_latent)
+        return puma_losses.select_goal_demo(y0, demo_latents, data.goal_ids, select_latent)
 
     def loss(net, stats, key, data, step=0):
         params = Params(net, stats)
@@ -83,7 +84,7 @@ def make_puma(config: Config, dim: int, layers: nn.Layers | None = None) -> Meth
         ys = model.encode_normalized(params, xs)
         latent_goals = model.latent_goals(params)
         goal_ids = selected_goals(params, x0, ys[0], latent_goals, data)
-        stability = puma.triplet_stability(ys, latent_goals[goal_ids], config.triplet_margin, latent_distance)
+        stability = puma_losses.triplet_stability(ys, latent_goals[goal_ids], config.triplet_margin, latent_distance)
 
         total = config.imitation_weight * imitation + config.stability_weight * stability
         logs = {"imitation": imitation, "stability": stability}
@@ -91,7 +92,7 @@ def make_puma(config: Config, dim: int, layers: nn.Layers | None = None) -> Meth
             # The decoder's own velocity (before the box clips it), at every state of the rollout.
             states = xs[:-1].reshape(-1, dim)
             velocity = model.velocity_normalized(params, states)
-            boundary = puma.boundary_loss(states[:, in_box], velocity[:, in_box], config.boundary_eps)
+            boundary = puma_losses.boundary_loss(states[:, in_box], velocity[:, in_box], config.boundary_eps)
             total = total + config.boundary_weight * boundary
             logs["boundary"] = boundary
         return total, {"loss": total, **logs}

@@ -26,7 +26,7 @@ sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium on PATH (.ci/run installs Debian's chromium "
                                                           "package: apt-get install chromium)")
-ARTIFACTS = Path(__file__).parent / "artifacts"
+ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts"
 # Fast to train on 2 cores (about 10 s, half of it compilation) and good enough to reach both goals: on the
 # strokes drawn below, 2 000, 2 500, 3 000 and 4 000 iterations left 0 % spurious starts, while 1 500 (enough in
 # earlier CI runs) left a right-hand attractor 20 px off its goal and 51 % spurious with jax 0.10.2, flax 0.12.8.

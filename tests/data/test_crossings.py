@@ -12,7 +12,7 @@ from mamp_jax.data.crossings import count_crossings, crossing_pairs
 from mamp_jax.prepared import prepare_spec
 from mamp_jax.run_metrics import data_crossings
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _crossings_by_parameters(a, b):

@@ -31,7 +31,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 
-from .manifolds import euclidean_distance
+from ..manifolds import euclidean_distance
 
 Distance = Callable[[jax.Array, jax.Array], jax.Array]
 SELECTIONS = ("task", "latent", "demo")

@@ -340,7 +340,7 @@ def test_every_json_file_of_a_run_and_a_fault_is_strict(finished, tmp_path, monk
 def test_no_json_is_written_that_allows_nan():
     """Every ``json.dumps``/``json.dump`` in the package, experiments and benchmarks goes through
     :mod:`mamp_jax.jsonio` or passes ``allow_nan=False``."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     offenders = []
     for folder in ("mamp_jax", "experiments", "benchmarks"):
         for path in (root / folder).rglob("*.py"):

@@ -18,16 +18,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .config import Config
-from .data.types import denormalize, normalize
-from .evaluate import _mean_std
-from .manifolds import Space, euclidean_mask, space_for
-from .metrics.curves import curve_metrics, rmse_batch
-from .metrics.grid import end_states
-from .metrics.pose import PoseErrors, space_errors, sphere_angle
-from .metrics.threshold import threshold_value
-from .model import Model, Params, goals_data_units
-from .rollout import rollout
+from ..config import Config
+from ..data.types import denormalize, normalize
+from ..evaluate import _mean_std
+from ..manifolds import Space, euclidean_mask, space_for
+from ..metrics.curves import curve_metrics, rmse_batch
+from ..metrics.grid import end_states
+from ..metrics.pose import PoseErrors, space_errors, sphere_angle
+from ..metrics.threshold import threshold_value
+from ..model import Model, Params, goals_data_units
+from ..rollout import rollout
 
 
 class PoseEvaluation(NamedTuple):

@@ -9,7 +9,7 @@ import pytest
 from mamp_jax.config import METHODS, Config, is_multi_goal, preset
 from mamp_jax.registry import MethodSpec, method_names, method_spec, register
 
-PACKAGE = Path(__file__).resolve().parents[1] / "mamp_jax"
+PACKAGE = Path(__file__).resolve().parents[2] / "mamp_jax"
 
 
 def test_every_method_is_registered_with_valid_settings():

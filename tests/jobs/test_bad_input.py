@@ -27,7 +27,7 @@ from mamp_jax.data import (
 from mamp_jax.prepared import prepare_spec
 from mamp_jax.run_cells import run_spec, select_cell_dataset
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 LAIR = Path("/work/shared/datasets/lair")
 needs_lair = pytest.mark.skipif(not LAIR.is_dir(), reason="LAIR dataset folder not available")
 

@@ -30,7 +30,7 @@ from mamp_jax.data import (
     validate_demos,
 )
 
-# MAMP_FUZZ_EXAMPLES=5000 python -m pytest tests/test_fuzz.py fuzzes longer.
+# MAMP_FUZZ_EXAMPLES=5000 python -m pytest tests/data/test_fuzz.py fuzzes longer.
 EXAMPLES = int(os.environ.get("MAMP_FUZZ_EXAMPLES", "100"))
 FUZZ = settings(max_examples=EXAMPLES, deadline=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])

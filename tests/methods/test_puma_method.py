@@ -12,8 +12,8 @@ from mamp_jax import manifolds as M
 from mamp_jax.config import preset
 from mamp_jax.data.poses import make_pose_set
 from mamp_jax.data.preprocess import prepare
-from mamp_jax.evaluate_pose import evaluate_pose, orientation_curves, summarize_pose
 from mamp_jax.methods import build_model, make_method
+from mamp_jax.methods.puma_evaluation import evaluate_pose, orientation_curves, summarize_pose
 from mamp_jax.metrics.pose import space_errors
 from mamp_jax.model import stats_from_dataset
 from mamp_jax.prepared import prepare_spec
@@ -109,7 +109,7 @@ def test_loss_and_gradient_are_finite_for_every_selection_and_metric(selection, 
 def test_on_close_paths_selection_a_and_c_disagree_where_a_demo_passes_another_goal():
     """On `two_points_close` each demo starts next to the other goal: there (a) picks that goal, (c) the goal
     of the demonstration the point lies on (task-space points stand in for latent ones here)."""
-    from mamp_jax import puma
+    from mamp_jax.methods import puma_losses as puma
 
     data = prepare(make_pose_set("two_points_close", n_demos=2, n_points=60), n_goals=2, window=5)
     points, ids = data.demos.reshape(-1, 3), np.repeat(data.goal_ids, data.demos.shape[1])

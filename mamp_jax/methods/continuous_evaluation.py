@@ -13,11 +13,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .data.types import denormalize
-from .losses import latent_angle, wrapped_angle_error
-from .metrics.contour import nearest_distances, nearest_points
-from .metrics.grid import GridResult, end_states, grid_points
-from .model import Model, Params, goals_data_units
+from ..data.types import denormalize
+from ..losses import latent_angle, wrapped_angle_error
+from ..metrics.contour import nearest_distances, nearest_points
+from ..metrics.grid import GridResult, end_states, grid_points
+from ..model import Model, Params, goals_data_units
 
 
 class ContourEvaluation(NamedTuple):

@@ -1,4 +1,4 @@
-"""mamp_jax.puma: goal selection (a), (b), (c), the triplet stability loss and the boundary loss."""
+"""mamp_jax.methods.puma_losses: goal selection (a), (b), (c), the triplet stability loss and the boundary loss."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mamp_jax import manifolds as M
-from mamp_jax import puma
+from mamp_jax.methods import puma_losses as puma
 
 SETTINGS = settings(max_examples=10, deadline=None)
 seeds = st.integers(0, 2**32 - 1)

@@ -1,7 +1,7 @@
 """The robot: the iiwa scene from mujoco_menagerie, MJX kinematics, recorded demonstrations, the control loop.
 
 MJX needs ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`` before JAX starts, so the MJX checks run in
-their own process (tests/robot_check.py) and these tests assert on what it reports.
+their own process (tests/robot/robot_check.py) and these tests assert on what it reports.
 """
 
 import json

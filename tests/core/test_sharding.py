@@ -1,4 +1,4 @@
-"""Runs sharded over several (simulated) devices equal the unsharded runs (tests/sharding_check.py)."""
+"""Runs sharded over several (simulated) devices equal the unsharded runs (tests/core/sharding_check.py)."""
 
 import json
 import os

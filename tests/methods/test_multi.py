@@ -18,7 +18,7 @@ from mamp_jax.model import Params, stats_from_dataset
 from mamp_jax.prepared import prepare_spec
 from mamp_jax.train import fit_method, seed_keys
 
-LAIR = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "lair"
+LAIR = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "lair"
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 from mamp_jax import dynamics, losses
 from mamp_jax.config import preset
 from mamp_jax.data.types import Contour, normalize
-from mamp_jax.evaluate_contour import evaluate_contour, summarize_contour
 from mamp_jax.methods.continuous import continuous_data, make_continuous
+from mamp_jax.methods.continuous_evaluation import evaluate_contour, summarize_contour
 from mamp_jax.train import fit, seed_keys
 
 PARAMS = dynamics.CircleParams(beta=0.1, alpha=0.05)
