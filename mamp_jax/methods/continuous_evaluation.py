@@ -90,7 +90,7 @@ def summarize_contour(ev: ContourEvaluation) -> dict:
     ``orientation_error_sum`` its sum over the contour points (the thesis' Table 2 convention, which
     depends on the number of points); ``latent_radius``: mean ``|psi(x)[:2]|`` on the contour.
     """
-    from .evaluate import _mean_std
+    from ..evaluate import _mean_std
 
     per_run = {
         "spurious_pct": np.asarray(ev.grid.spurious_pct),

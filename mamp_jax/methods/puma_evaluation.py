@@ -64,7 +64,7 @@ def random_start_errors(model: Model, params: Params, key, n_starts: int, steps:
                         angle_threshold: float, batch: int | None = None):
     """``(starts, ends, errors)``: ``n_starts`` random start states (see the module docstring) rolled out for
     ``steps`` steps, in data units, and the :class:`PoseErrors` of the ends to the nearest goal."""
-    from .methods.puma import sample_starts
+    from .puma import sample_starts
 
     space = space_for(model.config.space, model.dim)
     s = params.stats
