@@ -34,11 +34,14 @@ def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evalu
 
     ``steps``: the Euler steps the evaluation was rolled for, when not the config's ``grid_steps`` (the pose
     figure rolls its paths again and must match)."""
+    from .methods.evaluation import evaluator  # which figures: the method's (it imports this module)
+
     plots_dir = Path(out_dir) / "plots" / (subdir or "")
-    if prepared.contour is not None:
-        return _write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, run)
-    if model.config.space != "euclidean":
-        return _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps)
+    return evaluator(model.config).write_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps)
+
+
+def write_grid_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps=None) -> list[Path]:
+    """The figures of a grid evaluation: demonstrations, reproductions, grid basins, the field (2-D), losses."""
     p = first_run(params, run)
     ev = jax.device_get(first_run(evaluation, run))
     goals = np.asarray(goals_data_units(p.stats))
@@ -63,7 +66,8 @@ def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evalu
     return written
 
 
-def _write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, run) -> list[Path]:
+def write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps=None) -> list[Path]:
+    """The figures of a contour evaluation: the field with the contour and the grid ends, losses."""
     from .data.types import denormalize as to_data
 
     p = first_run(params, run)
@@ -111,7 +115,8 @@ def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n
                            np.asarray(ev.errors.converged[:n_paths]), goals, angles, title=prepared.name)
 
 
-def _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps=None) -> list[Path]:
+def write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps=None) -> list[Path]:
+    """The figures of a pose evaluation: paths from random start poses, their errors, losses."""
     ev = jax.device_get(first_run(evaluation, run))
     config = model.config
     written = [
@@ -125,4 +130,5 @@ def _write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run,
     return written
 
 
-__all__ = ["field_on_grid", "pose_paths_figure", "write_plots"]
+__all__ = ["field_on_grid", "pose_paths_figure", "write_contour_plots", "write_grid_plots", "write_plots",
+           "write_pose_plots"]

@@ -1,6 +1,6 @@
-"""How a trained run of each method is evaluated: its reproductions and the spurious grid, random start poses
-on state spaces with sphere parts, or the contour. Each method family names its evaluation here; the jobs ask
-:func:`evaluator` for it instead of branching on the method."""
+"""How a trained run of each method is evaluated and drawn: its reproductions and the spurious grid, random
+start poses on state spaces with sphere parts, or the contour. Each method family names its evaluation, its
+summary and its figures here; the jobs ask :func:`evaluator` instead of branching on the method."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from typing import NamedTuple
 from ..config import Config
 from ..evaluate import Evaluation, evaluate, summarize
 from ..registry import method_spec
+from ..run_plots import write_contour_plots, write_grid_plots, write_pose_plots
 from .continuous_evaluation import ContourEvaluation, evaluate_contour, summarize_contour
 from .puma_evaluation import PoseEvaluation, evaluate_pose, summarize_pose
 
@@ -20,6 +21,7 @@ class Evaluator(NamedTuple):
     evaluate: Callable  # (model, params, prepared, config, *, grid, grid_steps, threshold) -> result
     summarize: Callable  # (result) -> the entries of metrics.json
     result: type  # what ``evaluate`` returns
+    write_plots: Callable  # (plots_dir, model, params, prepared, result, logs, run, steps) -> files written
 
 
 def _grid(model, params, prepared, config: Config, *, grid, grid_steps, threshold):
@@ -37,9 +39,9 @@ def _contour(model, params, prepared, config: Config, *, grid, grid_steps, thres
                             threshold=threshold, grid_batch=config.grid_batch, run_axes=1)
 
 
-GRID = Evaluator(_grid, summarize, Evaluation)
-POSES = Evaluator(_poses, summarize_pose, PoseEvaluation)
-CONTOUR = Evaluator(_contour, summarize_contour, ContourEvaluation)
+GRID = Evaluator(_grid, summarize, Evaluation, write_grid_plots)
+POSES = Evaluator(_poses, summarize_pose, PoseEvaluation, write_pose_plots)
+CONTOUR = Evaluator(_contour, summarize_contour, ContourEvaluation, write_contour_plots)
 
 
 def evaluator(config: Config) -> Evaluator:
