@@ -68,18 +68,18 @@ def _unnamed(flags, environ) -> tuple[str, ...]:
     return tuple(flag for flag in flags if _flag_name(flag) not in named)
 
 
-_hinted = False
+# Cache of the hints this process has shown (a hint about the process's environment is shown once).
+_SHOWN_HINTS_CACHE: set[str] = set()
 
 
 def hint_gpu_defaults() -> None:
     """Warns once per process when training runs on a GPU without :data:`GPU_FLAGS` (a library user who
     did not call :func:`use_gpu_defaults`): that leaves about a third of the one-model speed unused."""
-    global _hinted
-    if _hinted or not _on_gpu():
+    if "gpu_defaults" in _SHOWN_HINTS_CACHE or not _on_gpu():
         return
     missing = missing_gpu_defaults()
     if missing:
-        _hinted = True
+        _SHOWN_HINTS_CACHE.add("gpu_defaults")
         warnings.warn(f"mamp_jax: training on a GPU without {' '.join(missing)} in XLA_FLAGS (633 against 408 "
                       "it/s for one condor model on an H100); call mamp_jax.use_gpu_defaults() before the first "
                       f"JAX computation, or set {OPT_OUT}=0 to silence this", stacklevel=3)

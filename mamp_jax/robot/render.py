@@ -41,7 +41,9 @@ DEFAULT_CAMERA = {"lookat": (0.4, 0.0, 0.52), "distance": 2.0, "azimuth": 145.0,
 # Alternating shades per link, so that neighbouring links' spheres can be told apart.
 _SPHERE_SHADES = ((1.0, 0.6, 0.2, 1.0), (0.8, 0.33, 0.1, 1.0))
 _DPI = 100  # figure pixels per inch: panels at their rendered size
-_gl_failure: str | None = None  # why no OpenGL context could be made in this process (not tried again)
+# Cache of why no OpenGL context could be made in this process: a failed context leaves MuJoCo's GL loader
+# unusable, so it is not tried again.
+_GL_FAILURE_CACHE: dict[str, str] = {}
 
 
 class Frames(NamedTuple):
@@ -194,9 +196,8 @@ def _mujoco_images(model, qpos: np.ndarray, width: int, height: int, cam: dict):
 
 def _gl_renderer(model, width: int, height: int):
     """A :class:`mujoco.Renderer` and its backend's name; ``RuntimeError`` when no context can be made."""
-    global _gl_failure
-    if _gl_failure is not None:  # a failed context leaves MuJoCo's GL loader unusable: no second attempt
-        raise RuntimeError(f"no OpenGL context: {_gl_failure}")
+    if "reason" in _GL_FAILURE_CACHE:
+        raise RuntimeError(f"no OpenGL context: {_GL_FAILURE_CACHE['reason']}")
     import mujoco
 
     gl_module = sys.modules[mujoco.Renderer.__module__].gl_context  # where Renderer finds its context class
@@ -209,8 +210,8 @@ def _gl_renderer(model, width: int, height: int):
         finally:
             gl_module.GLContext = saved
     except Exception as e:  # EGL, GLFW, OSMesa and MuJoCo itself fail with unrelated exception types
-        _gl_failure = f"{type(e).__name__}: {str(e).splitlines()[0][:80] if str(e) else ''}"
-        raise RuntimeError(f"no OpenGL context: {_gl_failure}") from e
+        _GL_FAILURE_CACHE["reason"] = f"{type(e).__name__}: {str(e).splitlines()[0][:80] if str(e) else ''}"
+        raise RuntimeError(f"no OpenGL context: {_GL_FAILURE_CACHE['reason']}") from e
     return renderer, context_class.__module__.rsplit(".", 1)[-1].upper()
 
 

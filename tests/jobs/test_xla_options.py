@@ -100,7 +100,7 @@ def test_fit_on_a_gpu_without_the_flags_warns_once(monkeypatch, tiny_config, two
 
     monkeypatch.setenv("XLA_FLAGS", "")
     monkeypatch.delenv(OPT_OUT, raising=False)
-    monkeypatch.setattr(xla_options, "_hinted", False)
+    monkeypatch.setattr(xla_options, "_SHOWN_HINTS_CACHE", set())
     monkeypatch.setattr(xla_options, "_on_gpu", lambda: True)
     config = tiny_config.replace(iterations=2, chunk=2)
     with pytest.warns(UserWarning, match="use_gpu_defaults"):
@@ -108,7 +108,7 @@ def test_fit_on_a_gpu_without_the_flags_warns_once(monkeypatch, tiny_config, two
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         xla_options.hint_gpu_defaults()  # once per process
-        monkeypatch.setattr(xla_options, "_hinted", False)
+        xla_options._SHOWN_HINTS_CACHE.clear()
         monkeypatch.setenv("XLA_FLAGS", FLAG)
         xla_options.hint_gpu_defaults()  # nothing missing
         monkeypatch.setenv("XLA_FLAGS", "")
