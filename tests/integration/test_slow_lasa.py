@@ -1,4 +1,5 @@
-"""Slow end-to-end check (run with `python -m pytest -m slow`): the quick preset learns LASA Sshape."""
+"""Slow end-to-end check (run with `python -m pytest -m slow`): single-goal CONDOR at the quick preset learns
+LASA Sshape (the default method is the two-goal Multi-Condor, which a one-goal shape cannot give)."""
 
 import json
 
@@ -10,8 +11,8 @@ from mamp_jax.cli import main
 @pytest.mark.slow
 def test_quick_preset_learns_sshape_without_spurious_attractors(tmp_path):
     out = tmp_path / "sshape"
-    assert main(["train", "--preset", "quick", "--data", "lasa:Sshape", "--out", str(out), "--no-progress",
-                 "--set", "grid=20"]) == 0
+    assert main(["train", "--method", "condor", "--preset", "quick", "--data", "lasa:Sshape", "--out", str(out),
+                 "--no-progress", "--set", "grid=20"]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["spurious_pct"]["mean"] == 0.0
     assert metrics["rmse"]["mean"] < 10.0  # mm; the demonstrations span about 55 mm
