@@ -9,8 +9,8 @@ import re
 import socket
 from pathlib import Path
 
-import numpy as np
 import pytest
+from strokes import CANVAS, FOUR, TRAIN
 
 from mamp_jax.data import load_spec
 from mamp_jax.data.files import load_files
@@ -20,20 +20,6 @@ from mamp_jax.web.demos import demo_spec
 from mamp_jax.web.server import MAX_BODY, local_hosts, nested_deeper_than, start_in_thread
 from mamp_jax.web.view import FIELD_CACHE_SIZE, LruCache
 
-CANVAS = {"width": 640, "height": 480}
-TRAIN = {"method": "multi_condor", "goals": 2, "preset": "tiny", "iterations": 200,
-         "set": "threshold=10 end_at_goal=true grid_steps=200 learning_rate=1e-3"}
-
-
-def _stroke(start, end, n=30, t0=1000.0):
-    s = np.linspace(0.0, 1.0, n)
-    x = start[0] + (end[0] - start[0]) * s + 15 * np.sin(np.pi * s)
-    y = start[1] + (end[1] - start[1]) * s
-    return np.column_stack([x, y, t0 + 16.0 * np.arange(n)]).tolist()
-
-
-FOUR = [_stroke((60, 420), (170, 240)), _stroke((60, 60), (172, 238)), _stroke((580, 420), (470, 240)),
-        _stroke((580, 60), (468, 242))]
 DEMOS = json.dumps({"strokes": FOUR, "canvas": CANVAS}).encode()
 JUNK = json.dumps({"strokes": [[[1, 1, 0], [2, 2, 16]]], "canvas": CANVAS}).encode()
 
