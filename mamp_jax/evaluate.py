@@ -26,7 +26,7 @@ import numpy as np
 from . import manifolds
 from .data.types import denormalize, normalize
 from .metrics.curves import curve_metrics
-from .metrics.grid import GridResult, classify_ends, end_states, grid_points
+from .metrics.grid import GridResult, classify_ends, end_and_next_states, end_states, grid_points
 from .metrics.stability import GoalLinearization, GoalStability, classify, goal_linearization
 from .model import Model, Params, goals_data_units
 from .rollout import rollout
@@ -75,8 +75,8 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
     goal_points = goals_data_units(s)
     starts_norm = grid_points(grid, model.dim)
     step = lambda z: model.step_normalized(params, z)  # noqa: E731
-    ends_norm = end_states(step, starts_norm, grid_steps, grid_batch)
-    next_norm = jax.vmap(step)(ends_norm)  # one step more: is a spurious end trapped or still on its way?
+    # One step more tells a trapped spurious end from one still on its way.
+    ends_norm, next_norm = end_and_next_states(step, starts_norm, grid_steps, grid_batch)
     result = classify_ends(denormalize(starts_norm, s.x_min, s.x_max), denormalize(ends_norm, s.x_min, s.x_max),
                            goal_points, threshold, next_ends=denormalize(next_norm, s.x_min, s.x_max),
                            box=saturation_box(model, s))

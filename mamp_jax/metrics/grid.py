@@ -84,10 +84,25 @@ def end_states(step: Callable, starts, n_steps: int, batch_size: int | None = No
     The whole grid is one program: ``lax.map`` runs vmapped batches of ``batch_size`` starts, so the
     memory is bounded by the batch, never by a Python loop.
     """
-    one = lambda x: final_state(step, x, n_steps)
+    return _batched(lambda x: final_state(step, x, n_steps), starts, batch_size)
+
+
+def end_and_next_states(step: Callable, starts, n_steps: int, batch_size: int | None = None):
+    """``(ends, next_ends)``, each ``(n_points, dim)``: the states after ``n_steps`` and after one step more,
+    computed in the same ``lax.map`` batches as :func:`end_states` (the extra step never runs on the whole
+    grid at once, so memory stays bounded by the batch)."""
+
+    def one(x):
+        end = final_state(step, x, n_steps)
+        return end, step(end)
+
+    return _batched(one, starts, batch_size)
+
+
+def _batched(fn: Callable, starts, batch_size: int | None):
     if batch_size is None or batch_size >= starts.shape[0]:
-        return jax.vmap(one)(starts)
-    return jax.lax.map(one, starts, batch_size=batch_size)
+        return jax.vmap(fn)(starts)
+    return jax.lax.map(fn, starts, batch_size=batch_size)
 
 
 EDGE_TOLERANCE = 1e-4

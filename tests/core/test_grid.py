@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mamp_jax.metrics.grid import classify_ends, end_states, grid_points
+from mamp_jax.metrics.grid import classify_ends, end_and_next_states, end_states, grid_points
 
 
 def test_grid_points_cover_the_box():
@@ -153,3 +153,32 @@ def test_an_end_far_outside_the_box_is_not_on_its_edge():
     result = classify_ends(ends, ends, jnp.full((1, 2), 9.0), threshold=0.1, next_ends=ends,
                            box=(-jnp.ones(2), jnp.ones(2)))
     np.testing.assert_array_equal(np.asarray(result.at_edge), [False, True, True])
+
+
+def test_end_and_next_states_match_the_unbatched_step():
+    step = lambda x: x + 0.1 * jnp.tanh(-x) + 0.01 * jnp.sin(3 * x[..., ::-1])
+    starts = grid_points(13, 2)
+    ends, next_ends = jax.jit(lambda s: end_and_next_states(step, s, 50, batch_size=32))(starts)
+    np.testing.assert_allclose(ends, end_states(step, starts, 50), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(next_ends, jax.vmap(step)(ends), rtol=1e-6, atol=1e-6)
+
+
+def test_grid_evaluation_memory_is_bounded_by_the_batch(tiny_config, two_goal_data):
+    """The compiled evaluation's scratch memory grows by a few bytes per grid start (ends, distances), not
+    by the network's activations on the whole grid: every step, the extra one included, runs in batches."""
+    from mamp_jax.evaluate import _compiled_evaluate
+    from mamp_jax.methods import build_model
+    from mamp_jax.model import stats_from_dataset
+
+    config = tiny_config.replace(n_goals=2, method="multi_condor", latent_dynamics="gaussian")
+    model = build_model(config, 2)
+    params = jax.vmap(lambda k: model.init(k, stats_from_dataset(two_goal_data.dataset)))(
+        jax.random.split(jax.random.key(0), 1))
+    demos, lengths = jnp.asarray(two_goal_data.demos, jnp.float32), jnp.asarray(two_goal_data.lengths)
+
+    def scratch_bytes(grid):
+        fn = _compiled_evaluate(model, grid, 20, 0.5, 1024, 1, False)
+        return fn.lower(params, demos, lengths).compile().memory_analysis().temp_size_in_bytes
+
+    extra_starts = 128**2 - 64**2
+    assert (scratch_bytes(128) - scratch_bytes(64)) / extra_starts < 64
