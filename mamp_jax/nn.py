@@ -1,8 +1,13 @@
-"""Encoder psi, decoder phi and the gain network as Flax modules, wrapped as pure functions.
+"""Encoder psi, decoder phi and the gain network, wrapped as pure functions.
 
 Layout follows CONDOR: every hidden Dense layer is followed by LayerNorm and GELU; the encoder's last
 layer has no LayerNorm (its output is the latent state); the decoder and the gain network first
 normalise the latent state they read.
+
+Each network is defined once, as a layer sequence (:func:`_encoder`, :func:`_decoder`, :func:`_gains`)
+over two layer functions, ``dense`` and ``norm``. The Flax modules run it through Flax layers (their
+parameters, and the float32 forward pass); a :class:`mamp_jax.tape.Tape` runs it through tapped layers, and
+the aligned path (:func:`_run_aligned`) through padded ones.
 """
 
 from __future__ import annotations
@@ -26,8 +31,8 @@ def _bias_init(fan_in: int):
     return lambda key, shape, dtype=jnp.float32: jax.random.uniform(key, shape, dtype, -bound, bound)
 
 
-def _dense(features: int, fan_in: int, dtype=None) -> nn.Dense:
-    return nn.Dense(features, dtype=dtype, kernel_init=_kernel_init, bias_init=_bias_init(fan_in))
+def _dense(features: int, fan_in: int, dtype=None, name: str | None = None) -> nn.Dense:
+    return nn.Dense(features, dtype=dtype, kernel_init=_kernel_init, bias_init=_bias_init(fan_in), name=name)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -71,6 +76,26 @@ def _last(module) -> Any:
     return module.dtype if module.output_dtype is None else module.output_dtype
 
 
+class _Declared:
+    """The parameter dict a layer sequence reads inside a Flax module: none, each Flax layer holds its own."""
+
+    def __getitem__(self, name):
+        return None
+
+
+def _flax_layers(module):
+    """``(dense, norm)`` layer functions that create ``module``'s Flax layers, named by their path's last part
+    (``Dense_0``, ``LayerNorm_0``, ...), in ``module.dtype`` (the last dense layer in ``module.output_dtype``)."""
+
+    def dense(_, x, path, width, last=False):
+        return _dense(width, x.shape[-1], _last(module) if last else module.dtype, name=path[-1])(x)
+
+    def norm(_, x, path):
+        return nn.LayerNorm(dtype=module.dtype, name=path[-1])(x)
+
+    return dense, norm
+
+
 class Encoder(nn.Module):
     """psi: ``(..., dim) -> (..., latent_dim)``."""
 
@@ -82,10 +107,7 @@ class Encoder(nn.Module):
 
     @nn.compact
     def __call__(self, x):
-        for width in self.hidden:
-            x = nn.gelu(nn.LayerNorm(dtype=self.dtype)(_dense(width, x.shape[-1], self.dtype)(x)))
-        y = _dense(self.latent_dim, x.shape[-1], _last(self))(x)
-        return y if self.linear_output else nn.gelu(y)
+        return _encoder(_Declared(), x, *_flax_layers(self), self.hidden, self.latent_dim, self.linear_output)
 
 
 class Decoder(nn.Module):
@@ -98,10 +120,7 @@ class Decoder(nn.Module):
 
     @nn.compact
     def __call__(self, y):
-        y = nn.LayerNorm(dtype=self.dtype)(y)
-        for width in self.hidden:
-            y = nn.gelu(nn.LayerNorm(dtype=self.dtype)(_dense(width, y.shape[-1], self.dtype)(y)))
-        return _dense(self.out_dim, y.shape[-1], _last(self))(y)
+        return _decoder(_Declared(), y, *_flax_layers(self), self.hidden, self.out_dim)
 
 
 class GainNet(nn.Module):
@@ -113,9 +132,7 @@ class GainNet(nn.Module):
 
     @nn.compact
     def __call__(self, y):
-        y = nn.LayerNorm(dtype=self.dtype)(y)
-        h = nn.gelu(nn.LayerNorm(dtype=self.dtype)(_dense(self.latent_dim, y.shape[-1], self.dtype)(y)))
-        return nn.sigmoid(_dense(self.latent_dim, h.shape[-1], _last(self))(h))
+        return _gains(_Declared(), y, *_flax_layers(self), self.latent_dim)
 
 
 class BetaNet(nn.Module):
@@ -177,14 +194,15 @@ def build(hidden: int, n_layers: int, latent_dim: int, dim: int, adaptive_gains:
         return out.astype(jnp.result_type(inputs, jnp.float32))
 
     def encode(net, x):
-        sequence = functools.partial(_encoder, n_layers=n_layers, linear_output=encoder.linear_output)
+        sequence = functools.partial(_encoder, hidden=encoder.hidden, latent_dim=latent_dim,
+                                     linear_output=linear_output)
         return apply(encoder, sequence, net["encoder"], x)
 
     def decode(net, y):
-        return apply(decoder, functools.partial(_decoder, n_layers=n_layers), net["decoder"], y)
+        return apply(decoder, functools.partial(_decoder, hidden=decoder.hidden, out_dim=dim), net["decoder"], y)
 
     def gains(net, y):
-        return apply(gain_net, _gains, net["gains"], y)
+        return apply(gain_net, functools.partial(_gains, latent_dim=latent_dim), net["gains"], y)
 
     def beta(net, y):
         return beta_module.apply({"params": net["beta"]}, y)
@@ -200,37 +218,38 @@ def layer_normalize(x, epsilon: float = 1e-6, n_valid: int | None = None):
     return (x - mean) * rstd
 
 
-# The networks' layer sequences, written once over two layer functions: ``dense(p, x, path, last)`` (``last``:
-# the network's output layer) and ``norm(p, x, path)`` (LayerNorm). A tape binds its tapped layers, the
-# aligned path (_run_aligned) its padded ones.
+# The networks' layer sequences, written once over two layer functions: ``dense(p, x, path, width, last)``
+# (``width``: its output features; ``last``: the network's output layer) and ``norm(p, x, path)`` (LayerNorm).
+# ``p`` is the network's parameter dict (unused by the Flax layers, which hold their own). The Flax modules
+# bind Flax layers, a tape its tapped layers, the aligned path (_run_aligned) its padded ones.
 def _gelu_of_norm(norm, norm_gelu, p, x, path):
     """GELU(LayerNorm(x)): through ``norm_gelu(p, x, path)`` where the aligned path binds one, else composed."""
     return nn.gelu(norm(p, x, path)) if norm_gelu is None else norm_gelu(p, x, path)
 
 
-def _encoder(p, x, dense, norm, n_layers: int, linear_output: bool, norm_gelu=None):
-    for i in range(n_layers - 1):
-        x = _gelu_of_norm(norm, norm_gelu, p[f"LayerNorm_{i}"], dense(p[f"Dense_{i}"], x, ("encoder", f"Dense_{i}")),
-                          ("encoder", f"LayerNorm_{i}"))
-    last = n_layers - 1
-    y = dense(p[f"Dense_{last}"], x, ("encoder", f"Dense_{last}"), last=True)
+def _encoder(p, x, dense, norm, hidden: Sequence[int], latent_dim: int, linear_output: bool, norm_gelu=None):
+    for i, width in enumerate(hidden):
+        h = dense(p[f"Dense_{i}"], x, ("encoder", f"Dense_{i}"), width)
+        x = _gelu_of_norm(norm, norm_gelu, p[f"LayerNorm_{i}"], h, ("encoder", f"LayerNorm_{i}"))
+    last = len(hidden)
+    y = dense(p[f"Dense_{last}"], x, ("encoder", f"Dense_{last}"), latent_dim, last=True)
     return y if linear_output else nn.gelu(y)
 
 
-def _decoder(p, y, dense, norm, n_layers: int, norm_gelu=None):
+def _decoder(p, y, dense, norm, hidden: Sequence[int], out_dim: int, norm_gelu=None):
     y = norm(p["LayerNorm_0"], y, ("decoder", "LayerNorm_0"))
-    for i in range(n_layers - 1):
-        h = dense(p[f"Dense_{i}"], y, ("decoder", f"Dense_{i}"))
+    for i, width in enumerate(hidden):
+        h = dense(p[f"Dense_{i}"], y, ("decoder", f"Dense_{i}"), width)
         y = _gelu_of_norm(norm, norm_gelu, p[f"LayerNorm_{i + 1}"], h, ("decoder", f"LayerNorm_{i + 1}"))
-    last = n_layers - 1
-    return dense(p[f"Dense_{last}"], y, ("decoder", f"Dense_{last}"), last=True)
+    last = len(hidden)
+    return dense(p[f"Dense_{last}"], y, ("decoder", f"Dense_{last}"), out_dim, last=True)
 
 
-def _gains(p, y, dense, norm, norm_gelu=None):
+def _gains(p, y, dense, norm, latent_dim: int, norm_gelu=None):
     y = norm(p["LayerNorm_0"], y, ("gains", "LayerNorm_0"))
-    h = _gelu_of_norm(norm, norm_gelu, p["LayerNorm_1"], dense(p["Dense_0"], y, ("gains", "Dense_0")),
+    h = _gelu_of_norm(norm, norm_gelu, p["LayerNorm_1"], dense(p["Dense_0"], y, ("gains", "Dense_0"), latent_dim),
                       ("gains", "LayerNorm_1"))
-    return nn.sigmoid(dense(p["Dense_1"], h, ("gains", "Dense_1"), last=True))
+    return nn.sigmoid(dense(p["Dense_1"], h, ("gains", "Dense_1"), latent_dim, last=True))
 
 
 def _round_up(n: int, multiple: int) -> int:
@@ -264,8 +283,8 @@ def _run_aligned(layers, params, x, align: int, dtype, last_dtype, fold_bias: bo
     n_rows = rows.shape[0]
     rows = _pad_to(rows, (_round_up(n_rows, align), _round_up(features, align)))
 
-    def dense(p, h, path, last=False):
-        n_in, width = p["kernel"].shape
+    def dense(p, h, path, width, last=False):
+        n_in = p["kernel"].shape[0]
         layer_dtype = last_dtype if last else dtype
         out_width = _round_up(width, align)
         if fold_bias and h.shape[-1] > n_in:

@@ -59,8 +59,8 @@ class Tape:
         self.saved.append(saved)
         return out + self.taps[i]
 
-    def dense_layer(self, params, x, path: tuple[str, ...], last: bool = False):
-        """``x @ kernel + bias`` of a Flax ``Dense`` parameter dict, tapped."""
+    def dense_layer(self, params, x, path: tuple[str, ...], width: int, last: bool = False):
+        """``x @ kernel + bias`` of a Flax ``Dense`` parameter dict (``width`` output features), tapped."""
         kernel, bias = jax.lax.stop_gradient((params["kernel"], params["bias"]))
         return self.add(narrow_matmul(x, kernel, self.narrow) + bias, x, path, "dense")
 
