@@ -33,7 +33,7 @@ def _forward(networks, dtype):
 
 
 @pytest.mark.parametrize("fold_bias", [False, True])
-@pytest.mark.parametrize("shape", [(13, 2), (3, 5, 2), (2,)])
+@pytest.mark.parametrize("shape", [(13, 2), (3, 5, 2), pytest.param((2,), marks=pytest.mark.slow)])
 def test_aligned_networks_compute_the_same_function_and_gradients(shape, fold_bias):
     plain, aligned = _networks(1), _networks(8, fold_bias)
     net = plain(None)[0](jax.random.key(0))
@@ -241,6 +241,7 @@ def float16_fit(tiny_config, two_goal_data):
             fit(config.replace(align_layers=1), data, keys, progress=False))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lean_norm_gelu", ["off", "on"])
 def test_float16_training_with_aligned_layers_follows_the_unaligned_one(float16_fit, lean_norm_gelu):
     """The same iterations: float16 rounding in another summation order only, so the losses stay close,

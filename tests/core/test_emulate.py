@@ -64,6 +64,7 @@ def test_integer_matmuls_and_pytrees_pass_through():
     np.testing.assert_array_equal(out["y"], a["m"] @ a["m"].T)
 
 
+@pytest.mark.slow
 def test_training_rounds_every_matmul_operand(tiny_config, two_goal_data):
     """With and without the deferred weight gradients: as many matmuls as in float32, each of its two
     operands rounded; and training still learns."""

@@ -57,6 +57,7 @@ def _gradient_error(method, spec, dtype, scale):
     return float(jnp.linalg.norm(flat(grad(dtype, scale)) / scale - ref) / jnp.linalg.norm(ref))
 
 
+@pytest.mark.slow
 def test_float16_layers_with_a_loss_scale_are_closer_to_float32_than_bfloat16_layers():
     # float16 keeps 11 significant bits, bfloat16 8; without the scale the loss's small cotangents fall into
     # float16's subnormals (measured at the tiny size: 1.6 % with 2^15, 2.5 % unscaled, bf16 layers 10.8 %).
@@ -108,6 +109,7 @@ def test_other_precisions_keep_their_state_and_float16_validates():
         Config(loss_scale_period=0)
 
 
+@pytest.mark.slow
 def test_fit_reports_the_skipped_steps_of_each_run():
     from mamp_jax.train import fit, seed_keys
 

@@ -91,6 +91,7 @@ def test_float32_tail_counts_whole_chunks():
     assert low_precision_chunks(remainder.replace(activation_dtype_until=0.9)) == 4
 
 
+@pytest.mark.slow
 def test_fit_trains_the_tail_at_float32(tiny_config, two_goal_data):
     """The first chunk of a 1/3-bf16 fit is the all-bf16 fit's; the later chunks are float32 steps."""
     config = tiny_config.replace(iterations=60, chunk=20, select_every=0, activation_dtype="bfloat16")

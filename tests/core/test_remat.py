@@ -31,9 +31,9 @@ def _max_rel_error(a, b):
 
 @pytest.mark.parametrize("method,n_goals,overrides", [
     ("condor", 1, {}),
-    ("multi_condor", 2, {}),
-    ("multi_condor", 2, {"shared_rollout": False}),
-    ("multi_condor_bc", 2, {}),
+    pytest.param("multi_condor", 2, {}, marks=pytest.mark.slow),
+    pytest.param("multi_condor", 2, {"shared_rollout": False}, marks=pytest.mark.slow),
+    pytest.param("multi_condor_bc", 2, {}, marks=pytest.mark.slow),
 ])
 @pytest.mark.parametrize("remat", ["step", "dots"])
 def test_remat_gives_the_same_loss_and_gradient(method, n_goals, overrides, remat):
@@ -50,7 +50,7 @@ def test_remat_gives_the_same_loss_and_gradient(method, n_goals, overrides, rema
 @pytest.mark.parametrize("method,n_goals,overrides", [
     ("condor", 1, {}),
     ("multi_condor", 2, {}),
-    ("multi_condor", 2, {"shared_rollout": False}),
+    pytest.param("multi_condor", 2, {"shared_rollout": False}, marks=pytest.mark.slow),
 ])
 def test_bfloat16_storage_keeps_the_loss_and_rounds_only_the_gradient(method, n_goals, overrides):
     loss_ref, grad_ref, hlo_ref = _loss_and_grad(method, n_goals, "off", **overrides)

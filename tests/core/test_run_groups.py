@@ -20,7 +20,8 @@ def _assert_same_fit(a, b):
     np.testing.assert_array_equal(a.selected_step, b.selected_step)
 
 
-@pytest.mark.parametrize("n_runs, groups", [(3, 2), pytest.param(2, 5, marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("n_runs, groups", [(3, 2), (2, 5)])
 def test_grouped_runs_train_the_models_of_one_vmapped_group(tiny_config, two_goal_data, n_runs, groups):
     config = tiny_config.replace(iterations=40, chunk=20, select_every=20, select_grid=4, select_steps=20)
     keys = seed_keys(0, n_runs)
@@ -30,6 +31,7 @@ def test_grouped_runs_train_the_models_of_one_vmapped_group(tiny_config, two_goa
     assert one.params.net["encoder"]["Dense_0"]["kernel"].shape[0] == n_runs
 
 
+@pytest.mark.slow
 def test_grouped_runs_split_stacked_datasets_with_their_runs(tiny_config):
     from mamp_jax.data.preprocess import stack_datasets
     from mamp_jax.prepared import prepare_spec

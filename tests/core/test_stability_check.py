@@ -207,6 +207,7 @@ def bad_run(tmp_path_factory):
     return out, train_job(config, crossing_demos(out), out, n_seeds=2, progress=False)
 
 
+@pytest.mark.slow
 def test_multistable_model_passes(good_run):
     out, metrics = good_run
     assert metrics["goals_stable"] is True
@@ -218,6 +219,7 @@ def test_multistable_model_passes(good_run):
     assert json.loads((out / "metrics.json").read_text())["goals_stable"] is True
 
 
+@pytest.mark.slow
 def test_imitation_only_model_on_crossing_demos_is_flagged(bad_run):
     out, metrics = bad_run
     assert metrics["goals_stable"] is False

@@ -40,10 +40,12 @@ def _assert_same_gradient(got, ref):
 @pytest.mark.parametrize("method,spec,n_goals,overrides", [
     ("condor", "synthetic:two_goals", 1, {}),
     ("multi_condor", "synthetic:two_goals", 2, {}),
-    ("multi_condor", "synthetic:three_goals", 3, {"shared_rollout": False, "stability_window": 3}),
+    pytest.param("multi_condor", "synthetic:three_goals", 3, {"shared_rollout": False, "stability_window": 3},
+                 marks=pytest.mark.slow),
     ("multi_condor_stability_tf", "synthetic:two_goals", 2, {}),
     ("multi_condor_bc", "synthetic:two_goals", 2, {}),
-    ("multi_condor_no_tf", "synthetic:two_goals", 2, {"adaptive_gains": False, "unroll": False}),
+    pytest.param("multi_condor_no_tf", "synthetic:two_goals", 2, {"adaptive_gains": False, "unroll": False},
+                 marks=pytest.mark.slow),
 ])
 def test_deferred_gradient_equals_autodiff(method, spec, n_goals, overrides):
     m, net, args = _setup(method, spec, n_goals, **overrides)
@@ -127,6 +129,7 @@ def test_when_deferred_grads_are_used():
         base.replace(defer_weight_grads="always")
 
 
+@pytest.mark.slow
 def test_training_with_deferred_grads_follows_the_same_path():
     config = preset("tiny", "multi_condor").replace(n_goals=2, iterations=30, select_every=0, chunk=30)
     data = jax.tree.map(jnp.asarray, prepare_spec("synthetic:two_goals", config).dataset)

@@ -97,6 +97,7 @@ def metrics_by_unit(tmp_path_factory):
     return metrics
 
 
+@pytest.mark.slow
 def test_the_same_demos_in_mm_m_and_km_give_the_same_metrics(metrics_by_unit):
     mm = metrics_by_unit["mm"]
     for unit, scale in UNITS.items():
@@ -114,6 +115,7 @@ def test_the_same_demos_in_mm_m_and_km_give_the_same_metrics(metrics_by_unit):
     assert 0.0 < mm["min_basin_pct"]["mean"] < 100.0
 
 
+@pytest.mark.slow
 def test_the_metrics_json_records_the_threshold_in_data_units_and_as_a_share(metrics_by_unit):
     written = json.loads((metrics_by_unit["m"]["out_dir"] / "metrics.json").read_text())["run"]
     assert written["threshold"] == pytest.approx(metrics_by_unit["m"]["run"]["threshold"])
@@ -132,6 +134,7 @@ def test_an_absolute_threshold_on_metres_data_warns_once_in_the_library(tmp_path
     assert len(messages) == 1 and "threshold=2 data units is" in messages[0], messages
 
 
+@pytest.mark.slow
 def test_the_cli_prints_the_warning_as_one_line(tmp_path):
     spec = _scaled_files(tmp_path, 1e-3)
     out = tmp_path / "run"

@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from mamp_jax.train import fit, make_train, make_trainer, seed_keys
 
@@ -15,6 +16,7 @@ def test_training_reduces_the_loss(tiny_config, two_goal_data):
     assert loss[-20:].mean() < 0.5 * loss[:20].mean()
 
 
+@pytest.mark.slow
 def test_vmapped_seeds_equal_separate_runs(tiny_config, two_goal_data):
     train = make_train(tiny_config, two_goal_data.dataset)
     keys = seed_keys(3, 2)
@@ -35,6 +37,7 @@ def test_same_seed_same_result_bit_exact(tiny_config, two_goal_data):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
+@pytest.mark.slow
 def test_chunked_fit_equals_one_scan(tiny_config, two_goal_data):
     """The host loop over jitted chunks computes exactly the pure train(key)."""
     config = tiny_config.replace(iterations=60, chunk=25)  # chunks 25, 25, 10

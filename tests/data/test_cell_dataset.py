@@ -39,6 +39,7 @@ def test_selection_by_name_or_index():
         select_cell_dataset("plain", {"data": "lasa:Sshape"}, "A")
 
 
+@pytest.mark.slow
 def test_evaluate_one_dataset_equals_that_block_of_the_whole_cell(cell, tmp_path):
     whole = evaluate_job(cell, spec=SPEC_B, out_file=tmp_path / "whole.json")  # both runs on B's data
     picked = evaluate_job(cell, dataset="B", out_file=tmp_path / "b.json")  # run 1 alone, on B's own data

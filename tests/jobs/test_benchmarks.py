@@ -58,6 +58,7 @@ def test_train_sweep_moves_one_axis_at_a_time():
     assert by_axis["goals"]["batch_size"] != 16  # the others stay at the preset
 
 
+@pytest.mark.slow
 def test_selection_round_times_the_joint_and_the_separate_rollouts(tmp_path):
     # A seed_scaling row of this device for 2 seeds gives the round's share of its training iterations.
     from mamp_jax.device import device_description
@@ -270,6 +271,7 @@ def test_rows_and_tables_go_to_MAMP_BENCH_OUT_when_set(tmp_path, monkeypatch):
     assert {name: (BENCH / name).read_bytes() for name in before} == before  # the tracked files are untouched
 
 
+@pytest.mark.slow
 def test_step_cost_counts_the_same_work_per_model_and_converts_measured_speeds(tmp_path):
     rows = _run("step_cost.py", "--size", "tiny", "--seeds", "1,3")
     assert [r["seeds"] for r in rows] == [1, 3]
@@ -307,6 +309,7 @@ def test_step_cost_counts_the_same_work_per_model_and_converts_measured_speeds(t
     assert step_cost.newest_rate("gpu:NVIDIA_H100", "multi_condor", 64, results) is None
 
 
+@pytest.mark.slow
 def test_gradient_error_ranks_the_precision_options():
     row = _run("gradient_error.py", "--size", "tiny", "--after", "0",
                "--variants", "tf32_matmuls,bf16_layers,fp16_layers,fp16_unscaled")[0]
@@ -336,6 +339,7 @@ def test_device_runner_runs_a_benchmark_and_leaves_its_rows_in_OUT(tmp_path):
     assert bad.returncode == 2 and "no benchmarks/no_such_benchmark.py" in bad.stderr
 
 
+@pytest.mark.slow
 def test_fused_layer_kernel_is_the_padded_reference_layer(tmp_path):
     """The Pallas layer (in Pallas' interpreter on the CPU) gives XLA's Dense -> LayerNorm -> GELU on the
     valid rows and columns and zeros in the padding, and its gradients; shapes that do not fit its blocks
@@ -375,6 +379,7 @@ def test_fused_layer_kernel_is_the_padded_reference_layer(tmp_path):
     assert row["xla_us_per_layer"] > 0 and not any(key.endswith("_failure") for key in row)
 
 
+@pytest.mark.slow
 def test_whole_call_times_mamp_train_processes_and_their_phases(tmp_path):
     rows = _run("whole_call.py", "--preset", "tiny", "--seeds", "2,1", "--iterations", "20", "--keep", str(tmp_path),
                 "--set", "grid=6", "grid_steps=10", "select_every=0")

@@ -77,6 +77,7 @@ def test_plot_redraws_figures(run_dir):
     assert (run_dir / "plots" / "vector_field.png").is_file()
 
 
+@pytest.mark.slow
 def test_plot_draws_another_seed_and_step_budget(run_dir, monkeypatch, capsys):
     from mamp_jax import plot
 

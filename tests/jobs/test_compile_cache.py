@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from mamp_jax.compile_cache import cache_dir_to_use, default_cache_dir
 
 
@@ -27,6 +29,7 @@ def _train(out, cache, env):
     return json.loads((out / "metrics.json").read_text())["run"], sorted(p.name for p in cache.iterdir())
 
 
+@pytest.mark.slow
 def test_a_second_call_loads_the_programs_the_first_stored(tmp_path):
     cache = tmp_path / "cache"
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}  # the tests' own cache

@@ -5,6 +5,7 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 
 from mamp_jax.cli import main
 from mamp_jax.config import preset
@@ -32,6 +33,7 @@ def test_train_on_a_user_image_writes_contour_metrics_and_figure(tmp_path, capsy
     assert '"chamfer_fraction"' in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_demonstrations_define_a_circle_through_their_goals_and_are_imitated(tmp_path):
     config = preset("tiny", "continuous").replace(n_goals=3, imitation_weight=1.0)
     prepared = prepare_spec("synthetic:three_goals?n_points=60", config)

@@ -29,8 +29,8 @@ def _leaves_equal(a, b):
 
 # float16 layers with a scale that overflows at first: the loss scale's state (scale, good steps, skipped
 # steps) must come back from the checkpoint too.
-@pytest.mark.parametrize("precision", [{}, {"activation_dtype": "float16", "loss_scale": 2.0**40,
-                                            "loss_scale_period": 25}])
+@pytest.mark.parametrize("precision", [{}, pytest.param({"activation_dtype": "float16", "loss_scale": 2.0**40,
+                                                         "loss_scale_period": 25}, marks=pytest.mark.slow)])
 def test_interrupted_fit_resumes_to_the_uninterrupted_result_bit_for_bit(tmp_path, two_goal_data, precision):
     config = preset("tiny", "multi_condor").replace(**SMALL, **precision)
     data, keys = two_goal_data.dataset, seed_keys(4, 2)
@@ -73,6 +73,7 @@ def _cli_args(out, *extra):
             "--set", "chunk=30", "checkpoint_every=30", "grid=6", "grid_steps=20", *extra]
 
 
+@pytest.mark.slow
 def test_cli_resume_after_a_kill_gives_the_same_run_directory(tmp_path, monkeypatch, capsys):
     assert main(_cli_args(tmp_path / "whole")) == 0
 

@@ -100,6 +100,7 @@ def circle_contour(n=200, radius=30.0, centre=(50.0, 50.0)):
                    np.r_[np.ones(n), -np.ones(n)].astype(np.int32), lo, hi)
 
 
+@pytest.mark.slow
 def test_training_maps_the_contour_onto_the_latent_circle_and_the_grid_onto_the_contour():
     config = preset("tiny", "continuous").replace(iterations=3000, chunk=500, grid=12, grid_steps=300,
                                                   threshold=3.0, batch_size=64)

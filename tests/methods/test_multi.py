@@ -140,6 +140,7 @@ def _data_distance(z, stats):
     return np.linalg.norm((np.asarray(z)[:, None] - np.asarray(stats.goals)[None]) * scale, axis=-1)
 
 
+@pytest.mark.slow
 def test_stacked_condor_trains_one_model_per_goal_and_seed(two_goal_data):
     config = preset("tiny", "stacked_condor").replace(iterations=30, chunk=30)
     result = fit_method(config, two_goal_data.dataset, seed_keys(0, 3), progress=False)
@@ -152,6 +153,7 @@ def test_stacked_condor_trains_one_model_per_goal_and_seed(two_goal_data):
     assert len({row.tobytes() for row in flat}) == 6
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not LAIR.is_dir(), reason="LAIR demonstrations not found in ../shared")
 def test_cli_trains_multi_condor_on_unseen_user_files(tmp_path, capsys):
     """Demonstrations never seen by the project, as a user would bring them: .npy files and --goals N."""

@@ -120,6 +120,7 @@ def test_on_close_paths_selection_a_and_c_disagree_where_a_demo_passes_another_g
         assert int(puma.select_goal_demo(start, points, ids)[0]) == own
 
 
+@pytest.mark.slow
 def test_multi_puma_learns_two_goal_poses_from_random_starts():
     config = preset("tiny", "multi_puma").replace(space="R3xS3", iterations=400, batch_size=64, hidden=128,
                                                   latent_dim=128, window=10, threshold=10.0, grid_steps=600,
@@ -150,6 +151,7 @@ def test_space_errors_and_orientation_curves_on_other_spheres():
                                [[0.0, 0.0, np.degrees(0.5)]], atol=1e-4)
 
 
+@pytest.mark.slow
 def test_cli_trains_multi_puma_on_poses_and_writes_pose_figures(tmp_path, monkeypatch):
     from mamp_jax import plot
     from mamp_jax.cli import main
@@ -177,6 +179,7 @@ def test_cli_trains_multi_puma_on_poses_and_writes_pose_figures(tmp_path, monkey
     assert drawn[-1][1] == 8 and (out / "plots" / "seed0_steps7" / "pose_paths.png").is_file()
 
 
+@pytest.mark.slow
 def test_single_goal_puma_on_2d_lasa_uses_the_grid_evaluation(tmp_path):
     from mamp_jax.cli import main
 
@@ -205,6 +208,7 @@ def _great_circle_demos(goals, n_demos=6, n_points=80, seed=0, jitter=0.0):
     return demos
 
 
+@pytest.mark.slow
 def test_goals_on_a_sphere_are_unit_vectors_and_multi_puma_learns_two_directions_on_s2():
     goals = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
     jittered = prepare(_great_circle_demos(goals, jitter=0.05), n_goals=2, window=10, space="S2")

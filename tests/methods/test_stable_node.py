@@ -78,6 +78,7 @@ def test_goals_are_equilibria_and_v_decreases_exponentially_everywhere(setup, rn
     assert np.all(np.asarray(v) >= 0)
 
 
+@pytest.mark.slow
 def test_stable_node_trains_as_a_neural_ode_and_evaluates(setup):
     config, _, prepared, _ = setup
     result = fit_method(config, prepared.dataset, seed_keys(0, 2), progress=False)
@@ -86,6 +87,7 @@ def test_stable_node_trains_as_a_neural_ode_and_evaluates(setup):
     assert np.mean(loss[:, -5:]) < np.mean(loss[:, :5])  # it learns
 
 
+@pytest.mark.slow
 def test_fixed_step_solve_matches_diffeqsolve_and_its_gradient(setup):
     """The training ODE's fixed scan of Tsit5 steps gives diffrax.diffeqsolve's states at t = 1..n (dt0 = 1)
     and the same gradient, unrolled or not, and compiles to no loop of unknown trip count."""

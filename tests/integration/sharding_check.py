@@ -1,6 +1,6 @@
 """Sharded training on simulated CPU devices, in its own process (the device count is fixed when JAX starts):
-``JAX_NUM_CPU_DEVICES=4 python tests/core/sharding_check.py``. Prints one JSON object;
-tests/core/test_sharding.py asserts."""
+``JAX_NUM_CPU_DEVICES=4 python tests/integration/sharding_check.py``. Prints one JSON object;
+tests/integration/test_sharding.py asserts."""
 
 import json
 from pathlib import Path

@@ -1,5 +1,6 @@
 """Runs the MJX robot checks in their own process (MJX needs XLA_FLAGS=--xla_cpu_use_fusion_emitters=false, set
-before JAX starts; the rest of the suite runs without it). Prints one JSON object; tests/robot/test_robot.py asserts."""
+before JAX starts; the rest of the suite runs without it). Prints one JSON object;
+tests/integration/test_robot_simulation.py asserts."""
 
 import json
 import sys
