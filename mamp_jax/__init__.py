@@ -17,10 +17,10 @@ from .data import Dataset as Dataset
 from .data import load_contour_spec as load_contour_spec
 from .data import load_spec as load_spec
 from .data import prepare as prepare
+from .data.contour_data import ContinuousData as ContinuousData
+from .data.contour_data import continuous_data as continuous_data
 from .evaluate import evaluate as evaluate
 from .evaluate import summarize as summarize
-from .methods.continuous import ContinuousData as ContinuousData
-from .methods.continuous import continuous_data as continuous_data
 from .methods.continuous_evaluation import evaluate_contour as evaluate_contour
 from .methods.continuous_evaluation import summarize_contour as summarize_contour
 from .model import Model as Model

@@ -39,20 +39,20 @@ CONTOUR_PREFIXES = ("image:", "shape:")
 def _prepare_contour(spec: str, config: Config) -> Prepared:
     """A contour spec (``image:``/``shape:``), or demonstrations: then the goal curve is the circle through
     their ``n_goals`` goals (the thesis' Fig. 31) and the demonstrations are imitated too."""
+    from .data.contour_data import circle_through_goals, continuous_data
     from .data.shapes import load_contour_spec
-    from .methods.continuous import circle_through_goals, continuous_data
 
     if spec.startswith(CONTOUR_PREFIXES):
         contour, name = load_contour_spec(spec, n_points=config.contour_points)
         empty = np.zeros((0, 2, 2), np.float32)
-        return Prepared(continuous_data(contour, config), empty, np.zeros(0, np.int32), name, contour)
+        return Prepared(continuous_data(contour, config.contour_speed), empty, np.zeros(0, np.int32), name, contour)
     raw, name = load_spec(spec)
     dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
                       resample=config.resample or None, smoothing=config.smoothing, source=spec,
                       max_points=config.max_points or None, end_at_goal=config.end_at_goal)
-    contour, dataset = circle_through_goals(dataset, config, source=spec)
+    contour, dataset = circle_through_goals(dataset, config.contour_points, config.workspace_margin, source=spec)
     demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
-    return Prepared(continuous_data(contour, config, dataset), demos, np.asarray(dataset.lengths),
+    return Prepared(continuous_data(contour, config.contour_speed, dataset), demos, np.asarray(dataset.lengths),
                     f"{name} (circle through {config.n_goals} goals)", contour)
 
 

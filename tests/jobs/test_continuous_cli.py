@@ -9,7 +9,7 @@ import pytest
 
 from mamp_jax.cli import main
 from mamp_jax.config import preset
-from mamp_jax.methods.continuous import circle_through_goals
+from mamp_jax.data.contour_data import circle_through_goals
 from mamp_jax.prepared import prepare_spec
 
 FAST = ["--preset", "tiny", "--iterations", "60", "--no-progress", "--set", "chunk=30", "grid=6", "grid_steps=20"]
@@ -57,7 +57,7 @@ def test_circle_through_collinear_goals_is_a_clear_error():
     demos = [np.c_[np.linspace(-5, x, 30), np.linspace(5, 0, 30)] for x in (0.0, 5.0, 10.0)]  # goals on y = 0
     data = prepare(demos, n_goals=3, window=5)
     try:
-        circle_through_goals(data, preset("tiny", "continuous"), source="line")
+        circle_through_goals(data, 64, 0.1, source="line")
     except ValueError as err:
         assert "collinear" in str(err) and "line" in str(err)
     else:

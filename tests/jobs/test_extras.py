@@ -30,6 +30,7 @@ def test_import_mamp_jax_loads_no_optional_stack():
     assert proc.stdout.strip() == "[]"
 
 
+@pytest.mark.slow
 def test_train_runs_without_the_optional_stacks(tmp_path):
     proc = _python("from mamp_jax.cli import main; sys.exit(main(sys.argv[1:]))", "train", "--preset", "tiny",
                    "--iterations", "2", "--no-progress", "--out", str(tmp_path / "run"), "--set", "chunk=2", "grid=4",

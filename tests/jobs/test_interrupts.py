@@ -3,7 +3,8 @@ evaluating, drawing the plots. Whenever it lands, the process exits with 130 (ne
 segmentation fault), the folder's status says what it holds, trained parameters are never lost, and the
 resume hint is printed only where `mamp train --resume` works, which it then does.
 
-One try per phase by default; ``-m slow`` runs ten per phase, the signal landing at different moments."""
+One try in training and in evaluation by default; ``-m slow`` adds compile and plotting, and ten tries per phase,
+the signal landing at different moments."""
 
 import os
 import signal
@@ -88,7 +89,10 @@ def _check_interrupted(phase: str, run: Path, code: int, err: str) -> None:
     assert f"continue with: mamp train --resume {run}" in last
 
 
-@pytest.mark.parametrize("phase", list(PHASE_SETTINGS))
+# The default run interrupts training and evaluation once; compile and plotting (each then resumed to the end)
+# and ten tries of every phase are slow.
+@pytest.mark.parametrize("phase", [pytest.param(p, marks=pytest.mark.slow) if p in ("compile", "plotting") else p
+                                   for p in PHASE_SETTINGS])
 def test_ctrl_c_in_each_phase_exits_130_and_keeps_what_was_done(phase, tmp_path):
     run = tmp_path / "run"
     code, err = _interrupt(phase, run, delay=0.2)

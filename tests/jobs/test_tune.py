@@ -45,6 +45,7 @@ def study_dir(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_second_call_resumes_the_sqlite_study(study_dir):
     assert (study_dir / "optuna.db").is_file()
     study = optuna.load_study(study_name=f"multi_condor-{DATA}", storage=f"sqlite:///{study_dir / 'optuna.db'}")
@@ -57,6 +58,7 @@ def test_second_call_resumes_the_sqlite_study(study_dir):
         assert list(t.intermediate_values) == [10]
 
 
+@pytest.mark.slow
 def test_reports_cover_every_trial_and_best_config_trains(study_dir):
     rows = list(csv.DictReader((study_dir / "tune_trials.csv").open()))
     assert [r["number"] for r in rows] == ["0", "1", "2"] and {r["state"] for r in rows} == {"COMPLETE"}
@@ -75,6 +77,7 @@ def test_reports_cover_every_trial_and_best_config_trains(study_dir):
     assert _base_config(_parser().parse_args(argv[1:])) == config
 
 
+@pytest.mark.slow
 def test_joining_a_study_with_another_base_config_is_an_error(study_dir, capsys):
     argv = _argv(study_dir, 1)
     argv[argv.index("--iterations") + 1] = "30"

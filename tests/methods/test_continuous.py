@@ -9,8 +9,9 @@ from hypothesis import strategies as st
 
 from mamp_jax import dynamics, losses
 from mamp_jax.config import preset
+from mamp_jax.data.contour_data import continuous_data
 from mamp_jax.data.types import Contour, normalize
-from mamp_jax.methods.continuous import continuous_data, make_continuous
+from mamp_jax.methods.continuous import make_continuous
 from mamp_jax.methods.continuous_evaluation import evaluate_contour, summarize_contour
 from mamp_jax.train import fit, seed_keys
 
@@ -105,7 +106,7 @@ def test_training_maps_the_contour_onto_the_latent_circle_and_the_grid_onto_the_
     config = preset("tiny", "continuous").replace(iterations=3000, chunk=500, grid=12, grid_steps=300,
                                                   threshold=3.0, batch_size=64)
     contour = circle_contour()
-    data = continuous_data(contour, config)
+    data = continuous_data(contour, config.contour_speed)
     result = fit(config, data, seed_keys(0, 1), progress=False)
     model = make_continuous(config).model
     ev = evaluate_contour(model, result.params, contour.theta, grid=config.grid, grid_steps=config.grid_steps,
