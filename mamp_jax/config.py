@@ -134,6 +134,8 @@ class Config(EvalConfig, DataConfig, SelectionConfig, ExecConfig, OptimConfig, P
         values = dict(values)
         if isinstance(values.get("lean_norm_gelu"), bool):  # saved before it took "auto" / "on" / "off"
             values["lean_norm_gelu"] = "on" if values["lean_norm_gelu"] else "off"
+        if values and "goal_equilibria" not in values:  # saved before goals could be anchored: the learned field
+            values["goal_equilibria"] = "learned"
         return cls().replace(**values)
 
 

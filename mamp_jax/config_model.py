@@ -19,6 +19,7 @@ NORM_SIDES = ("symmetric", "signed")
 GOAL_SELECTIONS = ("task", "latent", "demo")
 DISTANCE_METRICS = ("euclidean", "spherical")
 SPHERE_STEPS = ("exp", "projected")
+GOAL_EQUILIBRIA = ("learned", "anchored")
 
 
 def manifold_name_problem(space: str) -> str:
@@ -71,9 +72,18 @@ class FieldConfig(ConfigPart):
     goal_gradient: bool = True
     # Clip each task-space step so the state never leaves the box [-1, 1]^dim (a positively invariant set).
     saturate: bool = True
+    # "anchored": every goal is an equilibrium of the task-space step by construction: the decoded velocity
+    # minus, within anchor_radius of each goal, a smooth bump times the velocity decoded at that goal
+    # (mamp_jax.model.anchor_weights); "learned": the decoded velocity as it is (CONDOR), whose equilibrium
+    # lies wherever training put it. Point goals only (the continuous case's contour is left as learned).
+    goal_equilibria: str = "learned"
+    # The bump's radius in normalised units (the box is [-1, 1]), capped at half the smallest distance
+    # between two goals so that no goal lies in another goal's bump.
+    anchor_radius: float = 0.2
 
     def problems(self) -> list[str]:
         problems = one_of(self, "latent_dynamics", LATENT_DYNAMICS) + positive(self, ("sigma", "double_well"))
+        problems += one_of(self, "goal_equilibria", GOAL_EQUILIBRIA) + positive(self, ("anchor_radius",))
         problems += [f"fixed_gain={self.fixed_gain} (must be >= 0)"] if self.fixed_gain < 0 else []
         if not 0.0 <= self.gain_min <= self.gain_max:
             problems.append(f"gain_min={self.gain_min}, gain_max={self.gain_max} (need 0 <= min <= max)")

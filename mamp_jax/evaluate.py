@@ -60,7 +60,7 @@ def reproduce(model: Model, params: Params, starts, n_steps: int):
     """``(n, n_steps + 1, dim)`` rollouts from ``starts`` ``(n, dim)`` (data units in and out)."""
     s = params.stats
     z0 = normalize(starts, s.x_min, s.x_max)
-    zs = rollout(lambda z: model.step_normalized(params, z), z0, n_steps)
+    zs = rollout(model.stepper(params), z0, n_steps)
     return jnp.swapaxes(denormalize(zs, s.x_min, s.x_max), 0, 1)
 
 
@@ -74,7 +74,7 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
     s = params.stats
     goal_points = goals_data_units(s)
     starts_norm = grid_points(grid, model.dim)
-    step = lambda z: model.step_normalized(params, z)  # noqa: E731
+    step = model.stepper(params)
     # One step more tells a trapped spurious end from one still on its way.
     ends_norm, next_norm = end_and_next_states(step, starts_norm, grid_steps, grid_batch)
     result = classify_ends(denormalize(starts_norm, s.x_min, s.x_max), denormalize(ends_norm, s.x_min, s.x_max),

@@ -51,17 +51,26 @@ class Model(NamedTuple):
 
     init: Callable  # (key, stats) -> Params
     encode_normalized: Callable  # (params, z) -> y
-    velocity_normalized: Callable  # (params, z) -> dz, one Euler step of the task system
-    step_normalized: Callable  # (params, z) -> z_next, saturated to stay in the box
-    step_with_latent: Callable  # (params, z) -> (psi(z), z_next): the latent state comes for free
+    velocity_normalized: Callable  # (params, z, anchors=None) -> dz, one Euler step of the task system
+    step_normalized: Callable  # (params, z, anchors=None) -> z_next, saturated to stay in the box
+    step_with_latent: Callable  # (params, z, anchors=None) -> (psi(z), z_next): the latent state comes for free
     latent_field: Callable  # (params, y, latent_goals=None) -> ydot, the designed latent system
     latent_goals: Callable  # (params) -> (n_goals, latent_dim), psi of the goals
+    # (params) -> (n_goals, dim) the velocities decoded at the goals that the anchored step subtracts, or None
+    # (goal_equilibria="learned"). A rollout computes them once and passes them to every step (``anchors``);
+    # a step called without them computes them itself.
+    anchors: Callable
     encode: Callable  # (params, x) -> y, x in data units
     velocity: Callable  # (params, x) -> per-step displacement in data units
     policy: Callable  # (params, x) -> next state in data units
     config: Config
     dim: int
     layers: nn.Layers  # how the networks compute (float32 unless a trainer asks otherwise)
+
+    def stepper(self, params) -> Callable:
+        """``z -> z_next`` of ``params`` for a rollout: the anchors computed once, not at every step."""
+        anchors = self.anchors(params)
+        return lambda z: self.step_normalized(params, z, anchors)
 
     def unroll(self, unroll: int | bool = 1) -> int | bool | str:
         """The ``unroll`` of a rollout of this model's step: ``"python"`` when its layers are tapped."""
@@ -102,20 +111,34 @@ def make_model(config: Config, dim: int, layers: nn.Layers | None = None) -> Mod
         s = params.stats
         return (out + 1.0) * 0.5 * (s.vel_max - s.vel_min) + s.vel_min
 
-    def velocity_normalized(params, z):
-        return decode_velocity(params, encode_net(params.net, z))
+    anchored = config.goal_equilibria == "anchored" and not curve
 
-    def step_with_latent(params, z):
-        y = encode_net(params.net, z)
+    def anchors(params):
+        if not anchored:
+            return None
+        return decode_velocity(params, encode_net(params.net, params.stats.goals))
+
+    def task_velocity(params, z, y, anchors_):
         dz = decode_velocity(params, y)
+        if not anchored:
+            return dz
+        at_goals = anchors(params) if anchors_ is None else anchors_
+        return dz - anchor_weights(z, params.stats.goals, config.anchor_radius) @ at_goals
+
+    def velocity_normalized(params, z, anchors_=None):
+        return task_velocity(params, z, encode_net(params.net, z), anchors_)
+
+    def step_with_latent(params, z, anchors_=None):
+        y = encode_net(params.net, z)
+        dz = task_velocity(params, z, y, anchors_)
         if config.saturate:
             # Clip the displacement so the state never leaves the box (a positively invariant set).
             clipped = jnp.clip(dz, -1.0 - z, 1.0 - z)
             dz = clipped if in_box.all() else jnp.where(in_box, clipped, dz)
         return y, space.step(z, dz, config.sphere_step)  # z + dz on R^dim
 
-    def step_normalized(params, z):
-        return step_with_latent(params, z)[1]
+    def step_normalized(params, z, anchors_=None):
+        return step_with_latent(params, z, anchors_)[1]
 
     def latent_goals(params):
         return encode_net(params.net, params.stats.goals)
@@ -141,7 +164,27 @@ def make_model(config: Config, dim: int, layers: nn.Layers | None = None) -> Mod
     encode, velocity, policy = data_unit_functions(encode_normalized, step_normalized)
 
     return Model(init, encode_normalized, velocity_normalized, step_normalized, step_with_latent, latent_field,
-                 latent_goals, encode, velocity, policy, config, dim, layers)
+                 latent_goals, anchors, encode, velocity, policy, config, dim, layers)
+
+
+def anchor_weights(z, goals, radius: float):
+    """``(..., n_goals)`` weights of the goal anchoring at states ``z`` ``(..., dim)``: the bump
+    ``(1 - r^2 / rho^2)^2`` of each state's distance ``r`` to each goal ``(n_goals, dim)``, 0 from ``r >= rho``.
+
+    ``rho`` is ``radius``, capped at half the smallest distance between two goals: each weight is exactly 1 at
+    its own goal and 0 at every other, so subtracting the weighted velocities decoded at the goals makes each
+    goal an exact equilibrium. The bump is flat at its goal (zero gradient), so the corrected step's Jacobian
+    there is the learned one: the goal's stability still comes from the latent system and the loss. Away from
+    every goal the velocity is unchanged."""
+    n_goals = goals.shape[0]
+    rho = jnp.asarray(radius, jnp.float32)
+    if n_goals > 1:
+        gap = jnp.linalg.norm(goals[:, None, :] - goals[None, :, :], axis=-1)
+        gap = jnp.where(jnp.eye(n_goals, dtype=bool), jnp.inf, gap)
+        rho = jnp.minimum(rho, 0.5 * jnp.min(gap))
+    r2 = jnp.sum((z[..., None, :] - goals) ** 2, axis=-1)
+    inside = jnp.maximum(1.0 - r2 / rho**2, 0.0)
+    return inside * inside
 
 
 def data_unit_functions(encode_normalized: Callable, step_normalized: Callable):
@@ -172,5 +215,5 @@ def goals_data_units(stats: Stats):
     return denormalize(stats.goals, stats.x_min, stats.x_max)
 
 
-__all__ = ["Model", "Params", "Stats", "config_layers", "data_unit_functions", "goals_data_units", "make_model",
-           "stats_from_dataset"]
+__all__ = ["Model", "Params", "Stats", "anchor_weights", "config_layers", "data_unit_functions", "goals_data_units",
+           "make_model", "stats_from_dataset"]

@@ -105,7 +105,7 @@ def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n
     goals = np.asarray(goals_data_units(s))
     z0 = to_norm(jnp.asarray(ev.starts[:n_paths]), s.x_min, s.x_max)
     n_steps = config.grid_steps if steps is None else steps
-    paths = to_data(jax.jit(lambda q, z: rollout(lambda x: model.step_normalized(q, x), z, n_steps))(p, z0),
+    paths = to_data(jax.jit(lambda q, z: rollout(model.stepper(q), z, n_steps))(p, z0),
                     s.x_min, s.x_max)
     paths = np.asarray(jnp.swapaxes(paths, 0, 1))
     reached = np.asarray(ev.errors.nearest[:n_paths])

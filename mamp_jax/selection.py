@@ -35,7 +35,7 @@ class Score(NamedTuple):
 def score(model: Model, params: Params, data, config: Config) -> Score:
     """The selection score of ``params`` on the training ``data`` (lower is better)."""
     s = params.stats
-    step = lambda z: model.step_normalized(params, z)
+    step = model.stepper(params)
     if config.space != "euclidean" or hasattr(data, "theta"):
         return _score_grid_apart(model, params, data, config, step)
     T = data.demos.shape[1]

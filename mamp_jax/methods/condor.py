@@ -159,8 +159,11 @@ def make_condor(config: Config, dim: int, layers: nn.Layers | None = None) -> Me
     def rollouts(params, windows, x0):
         """Imitation predictions ``(window - 1, B, dim)``, stability latents ``(horizon + 1, B, latent)`` and
         the latent goals ``(n_goals, latent)``. Skipped parts are ``None``."""
-        step = rematerialised(model.step_normalized, params, config.remat)
-        step_with_latent = rematerialised(model.step_with_latent, params, config.remat)
+        # The anchored step's goal velocities, once per loss evaluation: every step of every rollout reads them.
+        anchored = (params, model.anchors(params))
+        step = rematerialised(lambda pa, z: model.step_normalized(pa[0], z, pa[1]), anchored, config.remat)
+        step_with_latent = rematerialised(lambda pa, z: model.step_with_latent(pa[0], z, pa[1]), anchored,
+                                          config.remat)
         goals = params.stats.goals
         if not use_stability:
             predicted = losses.imitation_rollout(step, windows, unroll=model.unroll(config.unroll))

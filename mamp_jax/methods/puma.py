@@ -69,7 +69,7 @@ def make_puma(config: Config, dim: int, layers: nn.Layers | None = None) -> Meth
     def loss(net, stats, key, data, step=0):
         params = Params(net, stats)
         k_demo, k_space = jax.random.split(key)
-        step_fn = lambda z: model.step_normalized(params, z)
+        step_fn = model.stepper(params)
         zero = jnp.zeros((), jnp.float32)
 
         if use_imitation:

@@ -69,7 +69,7 @@ def random_start_errors(model: Model, params: Params, key, n_starts: int, steps:
     space = space_for(model.config.space, model.dim)
     s = params.stats
     starts = sample_starts(key, n_starts, space, s.goals)
-    ends = end_states(lambda z: model.step_normalized(params, z), starts, steps, batch)
+    ends = end_states(model.stepper(params), starts, steps, batch)
     starts, ends = denormalize(starts, s.x_min, s.x_max), denormalize(ends, s.x_min, s.x_max)
     return starts, ends, space_errors(ends, goals_data_units(s), space, threshold, angle_threshold)
 
@@ -80,7 +80,7 @@ def evaluate_pose_one(model: Model, params: Params, demos, lengths, *, n_starts:
     """Evaluates one model against ``demos`` ``(n_demos, T, dim)`` (data units, edge-padded)."""
     space = space_for(model.config.space, model.dim)
     s = params.stats
-    step = lambda z: model.step_normalized(params, z)
+    step = model.stepper(params)
     T = demos.shape[1]
     z0 = normalize(demos[:, 0], s.x_min, s.x_max)
     reproductions = jnp.swapaxes(denormalize(rollout(step, z0, T - 1), s.x_min, s.x_max), 0, 1)

@@ -1,4 +1,4 @@
-"""PUMA loss pieces for multiple goals (thesis section 3.3, issue #6): goal selection, triplet stability, boundary.
+"""PUMA loss pieces for multiple goals (thesis section 3.3): goal selection, triplet stability, boundary.
 
 All functions are pure and jit/grad friendly; batches are batch-first except the stability window, which is
 ``(window, batch, latent)`` (time first, as a ``lax.scan`` rollout stacks it).

@@ -174,20 +174,21 @@ def make_stable_node(config: Config, dim: int) -> Method:
         flat = x.reshape(-1, dim)
         return jax.vmap(one)(flat).reshape(x.shape)
 
-    def step_with_latent(params, z):
+    # Its goals are equilibria by the Lyapunov correction: no anchors (the arguments are accepted and unused).
+    def step_with_latent(params, z, anchors=None):
         x = to_latent(params, z)
         return x, from_latent(params, x + latent_field(params, x))
 
-    def step_normalized(params, z):
+    def step_normalized(params, z, anchors=None):
         return step_with_latent(params, z)[1]
 
-    def velocity_normalized(params, z):
+    def velocity_normalized(params, z, anchors=None):
         return step_normalized(params, z) - z
 
     encode, velocity, policy = data_unit_functions(to_latent, step_normalized)
 
     model = Model(init, to_latent, velocity_normalized, step_normalized, step_with_latent, latent_field,
-                  latent_goals, encode, velocity, policy, config, dim, nn.FLOAT32)
+                  latent_goals, lambda params: None, encode, velocity, policy, config, dim, nn.FLOAT32)
     n_steps = config.window - 1
 
     def loss(net, stats, key, data, step=0):

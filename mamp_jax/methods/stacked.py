@@ -79,13 +79,14 @@ def make_stacked_model(config: Config, dim: int) -> Model:
     def encode_normalized(params, z):
         return per_model(sub.encode_normalized, params, z)
 
-    def velocity_normalized(params, z):
+    # Each sub-model anchors its own goal, computing its anchors at each call: no shared anchors.
+    def velocity_normalized(params, z, anchors=None):
         return per_model(sub.velocity_normalized, params, z)
 
-    def step_normalized(params, z):
+    def step_normalized(params, z, anchors=None):
         return per_model(sub.step_normalized, params, z)
 
-    def step_with_latent(params, z):
+    def step_with_latent(params, z, anchors=None):
         return encode_normalized(params, z), step_normalized(params, z)
 
     def latent_goals(params):
@@ -98,4 +99,4 @@ def make_stacked_model(config: Config, dim: int) -> Model:
     encode, velocity, policy = data_unit_functions(encode_normalized, step_normalized)
 
     return Model(init, encode_normalized, velocity_normalized, step_normalized, step_with_latent, latent_field,
-                 latent_goals, encode, velocity, policy, config, dim, sub.layers)
+                 latent_goals, lambda params: None, encode, velocity, policy, config, dim, sub.layers)

@@ -13,7 +13,7 @@ integrator and its collision spheres are kept as they are; the project adds, wit
 
 Collision filtering: the robot's spheres keep their geometry but collide with nothing (``contype =
 conaffinity = 0``): the reaching motions never touch the table, and self-contacts cost 40x the simulation
-speed (issue 7). The fingers, the box, its handles, the table and the floor collide among themselves
+speed. The fingers, the box, its handles, the table and the floor collide among themselves
 (bit 2), so a grasp has real contacts; :func:`build_scene` with ``contacts=False`` switches contacts off
 altogether for reaching-only runs.
 

@@ -31,6 +31,7 @@ def _max_rel_error(a, b):
 
 @pytest.mark.parametrize("method,n_goals,overrides", [
     ("condor", 1, {}),
+    ("condor", 1, {"goal_equilibria": "anchored"}),
     pytest.param("multi_condor", 2, {}, marks=pytest.mark.slow),
     pytest.param("multi_condor", 2, {"shared_rollout": False}, marks=pytest.mark.slow),
     pytest.param("multi_condor_bc", 2, {}, marks=pytest.mark.slow),

@@ -40,6 +40,7 @@ def _assert_same_gradient(got, ref):
 @pytest.mark.parametrize("method,spec,n_goals,overrides", [
     ("condor", "synthetic:two_goals", 1, {}),
     ("multi_condor", "synthetic:two_goals", 2, {}),
+    ("multi_condor", "synthetic:two_goals", 2, {"goal_equilibria": "anchored"}),
     pytest.param("multi_condor", "synthetic:three_goals", 3, {"shared_rollout": False, "stability_window": 3},
                  marks=pytest.mark.slow),
     ("multi_condor_stability_tf", "synthetic:two_goals", 2, {}),
