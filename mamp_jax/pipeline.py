@@ -34,7 +34,8 @@ from .prepared import Prepared, prepare_spec
 from .run_cells import cell_runs, run_spec, safe_name
 from .run_folder import RunFolder, check_out_dir, claim, give_back, release_previous, run_status
 from .run_metrics import (
-    data_crossings,
+    announce_data,
+    data_entry,
     evaluate_run,
     latent_entry,
     summarize_any,
@@ -119,12 +120,8 @@ def _train_and_finish(job: _Job, folder: RunFolder, job_start: float, *, fresh: 
     config, prepared, run_info, out_dir = job.config, job.prepared, job.run_info, folder.path
     # Several processes (jax.distributed): all train and evaluate, process 0 alone writes the run folder.
     multi, main = jax.process_count() > 1, is_main_process()
-    crossings = data_crossings(prepared)
-    if main and crossings and crossings["crossing_pairs"]:
-        print(f"note: {crossings['crossing_pairs']} of {crossings['pairs_of_different_goals']} pairs of "
-              "demonstrations with different goals cross each other; no first-order field follows both "
-              "through a crossing, so expect those reproductions to deviate there (see own_goal_pct)",
-              file=sys.stderr, flush=True)
+    if main:
+        announce_data(data_entry(prepared, job.spec, config))
     if main:
         write_meta(out_dir, config, {**run_info, "status": "training"})
     latest: list[Progress] = []
@@ -206,9 +203,8 @@ def _evaluate_and_write(job: _Job, out_dir: Path, params: Params, logs: dict, tr
             # A warm persistent cache (mamp_jax.compile_cache) takes the compile time out of train_seconds.
             "compilation_cache": jax.config.jax_compilation_cache_dir,
         }
-        crossings = data_crossings(prepared)
-        if crossings is not None:
-            metrics["data"] = crossings
+        if (data := data_entry(prepared, job.spec, config)) is not None:
+            metrics["data"] = data
         if isinstance(evaluation, Evaluation):
             metrics.update(workspace_scale(prepared.dataset, metrics))
         start = time.perf_counter()

@@ -3,14 +3,17 @@ contour), its summary, and the entries beside it (threshold, data crossings, lat
 
 from __future__ import annotations
 
+import sys
 import warnings
 
 import jax
 import numpy as np
 
 from .config import Config
-from .data import Dataset
+from .data import Dataset, denormalize
 from .data.crossings import crossing_pairs
+from .data.spec import spec_labels
+from .data.stroke_checks import check_strokes
 from .evaluate import Evaluation
 from .metrics.latent import model_latent_attractors, summarize_latent
 from .metrics.threshold import ThresholdWarning, threshold_pct, threshold_value, threshold_warning
@@ -65,6 +68,39 @@ def data_crossings(prepared: Prepared) -> dict | None:
     n_ids = np.bincount(goal_ids)
     return {"crossing_pairs": len(crossing_pairs(demos, goal_ids)),
             "pairs_of_different_goals": int((len(goal_ids) ** 2 - np.sum(n_ids ** 2)) // 2)}
+
+
+def data_notes(prepared: Prepared, spec: str, config: Config) -> list[dict]:
+    """What :func:`mamp_jax.data.stroke_checks.check_strokes` finds in the demonstrations of a point-goal run
+    on a Euclidean state space (strokes drawn the wrong way, ends apart from their goal, goals within the ends'
+    scatter, starts shared by different goals), each ``{"kind", "items", "message"}``, the demonstrations
+    named by their files; empty for other runs."""
+    dataset = prepared.dataset
+    if not isinstance(dataset, Dataset) or config.space != "euclidean" or len(prepared.demos) < 2:
+        return []
+    demos = [d[:n] for d, n in zip(prepared.demos, prepared.lengths)]
+    goals = denormalize(np.asarray(dataset.goals, np.float64), dataset.x_min, dataset.x_max)
+    labels = spec_labels(spec, len(demos))
+    return [{"kind": n.kind, "items": list(n.items), "message": n.message}
+            for n in check_strokes(demos, goals, np.asarray(dataset.goal_ids), labels)]
+
+
+def data_entry(prepared: Prepared, spec: str, config: Config) -> dict | None:
+    """The ``data`` entry of ``metrics.json``: :func:`data_crossings` and the ``notes`` of :func:`data_notes`;
+    None when there is neither."""
+    crossings, notes = data_crossings(prepared), data_notes(prepared, spec, config)
+    return None if crossings is None and not notes else {**(crossings or {}), "notes": notes}
+
+
+def announce_data(entry: dict | None) -> None:
+    """Prints each finding of a :func:`data_entry` as a one-line note on stderr, before training."""
+    entry = entry or {}
+    for note in entry.get("notes", []):
+        print(f"note: {note['message']}", file=sys.stderr, flush=True)
+    if entry.get("crossing_pairs"):
+        print(f"note: {entry['crossing_pairs']} of {entry['pairs_of_different_goals']} pairs of demonstrations "
+              "with different goals cross each other; no first-order field follows both through a crossing, so "
+              "expect those reproductions to deviate there (see own_goal_pct)", file=sys.stderr, flush=True)
 
 
 def latent_entry(model: Model, params: Params, config: Config) -> dict:

@@ -11,7 +11,7 @@ import numpy as np
 
 from .preprocess import validate_demo
 
-__all__ = ["SUPPORTED_SUFFIXES", "load_files"]
+__all__ = ["SUPPORTED_SUFFIXES", "file_labels", "load_files"]
 
 SUPPORTED_SUFFIXES: tuple[str, ...] = (".npy", ".npz", ".csv")
 
@@ -198,10 +198,7 @@ def load_files(pattern: str) -> list[np.ndarray]:
         layout, NaN/inf (with the demo and row), a non-numeric CSV cell (with row and column), fewer than
         2 points, dimensions that differ between demos (both named), or a demo that does not move.
     """
-    pattern = os.fspath(pattern)
-    parts = []
-    for path in _resolve(pattern):
-        parts.extend(_READERS[os.path.splitext(path)[1].lower()](path))
+    parts = _read_parts(pattern)
     demos = [validate_demo(array, label) for array, label in parts]
     first_label, dim = parts[0][1], demos[0].shape[1]
     for (_, label), demo in zip(parts, demos):
@@ -214,3 +211,17 @@ def load_files(pattern: str) -> list[np.ndarray]:
             raise ValueError(f"{label}: the demonstration does not move (all its {len(demo)} points are "
                              f"{demo[0].tolist()}); remove it")
     return demos
+
+
+def _read_parts(pattern) -> list[tuple[np.ndarray, str]]:
+    """``(array, label)`` of every demonstration the pattern names, in :func:`load_files`' order."""
+    parts = []
+    for path in _resolve(os.fspath(pattern)):
+        parts.extend(_READERS[os.path.splitext(path)[1].lower()](path))
+    return parts
+
+
+def file_labels(pattern) -> list[str]:
+    """How messages name the demonstrations of :func:`load_files` ``(pattern)``, in its order: the file name
+    (with the demo's index or id inside a file that holds several)."""
+    return [os.path.basename(label) for _, label in _read_parts(pattern)]

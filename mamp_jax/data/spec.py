@@ -8,12 +8,12 @@ import os
 
 import numpy as np
 
-from .files import SUPPORTED_SUFFIXES, load_files
+from .files import SUPPORTED_SUFFIXES, file_labels, load_files
 from .lasa import load_lasa
 from .mix import place_side_by_side
 from .synthetic import make_synthetic
 
-__all__ = ["SPEC_FORMS", "load_spec"]
+__all__ = ["SPEC_FORMS", "load_spec", "spec_labels"]
 
 SPEC_FORMS: tuple[str, ...] = (
     "lasa:NAME",
@@ -111,6 +111,17 @@ def load_spec(spec: str) -> tuple[list[np.ndarray], str]:
     if kind == "mix":
         return _load_mix(rest, spec)
     raise ValueError(f"bad dataset spec {spec!r}; valid forms: {'; '.join(SPEC_FORMS)}")
+
+
+def spec_labels(spec: str, n_demos: int) -> list[str]:
+    """How messages name the ``n_demos`` demonstrations of ``spec``: their file names for ``files:``, else
+    ``demo 0``, ``demo 1``, ..."""
+    kind, _, rest = str(spec).strip().partition(":")
+    if kind == "files":
+        labels = file_labels(rest)
+        if len(labels) == n_demos:
+            return labels
+    return [f"demo {i}" for i in range(n_demos)]
 
 
 DEFAULT_SPACING = 0.6  # of the common shape size: start regions overlap, goals stay apart

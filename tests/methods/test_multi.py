@@ -180,7 +180,9 @@ def test_cli_trains_multi_condor_on_unseen_user_files(tmp_path, capsys):
     n_first = len(load_spec(f"files:{LAIR / 'mountain'}")[0])
     shape_of = [0] * n_first + [1] * (len(demos) - n_first)
     crossing = len(crossing_pairs(demos, shape_of))
-    assert metrics["data"] == {"crossing_pairs": crossing, "pairs_of_different_goals": n_first * (len(demos) - n_first)}
+    assert {k: metrics["data"][k] for k in ("crossing_pairs", "pairs_of_different_goals")} == {
+        "crossing_pairs": crossing, "pairs_of_different_goals": n_first * (len(demos) - n_first)}
+    assert all(set(note) == {"kind", "items", "message"} for note in metrics["data"]["notes"])
     assert crossing > 0
     assert f"note: {crossing} of {n_first * (len(demos) - n_first)} pairs" in capsys.readouterr().err
 
