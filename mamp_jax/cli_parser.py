@@ -124,16 +124,13 @@ def _server_args(parser) -> None:
 
 
 def _goal_count(text: str):
-    """``--goals``: a whole number >= 1 or ``auto``."""
+    """``--goals``: a whole number (the config checks its range) or ``auto``."""
     if text.strip().lower() == "auto":
         return "auto"
     try:
-        value = int(text)
+        return int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a whole number of goals or 'auto'") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value}: the number of goals must be >= 1")
-    return value
+        raise argparse.ArgumentTypeError(f"invalid int value: {text!r} (a whole number of goals, or 'auto')") from None
 
 
 __all__ = ["parser"]

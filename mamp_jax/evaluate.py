@@ -28,7 +28,7 @@ from .data.types import denormalize, normalize
 from .metrics.curves import curve_metrics
 from .metrics.grid import GridResult, classify_ends, end_and_next_states, end_states, grid_points
 from .metrics.stability import GoalLinearization, GoalStability, classify, goal_linearization
-from .model import Model, Params, goals_data_units
+from .model import Model, Params, goals_data_units, stepper
 from .rollout import rollout
 
 GOAL_RADIUS = 1e-3
@@ -60,7 +60,7 @@ def reproduce(model: Model, params: Params, starts, n_steps: int):
     """``(n, n_steps + 1, dim)`` rollouts from ``starts`` ``(n, dim)`` (data units in and out)."""
     s = params.stats
     z0 = normalize(starts, s.x_min, s.x_max)
-    zs = rollout(model.stepper(params), z0, n_steps)
+    zs = rollout(stepper(model, params), z0, n_steps)
     return jnp.swapaxes(denormalize(zs, s.x_min, s.x_max), 0, 1)
 
 
@@ -74,7 +74,7 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
     s = params.stats
     goal_points = goals_data_units(s)
     starts_norm = grid_points(grid, model.dim)
-    step = model.stepper(params)
+    step = stepper(model, params)
     # One step more tells a trapped spurious end from one still on its way.
     ends_norm, next_norm = end_and_next_states(step, starts_norm, grid_steps, grid_batch)
     result = classify_ends(denormalize(starts_norm, s.x_min, s.x_max), denormalize(ends_norm, s.x_min, s.x_max),

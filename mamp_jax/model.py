@@ -70,6 +70,8 @@ class Model(NamedTuple):
     def stepper(self, params) -> Callable:
         """``z -> z_next`` of ``params`` for a rollout: the anchors computed once, not at every step."""
         anchors = self.anchors(params)
+        if anchors is None:
+            return lambda z: self.step_normalized(params, z)
         return lambda z: self.step_normalized(params, z, anchors)
 
     def unroll(self, unroll: int | bool = 1) -> int | bool | str:
@@ -123,7 +125,9 @@ def make_model(config: Config, dim: int, layers: nn.Layers | None = None) -> Mod
         if not anchored:
             return dz
         at_goals = anchors(params) if anchors_ is None else anchors_
-        return dz - anchor_weights(z, params.stats.goals, config.anchor_radius) @ at_goals
+        weights = anchor_weights(z, params.stats.goals, config.anchor_radius)  # (..., n_goals)
+        # A sum over a few goals, elementwise: fused with its neighbours rather than a matmul kernel of its own.
+        return dz - jnp.sum(weights[..., :, None] * at_goals, axis=-2)
 
     def velocity_normalized(params, z, anchors_=None):
         return task_velocity(params, z, encode_net(params.net, z), anchors_)
@@ -187,6 +191,14 @@ def anchor_weights(z, goals, radius: float):
     return inside * inside
 
 
+def stepper(model, params) -> Callable:
+    """``z -> z_next`` of ``model`` at ``params`` for a rollout (:meth:`Model.stepper`); a model object of
+    one's own that has only ``step_normalized(params, z)`` is stepped through that."""
+    if hasattr(model, "stepper"):
+        return model.stepper(params)
+    return lambda z: model.step_normalized(params, z)
+
+
 def data_unit_functions(encode_normalized: Callable, step_normalized: Callable):
     """``(encode, velocity, policy)`` in data units from a model's normalised ``encode``/``step``."""
 
@@ -216,4 +228,4 @@ def goals_data_units(stats: Stats):
 
 
 __all__ = ["Model", "Params", "Stats", "anchor_weights", "config_layers", "data_unit_functions", "goals_data_units",
-           "make_model", "stats_from_dataset"]
+           "make_model", "stats_from_dataset", "stepper"]

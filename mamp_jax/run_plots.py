@@ -11,7 +11,7 @@ import numpy as np
 
 from . import plot
 from .evaluate import Evaluation
-from .model import Model, Params, goals_data_units
+from .model import Model, Params, goals_data_units, stepper
 from .prepared import Prepared
 from .run_metrics import first_run, run_threshold
 
@@ -105,7 +105,7 @@ def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n
     goals = np.asarray(goals_data_units(s))
     z0 = to_norm(jnp.asarray(ev.starts[:n_paths]), s.x_min, s.x_max)
     n_steps = config.grid_steps if steps is None else steps
-    paths = to_data(jax.jit(lambda q, z: rollout(model.stepper(q), z, n_steps))(p, z0),
+    paths = to_data(jax.jit(lambda q, z: rollout(stepper(model, q), z, n_steps))(p, z0),
                     s.x_min, s.x_max)
     paths = np.asarray(jnp.swapaxes(paths, 0, 1))
     reached = np.asarray(ev.errors.nearest[:n_paths])

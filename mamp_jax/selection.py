@@ -23,7 +23,7 @@ from .evaluate import at_own_goal, held_at_own_goal
 from .metrics.curves import curve_metrics
 from .metrics.grid import classify_ends, end_states, grid_points
 from .metrics.threshold import spurious_threshold
-from .model import Model, Params, goals_data_units
+from .model import Model, Params, goals_data_units, stepper
 from .rollout import final_state, rollout
 
 
@@ -35,7 +35,7 @@ class Score(NamedTuple):
 def score(model: Model, params: Params, data, config: Config) -> Score:
     """The selection score of ``params`` on the training ``data`` (lower is better)."""
     s = params.stats
-    step = model.stepper(params)
+    step = stepper(model, params)
     if config.space != "euclidean" or hasattr(data, "theta"):
         return _score_grid_apart(model, params, data, config, step)
     T = data.demos.shape[1]

@@ -26,7 +26,7 @@ from ..metrics.curves import curve_metrics, rmse_batch
 from ..metrics.grid import end_states
 from ..metrics.pose import PoseErrors, space_errors, sphere_angle
 from ..metrics.threshold import threshold_value
-from ..model import Model, Params, goals_data_units
+from ..model import Model, Params, goals_data_units, stepper
 from ..rollout import rollout
 
 
@@ -69,7 +69,7 @@ def random_start_errors(model: Model, params: Params, key, n_starts: int, steps:
     space = space_for(model.config.space, model.dim)
     s = params.stats
     starts = sample_starts(key, n_starts, space, s.goals)
-    ends = end_states(model.stepper(params), starts, steps, batch)
+    ends = end_states(stepper(model, params), starts, steps, batch)
     starts, ends = denormalize(starts, s.x_min, s.x_max), denormalize(ends, s.x_min, s.x_max)
     return starts, ends, space_errors(ends, goals_data_units(s), space, threshold, angle_threshold)
 
@@ -80,7 +80,7 @@ def evaluate_pose_one(model: Model, params: Params, demos, lengths, *, n_starts:
     """Evaluates one model against ``demos`` ``(n_demos, T, dim)`` (data units, edge-padded)."""
     space = space_for(model.config.space, model.dim)
     s = params.stats
-    step = model.stepper(params)
+    step = stepper(model, params)
     T = demos.shape[1]
     z0 = normalize(demos[:, 0], s.x_min, s.x_max)
     reproductions = jnp.swapaxes(denormalize(rollout(step, z0, T - 1), s.x_min, s.x_max), 0, 1)

@@ -30,7 +30,7 @@ def test_each_weight_is_one_at_its_goal_zero_at_the_others_and_outside_its_radiu
 def models(tiny_config, two_goal_data):
     config = tiny_config.replace(method="multi_condor", n_goals=2, latent_dynamics="gaussian")
     stats = stats_from_dataset(two_goal_data.dataset)
-    learned = make_model(config, 2)
+    learned = make_model(config.replace(goal_equilibria="learned"), 2)
     anchored = make_model(config.replace(goal_equilibria="anchored", anchor_radius=0.3), 2)
     params = learned.init(jax.random.key(0), stats)  # untrained: the learned field is nowhere near 0 at a goal
     return learned, anchored, params

@@ -123,7 +123,7 @@ def test_classify_handles_leading_run_axes():
 def hand_built(matrices):
     """A model whose normalised policy is :func:`linear_map` of ``params.net['A']``, saturated to the box, and
     params with one run per matrix; the workspace is ``[0, 100]^2`` (scale 50 per axis)."""
-    model = build_model(preset("tiny", "multi_condor"), 2)
+    model = build_model(preset("tiny", "multi_condor").replace(goal_equilibria="learned"), 2)  # its own step
 
     def step(params, z):
         return jnp.clip(z + DT * params.net["A"] @ (z - nearest(z, params.stats.goals)), -1.0, 1.0)
