@@ -7,7 +7,9 @@ with several goals and ``select_held``, demonstrations whose reproduction, conti
 more steps, no longer ends within the threshold of its own goal (a goal the field flows past to a
 neighbouring goal leaves no grid start spurious, so the grid alone cannot see it). Ties are broken by
 RMSE + DTWD + FD (data units) on the demonstrations, subsampled to about ``select_points`` points each
-for speed. Everything is a pure function of arrays.
+for speed, towards the later checkpoint when the errors are within :data:`TIE_TOLERANCE`. The spurious
+threshold is the run's (a share of the workspace diagonal by default). Everything is a pure function of
+arrays.
 """
 
 from __future__ import annotations
@@ -134,9 +136,18 @@ def _curved_spurious(model: Model, params: Params, config: Config):
     return jnp.sum(~errors.converged).astype(jnp.float32)
 
 
+TIE_TOLERANCE = 0.02
+"""Between checkpoints with as many failures, a later one whose error is at most this much (relative) above the
+best one's is kept: training went on, and an error that close is no worse imitation. Without it, a run whose
+every checkpoint fails the same (e.g. every grid start spurious) keeps whichever early one happens to be 0.1 %
+better."""
+
+
 def better(new: Score, best: Score) -> jax.Array:
-    """True where ``new`` beats ``best``: fewer failures, or as many and a lower error."""
-    return (new.failures < best.failures) | ((new.failures == best.failures) & (new.error < best.error))
+    """True where ``new`` (the later checkpoint) beats ``best``: fewer failures, or as many and an error no more
+    than :data:`TIE_TOLERANCE` above ``best``'s."""
+    tie = (new.failures == best.failures) & (new.error <= best.error * (1.0 + TIE_TOLERANCE))
+    return (new.failures < best.failures) | tie
 
 
 def worst() -> Score:

@@ -70,7 +70,7 @@ def test_seed_keys_are_stable_across_sweep_sizes():
 
 
 def test_selection_keeps_the_best_scoring_checkpoint(tiny_config, two_goal_data):
-    from mamp_jax.selection import Score, better, score
+    from mamp_jax.selection import TIE_TOLERANCE, Score, better, score
 
     config = tiny_config.replace(iterations=90, select_every=30, select_grid=4, select_steps=30, select_points=10)
     trainer = make_trainer(config, 2)
@@ -81,15 +81,21 @@ def test_selection_keeps_the_best_scoring_checkpoint(tiny_config, two_goal_data)
         state, _ = jax.jit(lambda s, d: trainer.run(s, d, 30))(state, data)
         nets.append(state.net)
         scores.append(score(trainer.method.model, trainer.params(state, data)._replace(net=state.net), data, config))
-    # The kept model is the lexicographic minimum of (failures, error) over the three checkpoints.
-    order = sorted(range(3), key=lambda i: (float(scores[i].failures), float(scores[i].error)))
-    best = order[0]
+    # The kept model: fewest failures, ties to the later checkpoint unless its error is over 2 % above.
+    best = 0
+    for i in (1, 2):
+        f, e, fb, eb = (float(v) for v in (scores[i].failures, scores[i].error, scores[best].failures,
+                                           scores[best].error))
+        best = i if f < fb or (f == fb and e <= eb * (1 + TIE_TOLERANCE)) else best
     assert int(state.best_step) == 30 * (best + 1)
     for a, b in zip(jax.tree.leaves(state.best_net), jax.tree.leaves(nets[best])):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert bool(better(Score(jnp.float32(1), jnp.float32(9)), Score(jnp.float32(2), jnp.float32(0))))
     assert not bool(better(Score(jnp.float32(2), jnp.float32(0)), Score(jnp.float32(1), jnp.float32(9))))
     assert bool(better(Score(jnp.float32(1), jnp.float32(1)), Score(jnp.float32(1), jnp.float32(2))))
+    # Ties: a later checkpoint 1 % worse is kept, one 5 % worse is not; an all-failing early one never wins.
+    assert bool(better(Score(jnp.float32(4), jnp.float32(1.01)), Score(jnp.float32(4), jnp.float32(1.0))))
+    assert not bool(better(Score(jnp.float32(4), jnp.float32(1.05)), Score(jnp.float32(4), jnp.float32(1.0))))
 
 
 def test_cosine_learning_rate_decays_to_the_final_fraction(tiny_config):
