@@ -77,11 +77,14 @@ def evaluate_one(model: Model, params: Params, demos, lengths, *, grid: int, gri
     step = stepper(model, params)
     # One step more tells a trapped spurious end from one still on its way.
     ends_norm, next_norm = end_and_next_states(step, starts_norm, grid_steps, grid_batch)
-    result = classify_ends(denormalize(starts_norm, s.x_min, s.x_max), denormalize(ends_norm, s.x_min, s.x_max),
-                           goal_points, threshold, next_ends=denormalize(next_norm, s.x_min, s.x_max),
-                           box=saturation_box(model, s))
     goals = goal_linearization(step, s.goals, scale=0.5 * (s.x_max - s.x_min), tolerance=threshold,
                                radius=GOAL_RADIUS)
+    # Each goal's own equilibrium where it is displaced (found, but beyond the threshold): ends trapped there.
+    displaced = jnp.isfinite(goals.offset) & ~goals.near_equilibrium
+    equilibria = jnp.where(displaced[:, None], denormalize(goals.equilibrium, s.x_min, s.x_max), jnp.nan)
+    result = classify_ends(denormalize(starts_norm, s.x_min, s.x_max), denormalize(ends_norm, s.x_min, s.x_max),
+                           goal_points, threshold, next_ends=denormalize(next_norm, s.x_min, s.x_max),
+                           box=saturation_box(model, s), equilibria=equilibria)
     own = _nearest(demos[:, -1], goal_points)  # edge-padded: the last row is each demo's last point
     reached = _nearest(reproductions[:, -1], goal_points) == own
     held = held_at_own_goal(step, normalize(reproductions[:, -1], s.x_min, s.x_max), demos[:, -1], s, grid_steps,
@@ -163,7 +166,9 @@ def summarize(evaluation: Evaluation) -> dict:
     the part of it still moving at the end (late rather than trapped, see
     :func:`mamp_jax.metrics.grid.classify_ends`), ``spurious_edge_pct`` the part of it trapped on the
     workspace box's edge (the field points out of the box there, and the saturated step holds the state:
-    a trap of the box rather than a spurious equilibrium of the field); ``own_goal_pct`` the percentage of
+    a trap of the box rather than a spurious equilibrium of the field), ``spurious_displaced_pct`` the part
+    trapped at a goal's own equilibrium that lies beyond the threshold from it (the goal is displaced by the
+    report's ``offset``; the start is in its basin); ``own_goal_pct`` the percentage of
     demonstrations whose reproduction ends at their own goal (nearest to it of all goals), and
     ``held_own_goal_pct`` of those still within the threshold of it after the grid's number of steps more;
     ``goal_distance`` is the mean distance of the grid end states to their nearest goal. ``basin_pct`` holds,
@@ -185,6 +190,7 @@ def summarize(evaluation: Evaluation) -> dict:
         "spurious_pct": np.asarray(evaluation.grid.spurious_pct),
         "spurious_moving_pct": np.asarray(evaluation.grid.still_moving_pct),
         "spurious_edge_pct": np.asarray(evaluation.grid.at_edge_pct),
+        "spurious_displaced_pct": np.asarray(evaluation.grid.at_displaced_goal_pct),
         "own_goal_pct": 100.0 * np.asarray(evaluation.reached_own_goal).mean(axis=-1),
         "held_own_goal_pct": 100.0 * np.asarray(evaluation.held_own_goal).mean(axis=-1),
         "goal_distance": np.asarray(evaluation.grid.mean_goal_distance),

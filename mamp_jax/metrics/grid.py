@@ -26,6 +26,10 @@ class GridResult(NamedTuple):
         at_edge: ``(n_points,)`` True where a spurious end that is not still moving lies on the edge of the
             workspace box: the field there points out of the box and the saturated step holds the state on
             the edge (a trap of the box, not an equilibrium of the field). ``None`` when no box was given.
+        at_displaced_goal: ``(n_points,)`` True where a spurious end that is not still moving lies within the
+            threshold of a goal's own equilibrium, found beside the goal but farther than the threshold from
+            it: the start is in that goal's basin, and the goal is displaced (its distance is the goal
+            report's ``offset``). ``None`` when no equilibria were given.
     """
 
     starts: jnp.ndarray
@@ -35,6 +39,7 @@ class GridResult(NamedTuple):
     spurious: jnp.ndarray
     still_moving: jnp.ndarray | None = None
     at_edge: jnp.ndarray | None = None
+    at_displaced_goal: jnp.ndarray | None = None
 
     @property
     def spurious_pct(self):
@@ -53,6 +58,13 @@ class GridResult(NamedTuple):
         if self.at_edge is None:
             return jnp.full(self.spurious.shape[:-1], jnp.nan)
         return 100.0 * jnp.mean(self.at_edge, axis=-1)
+
+    @property
+    def at_displaced_goal_pct(self):
+        """Percentage of all starts trapped at a displaced goal's equilibrium (NaN when not measured)."""
+        if self.at_displaced_goal is None:
+            return jnp.full(self.spurious.shape[:-1], jnp.nan)
+        return 100.0 * jnp.mean(self.at_displaced_goal, axis=-1)
 
     @property
     def mean_goal_distance(self):
@@ -111,7 +123,7 @@ puts a state pushed out of the box on the edge up to float rounding."""
 
 
 def classify_ends(starts, ends, goals, threshold: float, next_ends=None,
-                  moving_tolerance: float | None = None, box=None) -> GridResult:
+                  moving_tolerance: float | None = None, box=None, equilibria=None) -> GridResult:
     """Distances of ``ends`` to the nearest of ``goals`` ``(n_goals, dim)``, same units as ``threshold``.
 
     With ``next_ends`` (the states one step after ``ends``), each spurious end is also told apart as
@@ -122,6 +134,10 @@ def classify_ends(starts, ends, goals, threshold: float, next_ends=None,
     With ``box`` (``(low, high)``, each ``(dim,)``, the workspace the policy saturates to), the spurious ends
     that are not still moving and lie on its edge (within ``EDGE_TOLERANCE`` of its width) are marked
     ``at_edge``; an infinite bound (a coordinate the box does not hold) has no edge.
+
+    With ``equilibria`` (``(n_goals, dim)``, each goal's fixed point found beside it, NaN where none was
+    found), the spurious ends that are not still moving and lie within ``threshold`` of one are marked
+    ``at_displaced_goal``: attributed to that goal (``nearest_goal``), and told apart from traps at no goal.
     """
     distances = jnp.linalg.norm(ends[:, None, :] - goals[None, :, :], axis=-1)
     nearest = jnp.argmin(distances, axis=-1)
@@ -141,4 +157,12 @@ def classify_ends(starts, ends, goals, threshold: float, next_ends=None,
         # On the boundary from either side: an end far outside the box (a model without saturation) is not.
         on_edge = jnp.any((jnp.abs(ends - low) <= margin) | (jnp.abs(ends - high) <= margin), axis=-1)
         at_edge = spurious & on_edge if still_moving is None else spurious & ~still_moving & on_edge
-    return GridResult(starts, ends, nearest, goal_distance, spurious, still_moving, at_edge)
+    at_displaced = None
+    if equilibria is not None:
+        to_equilibria = jnp.linalg.norm(ends[:, None, :] - jnp.asarray(equilibria, ends.dtype)[None], axis=-1)
+        near = jnp.nanmin(jnp.where(jnp.isnan(to_equilibria), jnp.inf, to_equilibria), axis=-1) <= threshold
+        at_displaced = spurious & near if still_moving is None else spurious & ~still_moving & near
+        # A start trapped at a goal's displaced equilibrium is in that goal's basin.
+        nearest = jnp.where(at_displaced, jnp.argmin(jnp.where(jnp.isnan(to_equilibria), jnp.inf, to_equilibria),
+                                                     axis=-1), nearest)
+    return GridResult(starts, ends, nearest, goal_distance, spurious, still_moving, at_edge, at_displaced)

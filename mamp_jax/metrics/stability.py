@@ -12,11 +12,14 @@ The second condition of 2 is the exact one for the discrete map; the first is wh
 needs. ``rho(J_F) < 1`` implies ``Re(lambda) < 0`` but not conversely (a step that overshoots, e.g.
 ``lambda = -3``, oscillates outwards), so both are reported and both are required.
 
-A learned goal is rarely an exact fixed point, so condition 1 is checked with a tolerance in data units
-on the distance to the fixed point *next to* the goal, estimated by one Newton step,
-``offset = |(J_F(g) - I)^{-1} (F(g) - g)|`` (infinite when ``J_F(g) - I`` is singular). The raw
-residual ``|F(g) - g|`` (a per-step displacement, so it scales with the gains and time step) is reported
-as well.
+A learned goal need not be an exact fixed point (unless the model anchors it), so condition 1 is checked
+with a tolerance in data units on the distance from the goal to the fixed point *next to* it: damped
+Newton iterations on ``F(x) - x`` from the goal (:func:`nearest_equilibrium`, each step at most
+``NEWTON_STEP`` in normalised units, so a nearly singular Jacobian cannot throw the estimate across the
+workspace). ``offset`` is that distance, infinite when the iterations find no fixed point (a drift, a
+diverged map). The eigenvalues are those of the Jacobian *at that fixed point* (at the goal when none is
+found): the stability of the equilibrium the field really has beside the goal. The raw residual
+``|F(g) - g|`` (a per-step displacement, so it scales with the gains and time step) is reported as well.
 
 Jacobians are taken in normalised coordinates ``[-1, 1]^dim``, exactly at the goal with ``jax.jacfwd``
 (``radius=0``) or as central differences over ``+-radius`` (the linearisation at that scale). The
@@ -45,7 +48,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["GoalLinearization", "GoalStability", "classify", "goal_linearization", "goal_stability"]
+__all__ = ["GoalLinearization", "GoalStability", "classify", "goal_linearization", "goal_stability",
+           "nearest_equilibrium"]
+
+NEWTON_STEPS = 40
+NEWTON_STEP = 0.05
+"""The longest step of :func:`nearest_equilibrium`, normalised units (the box is ``[-1, 1]``)."""
+CONVERGED = 1e-5
+"""``|F(x) - x|`` (normalised units per step) below which a Newton iterate is a fixed point."""
 
 
 class GoalLinearization(NamedTuple):
@@ -53,16 +63,20 @@ class GoalLinearization(NamedTuple):
 
     Attributes:
         residual: ``(..., n_goals)`` ``|F(g) - g|``, data units (per step).
-        offset: ``(..., n_goals)`` distance from the goal to the Newton estimate of the nearby fixed point,
-            data units; ``inf`` where ``J_F(g) - I`` is singular.
-        jacobian: ``(..., n_goals, dim, dim)`` ``J_F(g)`` in normalised units.
+        offset: ``(..., n_goals)`` distance from the goal to the fixed point found next to it
+            (:func:`nearest_equilibrium`), data units; ``inf`` where none is found.
+        jacobian: ``(..., n_goals, dim, dim)`` ``J_F`` at that fixed point (at the goal where none is found),
+            normalised units.
         near_equilibrium: ``(..., n_goals)`` ``offset <= tolerance`` (False for NaN).
+        equilibrium: ``(..., n_goals, dim)`` the fixed point found, normalised units (the last iterate where
+            none is found).
     """
 
     residual: jax.Array
     offset: jax.Array
     jacobian: jax.Array
     near_equilibrium: jax.Array
+    equilibrium: jax.Array | None = None
 
 
 class GoalStability(NamedTuple):
@@ -108,16 +122,32 @@ def goal_linearization(step: Callable, goals, *, scale=1.0, tolerance: float = n
 
     def one(goal):
         displacement = step(goal) - goal
-        jacobian = jacobian_at(goal)
-        field_jacobian = jacobian - jnp.eye(dim, dtype=jacobian.dtype)
-        newton = jnp.linalg.solve(field_jacobian, displacement)
-        offset = jnp.linalg.norm(newton * scale)
-        # An (almost) singular J - I has no isolated fixed point nearby: solve gives inf/NaN or a huge step.
-        offset = jnp.where(jnp.isfinite(offset), offset, jnp.inf)
-        return jnp.linalg.norm(displacement * scale), offset, jacobian
+        point, found = nearest_equilibrium(step, goal, jacobian_at)
+        offset = jnp.where(found, jnp.linalg.norm((point - goal) * scale), jnp.inf)
+        jacobian = jacobian_at(jnp.where(found, point, goal))
+        return jnp.linalg.norm(displacement * scale), offset, jacobian, point
 
-    residual, offset, jacobian = jax.vmap(one)(goals)
-    return GoalLinearization(residual, offset, jacobian, offset <= tolerance)
+    residual, offset, jacobian, point = jax.vmap(one)(goals)
+    return GoalLinearization(residual, offset, jacobian, offset <= tolerance, point)
+
+
+def nearest_equilibrium(step: Callable, start, jacobian_at: Callable | None = None):
+    """``(point, found)``: the fixed point of ``step`` that damped Newton iterations on ``step(x) - x`` reach
+    from ``start`` ``(dim,)`` in :data:`NEWTON_STEPS` steps of at most :data:`NEWTON_STEP` (normalised units),
+    and whether it is one (``|step(x) - x| <= CONVERGED``). ``jacobian_at(x)``: the Jacobian of ``step``
+    (default ``jax.jacfwd``)."""
+    jacobian_at = jax.jacfwd(step) if jacobian_at is None else jacobian_at
+    eye = jnp.eye(start.shape[-1], dtype=start.dtype)
+
+    def newton(x, _):
+        dx = -jnp.linalg.solve(jacobian_at(x) - eye, step(x) - x)
+        length = jnp.linalg.norm(dx)
+        ok = jnp.isfinite(length)  # a singular Jacobian: stay where it is
+        dx = jnp.where(ok, dx * jnp.minimum(1.0, NEWTON_STEP / jnp.maximum(length, 1e-30)), 0.0)
+        return x + dx, None
+
+    point, _ = jax.lax.scan(newton, start, None, NEWTON_STEPS)
+    return point, jnp.linalg.norm(step(point) - point) <= CONVERGED
 
 
 def classify(linearization: GoalLinearization) -> GoalStability:

@@ -171,6 +171,41 @@ def test_evaluate_reports_the_offset_in_data_units():
         np.testing.assert_allclose(metrics["goal_stability"]["offset"]["per_seed"], [1.0], rtol=1e-3)
 
 
+def test_goals_with_displaced_equilibria_are_reported_as_displaced_with_their_distances():
+    """The basins are right (every start ends beside its own goal) but each goal's equilibrium sits 3 data
+    units from it, beyond the 1-unit threshold: the grid counts the starts spurious *at a displaced goal*, the
+    report gives each goal's 3-unit offset, and the equilibria it found are the map's fixed points."""
+    shift = np.array([0.06, 0.0])  # normalised -> 3 data units (scale 50)
+    model, params, demos, lengths = hand_built([np.diag([-1.0, -2.0])])
+    shifted = params._replace(stats=params.stats._replace(goals=params.stats.goals - shift))
+    model = model._replace(step_normalized=lambda p, z: jnp.clip(z + DT * p.net["A"] @ (z - nearest(z)), -1, 1))
+    ev = evaluate(model, shifted, demos, lengths, grid=10, grid_steps=400, threshold=1.0)
+    metrics = summarize(ev)
+    assert metrics["spurious_pct"]["mean"] == 100.0 and metrics["spurious_displaced_pct"]["mean"] == 100.0
+    assert metrics["spurious_moving_pct"]["mean"] == 0.0 and metrics["goals_stable"] is False
+    offsets = [g["offset"] for g in metrics["goal_stability"]["goals"][0]]
+    np.testing.assert_allclose(offsets, [3.0, 3.0], rtol=1e-3)
+    np.testing.assert_allclose(np.asarray(ev.goals.equilibrium[0]), np.asarray(GOALS), atol=1e-5)
+    # Every start is attributed to the goal whose displaced equilibrium holds it.
+    ends_goal = np.argmin(np.linalg.norm(np.asarray(ev.grid.ends[0])[:, None] - 50.0 * (np.asarray(GOALS) + 1.0),
+                                         axis=-1), axis=-1)
+    np.testing.assert_array_equal(np.asarray(ev.grid.nearest_goal[0]), ends_goal)
+
+
+def test_newton_from_the_goal_finds_the_nearest_equilibrium_not_a_far_one():
+    """``F(x) = x + 0.1 (0.01 + 0.001 u - u^2, -v)``: fixed points at u = -0.0995 and 0.1005, nearly flat at the
+    goal u = 0, where one Newton step would land at u = -10. The damped iterations stop at the fixed point
+    0.0995 away."""
+    def step(x):
+        u, v = x[0], x[1]
+        return x + 0.1 * jnp.stack([0.01 + 0.001 * u - u**2, -v])
+
+    lin = goal_linearization(step, jnp.array([[0.0, 0.0]]))
+    root = (0.001 - np.sqrt(0.001**2 + 0.04)) / 2.0
+    np.testing.assert_allclose(np.asarray(lin.equilibrium[0]), [root, 0.0], atol=1e-5)
+    assert float(lin.offset[0]) == pytest.approx(abs(root), abs=1e-5)
+
+
 # ------------------------------------------------------------------------------------------------ trained models
 
 # The same small networks and budget for both; 2 seeds each, trained in one vmapped program.
