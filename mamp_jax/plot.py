@@ -131,19 +131,28 @@ def vector_field(path, xs, ys, velocity, demos, lengths, goals, bounds=None, tit
 
 
 def basins(path, starts, ends, nearest_goal, spurious, goals, bounds=None, title="grid: goal reached",
-           still_moving=None, at_edge=None):
+           still_moving=None, at_edge=None, at_displaced_goal=None):
     """Grid starts coloured by the goal their rollout reached; spurious starts and ends in red, those
     still moving at the end (``still_moving``, late rather than trapped) in orange, those trapped on the
-    workspace box's edge (``at_edge``, held there by the saturation) in purple."""
+    workspace box's edge (``at_edge``, held there by the saturation) in purple. Starts trapped at a goal's
+    displaced equilibrium (``at_displaced_goal``) keep their goal's colour, lighter, and their ends are drawn
+    as hollow diamonds: the basin is right, the goal's equilibrium is off."""
     plt = _plt()
     colors = np.array(_goal_colors(len(goals)))
     fig, ax = plt.subplots(figsize=(6, 5))
     ok = ~spurious
     moving = np.zeros_like(spurious) if still_moving is None else still_moving & spurious
     edge = np.zeros_like(spurious) if at_edge is None else np.asarray(at_edge) & spurious & ~moving
-    trapped = spurious & ~moving & ~edge
+    displaced = (np.zeros_like(spurious) if at_displaced_goal is None
+                 else np.asarray(at_displaced_goal) & spurious & ~moving & ~edge)
+    trapped = spurious & ~moving & ~edge & ~displaced
     size = float(np.clip(12000.0 / max(len(starts), 1), 2.0, 60.0))  # squares that tile the grid
     ax.scatter(starts[ok, 0], starts[ok, 1], c=colors[nearest_goal[ok]], s=size, marker="s", alpha=0.5, lw=0)
+    if displaced.any():
+        ax.scatter(starts[displaced, 0], starts[displaced, 1], c=colors[nearest_goal[displaced]], s=size, marker="s",
+                   alpha=0.2, lw=0)
+        ax.scatter(ends[displaced, 0], ends[displaced, 1], facecolors="none", s=60, marker="D", lw=1.5,
+                   edgecolors=colors[nearest_goal[displaced]], label="end at a displaced goal equilibrium")
     for mask, color, name in ((trapped, "red", "spurious"), (moving, "orange", "spurious, still moving"),
                               (edge, "purple", "spurious, at the workspace edge")):
         if mask.any():
@@ -162,6 +171,7 @@ def basins(path, starts, ends, nearest_goal, spurious, goals, bounds=None, title
     pct = 100.0 * spurious.mean()
     late = f", {100.0 * moving.mean():.2f}% still moving" if moving.any() else ""
     late += f", {100.0 * edge.mean():.2f}% at the edge" if edge.any() else ""
+    late += f", {100.0 * displaced.mean():.2f}% at displaced goals" if displaced.any() else ""
     return _finish(fig, ax, path, f"{title} ({pct:.2f}% spurious{late})", bounds)
 
 

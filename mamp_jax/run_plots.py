@@ -55,7 +55,8 @@ def write_grid_plots(plots_dir, model, params, prepared, evaluation, logs, run, 
         plot.basins(plots_dir / "grid_basins.png", np.asarray(ev.grid.starts), np.asarray(ev.grid.ends),
                     np.asarray(ev.grid.nearest_goal), np.asarray(ev.grid.spurious), goals, bounds,
                     title=f"{prepared.name}: grid",
-                    still_moving=ev.grid.still_moving, at_edge=ev.grid.at_edge),
+                    still_moving=ev.grid.still_moving, at_edge=ev.grid.at_edge,
+                    at_displaced_goal=ev.grid.at_displaced_goal),
     ]
     if model.dim == 2:
         xs, ys, vel = field_on_grid(model, p, bounds)

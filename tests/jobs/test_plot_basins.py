@@ -51,6 +51,20 @@ def test_spurious_ends_held_on_the_box_edge_are_drawn_in_purple(tmp_path):
     assert _orange_and_red_pixels(marked)[1] > 20  # the other trapped starts stay red
 
 
+def test_starts_trapped_at_a_displaced_goal_keep_their_goals_colour_and_are_not_red(tmp_path):
+    g = np.linspace(-1, 1, 10)
+    starts = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    goals = np.array([[0.9, 0.9]])
+    ends = np.tile([[0.7, 0.9]], (100, 1))  # every start ends at the goal's equilibrium, 0.2 beside it
+    spurious = np.ones(100, bool)
+    shown = plot.basins(tmp_path / "displaced.png", starts, ends, np.zeros(100, int), spurious, goals,
+                        still_moving=np.zeros(100, bool), at_displaced_goal=spurious)
+    unmarked = plot.basins(tmp_path / "unmarked.png", starts, ends, np.zeros(100, int), spurious, goals,
+                           still_moving=np.zeros(100, bool))
+    # Only the goal's 0 % share label stays red (no start ends within the threshold of it).
+    assert _orange_and_red_pixels(shown)[1] < 0.25 * _orange_and_red_pixels(unmarked)[1]
+
+
 def test_figures_are_written_as_palette_pngs_that_keep_a_plots_exact_colours(tmp_path):
     from PIL import Image
 
