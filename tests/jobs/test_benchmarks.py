@@ -397,3 +397,15 @@ def test_whole_call_times_mamp_train_processes_and_their_phases(tmp_path):
     assert kept["run"]["compilation_cache"] is None  # each call compiled afresh (--compile-cache off)
     with pytest.raises(subprocess.CalledProcessError):  # no one-seed call to compare with
         _run("whole_call.py", "--seeds", "2,4")
+
+
+def test_time_to_accuracy_trains_each_dataset_and_reports_time_and_accuracy():
+    (row,) = _run("time_to_accuracy.py", "--preset", "tiny", "--method", "multi_condor",
+                  "--data", "synthetic:two_goals?n_points=60,synthetic:three_goals?n_points=60", "--grid", "5",
+                  "--steps", "20", "--threshold", "50", "--set", "iterations=20", "chunk=20")
+    assert row["datasets"] == 2 and [r["data"] for r in row["rows"]] == [
+        "synthetic:two_goals?n_points=60", "synthetic:three_goals?n_points=60"]
+    assert all(r["train_seconds"] > 0 and r["eval_seconds"] > 0 and r["rmse"] > 0 for r in row["rows"])
+    assert row["mean_rmse"] == pytest.approx(sum(r["rmse"] for r in row["rows"]) / 2)
+    assert row["spurious_free"] == sum(r["spurious_pct"] == 0.0 for r in row["rows"])
+    assert row["max_train_seconds"] == max(r["train_seconds"] for r in row["rows"])
