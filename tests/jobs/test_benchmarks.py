@@ -401,10 +401,11 @@ def test_whole_call_times_mamp_train_processes_and_their_phases(tmp_path):
 
 def test_time_to_accuracy_trains_each_dataset_and_reports_time_and_accuracy():
     (row,) = _run("time_to_accuracy.py", "--preset", "tiny", "--method", "multi_condor",
-                  "--data", "synthetic:two_goals?n_points=60,synthetic:three_goals?n_points=60", "--grid", "5",
+                  "--data", "synthetic:two_goals?n_points=60,synthetic:two_goals?n_points=60&seed=1", "--grid", "5",
                   "--steps", "20", "--threshold", "50", "--set", "iterations=20", "chunk=20")
     assert row["datasets"] == 2 and [r["data"] for r in row["rows"]] == [
-        "synthetic:two_goals?n_points=60", "synthetic:three_goals?n_points=60"]
+        "synthetic:two_goals?n_points=60", "synthetic:two_goals?n_points=60&seed=1"]
+    assert row["rows"][1]["train_seconds"] < row["rows"][0]["train_seconds"]  # same shapes: compiled once
     assert all(r["train_seconds"] > 0 and r["eval_seconds"] > 0 and r["rmse"] > 0 for r in row["rows"])
     assert row["mean_rmse"] == pytest.approx(sum(r["rmse"] for r in row["rows"]) / 2)
     assert row["spurious_free"] == sum(r["spurious_pct"] == 0.0 for r in row["rows"])
