@@ -136,7 +136,11 @@ def make_trainer(config: Config, dim: int, *, runs: int = 1, narrow: int = tape.
         new = score(method.model, Params(state.net, stats_from_dataset(data)), data, config)
         keep_new = better(new, state.best_score)
         pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(keep_new, x, y), a, b)
-        return state._replace(best_net=pick(state.net, state.best_net), best_score=pick(new, state.best_score),
+        # A later checkpoint kept on a tie carries the lowest error of the tie, so that a chain of ties cannot
+        # drift (each within the tolerance of the one before) away from the best imitation.
+        tie = new.failures == state.best_score.failures
+        kept = new._replace(error=jnp.where(tie, jnp.minimum(new.error, state.best_score.error), new.error))
+        return state._replace(best_net=pick(state.net, state.best_net), best_score=pick(kept, state.best_score),
                               best_step=jnp.where(keep_new, state.step, state.best_step))
 
     def params(state: TrainState, data) -> Params:

@@ -81,12 +81,15 @@ def test_selection_keeps_the_best_scoring_checkpoint(tiny_config, two_goal_data)
         state, _ = jax.jit(lambda s, d: trainer.run(s, d, 30))(state, data)
         nets.append(state.net)
         scores.append(score(trainer.method.model, trainer.params(state, data)._replace(net=state.net), data, config))
-    # The kept model: fewest failures, ties to the later checkpoint unless its error is over 2 % above.
-    best = 0
+    # The kept model: fewest failures, ties to the later checkpoint unless its error is over 2 % above the
+    # lowest error of the tie so far.
+    best, reference = 0, float(scores[0].error)
     for i in (1, 2):
-        f, e, fb, eb = (float(v) for v in (scores[i].failures, scores[i].error, scores[best].failures,
-                                           scores[best].error))
-        best = i if f < fb or (f == fb and e <= eb * (1 + TIE_TOLERANCE)) else best
+        f, e, fb = float(scores[i].failures), float(scores[i].error), float(scores[best].failures)
+        if f < fb:
+            best, reference = i, e
+        elif f == fb and e <= reference * (1 + TIE_TOLERANCE):
+            best, reference = i, min(e, reference)
     assert int(state.best_step) == 30 * (best + 1)
     for a, b in zip(jax.tree.leaves(state.best_net), jax.tree.leaves(nets[best])):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
@@ -147,3 +150,19 @@ def test_unknown_matmul_precision_is_rejected(tiny_config):
 
     with pytest.raises(ValueError, match="matmul_precision='fp8'"):
         tiny_config.replace(matmul_precision="fp8")
+
+
+def test_a_chain_of_ties_cannot_drift_from_the_lowest_error(tiny_config, two_goal_data, monkeypatch):
+    """Checkpoint errors 1.00, 1.015, 1.03 with equal failures: the second is kept (within 2 %), the third not
+    (3 % above the lowest), although it is within 2 % of the second."""
+    import mamp_jax.trainer as trainer_module
+    from mamp_jax.selection import Score
+
+    trainer = make_trainer(tiny_config.replace(select_every=30), 2)
+    data = jax.tree.map(jnp.asarray, two_goal_data.dataset)
+    state = trainer.init(jax.random.key(0), data)
+    errors = iter([1.0, 1.015, 1.03])
+    monkeypatch.setattr(trainer_module, "score", lambda *a: Score(jnp.float32(2.0), jnp.float32(next(errors))))
+    for step in (30, 60, 90):
+        state = trainer.select(state._replace(step=jnp.int32(step)), data)
+    assert int(state.best_step) == 60 and float(state.best_score.error) == pytest.approx(1.0)
