@@ -196,8 +196,16 @@ def is_multi_goal(method: str) -> bool:
     return method_spec(method).multi_goal
 
 
+THRESHOLD_PRESETS: Mapping[str, float] = MappingProxyType({
+    "condor": 2.0,  # CONDOR's LASA protocol: 2 mm
+    "thesis": 5.0,  # the thesis' multi-goal tables: 5 px
+})
+"""Named absolute spurious thresholds (data units) that ``--set threshold=NAME`` accepts."""
+
+
 def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
-    """Parses ``key=value`` strings into typed values using the :class:`Config` field types."""
+    """Parses ``key=value`` strings into typed values using the :class:`Config` field types; ``threshold``
+    also takes a name of :data:`THRESHOLD_PRESETS`."""
     types = {f.name: f.type for f in dataclasses.fields(Config)}
     out: dict[str, Any] = {}
     for item in items:
@@ -217,6 +225,8 @@ def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
                 out[key] = low in ("true", "1", "yes")
             elif kind in ("int", int):
                 out[key] = int(raw)
+            elif key == "threshold" and raw.strip().lower() in THRESHOLD_PRESETS:
+                out[key] = THRESHOLD_PRESETS[raw.strip().lower()]
             elif kind in ("float", float):
                 out[key] = float(raw)
             else:
@@ -226,7 +236,8 @@ def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
     return out
 
 
-__all__ = ["ACTIVATION_DTYPES", "MATMUL_ALGORITHMS", "METHODS", "PARTS", "PRESETS", "REMAT_MODES", "Config",
+__all__ = ["ACTIVATION_DTYPES", "MATMUL_ALGORITHMS", "METHODS", "PARTS", "PRESETS", "REMAT_MODES", "THRESHOLD_PRESETS",
+           "Config",
            "ContourConfig", "DataConfig", "EvalConfig", "ExecConfig", "FieldConfig", "LossConfig", "NetworkConfig",
            "OptimConfig", "PoseConfig", "SelectionConfig", "StableNodeConfig", "field_names", "is_multi_goal",
            "parse_overrides", "preset"]

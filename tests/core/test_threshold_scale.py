@@ -145,3 +145,12 @@ def test_the_cli_prints_the_warning_as_one_line(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     lines = [line for line in proc.stderr.splitlines() if "warning" in line]
     assert len(lines) == 1 and lines[0].startswith("mamp train: warning: ") and "threshold=2 data units" in lines[0]
+
+
+def test_named_thresholds_are_the_protocols_absolute_distances():
+    from mamp_jax.config import parse_overrides
+
+    assert parse_overrides(["threshold=condor"]) == {"threshold": 2.0}  # CONDOR's 2 mm on LASA
+    assert parse_overrides(["threshold=Thesis"]) == {"threshold": 5.0}  # the thesis' 5 px
+    with pytest.raises(ValueError, match="'strict' is not a valid float for 'threshold'"):
+        parse_overrides(["threshold=strict"])
