@@ -76,7 +76,7 @@ class FieldConfig(ConfigPart):
     # minus, within anchor_radius of each goal, a smooth bump times the velocity decoded at that goal
     # (mamp_jax.model.anchor_weights); "learned": the decoded velocity as it is (CONDOR), whose equilibrium
     # lies wherever training put it. Point goals only (the continuous case's contour is left as learned).
-    goal_equilibria: str = "anchored"
+    goal_equilibria: str = "learned"
     # The bump's radius in normalised units (the box is [-1, 1]), capped at half the smallest distance
     # between two goals so that no goal lies in another goal's bump.
     anchor_radius: float = 0.2
