@@ -225,8 +225,8 @@ def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
                 out[key] = low in ("true", "1", "yes")
             elif kind in ("int", int):
                 out[key] = int(raw)
-            elif key == "threshold" and raw.strip().lower() in THRESHOLD_PRESETS:
-                out[key] = THRESHOLD_PRESETS[raw.strip().lower()]
+            elif key == "threshold" and (name := raw.strip().lower()) in THRESHOLD_PRESETS:
+                out[key] = THRESHOLD_PRESETS[name]
             elif kind in ("float", float):
                 out[key] = float(raw)
             else:

@@ -65,6 +65,7 @@ class _Job(NamedTuple):
     prepared: Prepared
     model: Model
     run_info: dict  # recorded in config.json: data, seed, n_seeds (and the resumes)
+    data: dict | None  # metrics.json's "data" entry (crossings, data notes), found once before training
 
 
 def _checked_job(config: Config, spec: str, n_seeds: int, seed: int, resume: bool, extra_info=None) -> _Job:
@@ -77,7 +78,8 @@ def _checked_job(config: Config, spec: str, n_seeds: int, seed: int, resume: boo
         raise ValueError("checkpoint_every and --resume work within one process only, not across "
                          f"{jax.process_count()} processes (jax.distributed): set checkpoint_every=0")
     model = build_model(config, prepared.dataset.dim)
-    return _Job(config, spec, prepared, model, {"data": spec, "seed": seed, "n_seeds": n_seeds, **(extra_info or {})})
+    return _Job(config, spec, prepared, model, {"data": spec, "seed": seed, "n_seeds": n_seeds, **(extra_info or {})},
+                data_entry(prepared, spec, config))
 
 
 def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int = 0,
@@ -121,7 +123,7 @@ def _train_and_finish(job: _Job, folder: RunFolder, job_start: float, *, fresh: 
     # Several processes (jax.distributed): all train and evaluate, process 0 alone writes the run folder.
     multi, main = jax.process_count() > 1, is_main_process()
     if main:
-        announce_data(data_entry(prepared, job.spec, config))
+        announce_data(job.data)
     if main:
         write_meta(out_dir, config, {**run_info, "status": "training"})
     latest: list[Progress] = []
@@ -203,8 +205,8 @@ def _evaluate_and_write(job: _Job, out_dir: Path, params: Params, logs: dict, tr
             # A warm persistent cache (mamp_jax.compile_cache) takes the compile time out of train_seconds.
             "compilation_cache": jax.config.jax_compilation_cache_dir,
         }
-        if (data := data_entry(prepared, job.spec, config)) is not None:
-            metrics["data"] = data
+        if job.data is not None:
+            metrics["data"] = job.data
         if isinstance(evaluation, Evaluation):
             metrics.update(workspace_scale(prepared.dataset, metrics))
         start = time.perf_counter()

@@ -160,9 +160,9 @@ def classify_ends(starts, ends, goals, threshold: float, next_ends=None,
     at_displaced = None
     if equilibria is not None:
         to_equilibria = jnp.linalg.norm(ends[:, None, :] - jnp.asarray(equilibria, ends.dtype)[None], axis=-1)
-        near = jnp.nanmin(jnp.where(jnp.isnan(to_equilibria), jnp.inf, to_equilibria), axis=-1) <= threshold
+        to_equilibria = jnp.where(jnp.isnan(to_equilibria), jnp.inf, to_equilibria)  # NaN: no equilibrium
+        near = jnp.min(to_equilibria, axis=-1) <= threshold
         at_displaced = spurious & near if still_moving is None else spurious & ~still_moving & near
         # A start trapped at a goal's displaced equilibrium is in that goal's basin.
-        nearest = jnp.where(at_displaced, jnp.argmin(jnp.where(jnp.isnan(to_equilibria), jnp.inf, to_equilibria),
-                                                     axis=-1), nearest)
+        nearest = jnp.where(at_displaced, jnp.argmin(to_equilibria, axis=-1), nearest)
     return GridResult(starts, ends, nearest, goal_distance, spurious, still_moving, at_edge, at_displaced)
