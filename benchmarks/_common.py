@@ -48,13 +48,22 @@ def report(name: str, figures: dict) -> None:
     from mamp_jax.device import device_description
 
     row = {"benchmark": name, "device": device_description(), "jax": jax.__version__,
-           "date": time.strftime("%Y-%m-%d"), "commit": _commit(), "xla_flags": os.environ.get("XLA_FLAGS", ""),
+           "date": time.strftime("%Y-%m-%d"), "commit": _commit(), "xla_flags": backend_xla_flags(),
            **figures}
     print(jsonio.dumps(row, indent=2))
     if os.environ.get("MAMP_BENCH_NO_RECORD"):  # tests run the scripts without adding rows
         return
     with open(output_dir() / "results.jsonl", "a") as f:
         f.write(jsonio.dumps(row) + "\n")
+
+
+def backend_xla_flags(flags: str | None = None, backend: str | None = None) -> str:
+    """The options of ``flags`` (default: this process's ``XLA_FLAGS``) that the ``backend`` (default: JAX's)
+    reads: on a CPU the ``--xla_gpu_*`` ones, which :func:`use_gpu_defaults` adds everywhere, are dropped."""
+    flags = os.environ.get("XLA_FLAGS", "") if flags is None else flags
+    if (backend or jax.default_backend()) != "cpu":
+        return flags
+    return " ".join(f for f in flags.split() if not f.startswith("--xla_gpu_"))
 
 
 def compile_and_time(fn, *args, repeats: int = 3) -> tuple[float, float]:

@@ -11,12 +11,15 @@ reports the training wall time (compilation included: ``train_seconds``), the ev
 RMSE and the % of spurious starts on a ``grid``-per-axis grid of ``steps`` steps at ``threshold`` data units
 (absolute; LASA's units are mm). The summary gives the mean RMSE, how many datasets have 0 % spurious, the
 mean and largest training time, and models per hour end to end (training + evaluation). ``--data lasa:all``
-names the 30 LASA shapes.
+names the 30 LASA shapes. ``--fresh`` trains each dataset in a new process, so that each training time
+includes its compilation (in one process, datasets of the same shapes reuse the first one's programs).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
 import sys
 import tempfile
 import time
@@ -36,6 +39,32 @@ def datasets(spec: str) -> list[str]:
     return [s for s in spec.split(",") if s]
 
 
+def train_row(config, spec: str, out: Path, seeds: int) -> dict:
+    """Trains and evaluates ``spec`` in this process (programs compiled earlier in it are reused)."""
+    start = time.perf_counter()
+    metrics = train_job(config, spec, out, n_seeds=seeds, progress=False)
+    run = metrics["run"]
+    return {"data": spec, "train_seconds": round(run["train_seconds"], 1),
+            "eval_seconds": round(run["eval_seconds"], 1), "job_seconds": round(time.perf_counter() - start, 1),
+            "rmse": metrics["rmse"]["mean"], "spurious_pct": metrics["spurious_pct"]["mean"],
+            "goal_distance": metrics["goal_distance"]["mean"], "goals_stable": metrics["goals_stable"]}
+
+
+def fresh_row(spec: str) -> dict:
+    """:func:`train_row` of ``spec`` in a child process started with this call's arguments."""
+    argv, skip = [], False
+    for arg in sys.argv[1:]:  # this call's arguments without --data and --fresh
+        if skip:
+            skip = False
+        elif arg == "--data":
+            skip = True
+        elif arg != "--fresh" and not arg.startswith("--data="):
+            argv.append(arg)
+    child = subprocess.run([sys.executable, __file__, *argv, "--data", spec, "--row-only"], check=True,
+                           stdout=subprocess.PIPE, text=True)
+    return json.loads(child.stdout.strip().splitlines()[-1])
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--preset", default="quick")
@@ -47,6 +76,9 @@ def main():
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--threshold", type=float, default=2.0, help="data units, absolute")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides")
+    ap.add_argument("--fresh", action="store_true",
+                    help="train each dataset in a new process, so every train_seconds includes compilation")
+    ap.add_argument("--row-only", action="store_true", help=argparse.SUPPRESS)  # one --fresh child's row
     args = ap.parse_args()
 
     overrides = {"grid": args.grid, "grid_steps": args.steps, "threshold": args.threshold, **parse_overrides(args.set)}
@@ -56,17 +88,13 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for i, spec in enumerate(datasets(args.data)):
-            start = time.perf_counter()
-            metrics = train_job(config, spec, Path(tmp) / f"run{i}", n_seeds=args.seeds, progress=False)
-            run = metrics["run"]
-            rows.append({"data": spec, "train_seconds": round(run["train_seconds"], 1),
-                         "eval_seconds": round(run["eval_seconds"], 1),
-                         "job_seconds": round(time.perf_counter() - start, 1),
-                         "rmse": metrics["rmse"]["mean"], "spurious_pct": metrics["spurious_pct"]["mean"],
-                         "goal_distance": metrics["goal_distance"]["mean"], "goals_stable": metrics["goals_stable"]})
+            rows.append(fresh_row(spec) if args.fresh else train_row(config, spec, Path(tmp) / f"run{i}", args.seeds))
             r = rows[-1]
             print(f"{spec}: trained in {r['train_seconds']} s, evaluated in {r['eval_seconds']} s, "
                   f"RMSE {r['rmse']:.3g}, {r['spurious_pct']:.3g} % spurious", file=sys.stderr, flush=True)
+    if args.row_only:
+        print(json.dumps(rows[0]))
+        return
     train = np.array([r["train_seconds"] for r in rows])
     job = np.array([r["job_seconds"] for r in rows])
     report("time_to_accuracy", {

@@ -166,6 +166,12 @@ PRESETS: dict[str, Config] = {
     # A few minutes on a 2-core CPU: smaller networks, fewer iterations, coarser evaluation grid.
     "quick": Config(hidden=128, latent_dim=128, iterations=4000, batch_size=128, chunk=250, grid=40,
                     grid_steps=2000, select_every=500, select_grid=10, select_steps=2000),
+    # About a minute per LASA model on a 2-core CPU, chosen by time to accuracy (docs/results.md, "The fast
+    # preset"): quick networks, a smaller batch, a higher learning rate decayed by a cosine, and demos
+    # subsampled to about 250 points so a 15-step window covers 6 % of a LASA demonstration instead of 1.5 %.
+    "fast": Config(hidden=128, latent_dim=128, iterations=4000, batch_size=64, learning_rate=1e-3,
+                   lr_final_fraction=0.05, max_points=250, chunk=250, grid=40, grid_steps=2000,
+                   select_every=1000, select_grid=10, select_steps=2000),
     # Seconds: for tests and smoke runs.
     "tiny": Config(hidden=32, latent_dim=32, iterations=200, batch_size=32, window=5, chunk=50, grid=10,
                    grid_steps=50, select_every=0),

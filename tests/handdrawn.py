@@ -56,6 +56,9 @@ THREE_GOALS = (_fan([(30, 380), (40, 260), (200, 390), (120, 330)], (150, 280), 
                + [mouse_stroke((580, 330), (450, 290), 260, loop=True)]
                + _THIRD)
 
+# The same drawing with that stroke drawn the right way (towards its goal): the set the data check asks for.
+THREE_GOALS_REDRAWN = THREE_GOALS[:-1] + [mouse_stroke((230, 40), (300, 130), 399)]
+
 # Two goals 40 pixels apart, their strokes from overlapping start regions.
 CLOSE_GOALS = (_fan([(60, 350), (80, 60), (120, 220)], (290, 200), 500)
                + _fan([(540, 340), (520, 70), (480, 210)], (330, 200), 600))

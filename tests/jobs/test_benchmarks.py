@@ -410,3 +410,24 @@ def test_time_to_accuracy_trains_each_dataset_and_reports_time_and_accuracy():
     assert row["mean_rmse"] == pytest.approx(sum(r["rmse"] for r in row["rows"]) / 2)
     assert row["spurious_free"] == sum(r["spurious_pct"] == 0.0 for r in row["rows"])
     assert row["max_train_seconds"] == max(r["train_seconds"] for r in row["rows"])
+
+
+@pytest.mark.slow
+def test_time_to_accuracy_fresh_compiles_every_dataset_in_its_own_process():
+    args = ("--preset", "tiny", "--method", "multi_condor", "--grid", "5", "--steps", "20", "--threshold", "50",
+            "--data", "synthetic:two_goals?n_points=60,synthetic:two_goals?n_points=60&seed=1",
+            "--set", "iterations=20", "chunk=20")
+    (shared,) = _run("time_to_accuracy.py", *args)
+    (fresh,) = _run("time_to_accuracy.py", *args, "--fresh")
+    # Each child compiles: the second dataset takes about as long as the first, not a fraction of it.
+    assert fresh["rows"][1]["train_seconds"] > 2 * shared["rows"][1]["train_seconds"]
+    assert [r["rmse"] for r in fresh["rows"]] == pytest.approx([r["rmse"] for r in shared["rows"]], rel=1e-5)
+
+
+def test_cpu_rows_record_only_the_xla_flags_a_cpu_reads(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCH))
+    import _common
+
+    flags = "--xla_gpu_graph_enable_concurrent_region=true --xla_cpu_use_fusion_emitters=false"
+    assert _common.backend_xla_flags(flags, "cpu") == "--xla_cpu_use_fusion_emitters=false"
+    assert _common.backend_xla_flags(flags, "gpu") == flags

@@ -161,6 +161,51 @@ def test_record_train_and_hover_in_chromium(browser, recorder):
     page.close()
 
 
+def _draw_set(page, box, strokes, height):
+    """Draws hand-drawn-style ``strokes`` (``[x, y, t_ms]`` in canvas pixels, y up) point by point."""
+    for stroke in strokes:
+        _draw(page, box, [(x, height - y) for x, y, _ in stroke], steps=1)
+
+
+@pytest.mark.parametrize("name", ["TWO_GOALS", "THREE_GOALS"])
+def test_hand_drawn_sets_drawn_through_the_recorder_save_their_strokes(browser, tmp_path, name):
+    import handdrawn
+
+    from mamp_jax.data.stroke_checks import reversed_strokes
+
+    strokes = getattr(handdrawn, name)
+    app = App("record", out_dir=tmp_path / "demos")
+    server, url = start_in_thread(app)
+    try:
+        page = browser.new_page(viewport={"width": 1000, "height": 800})
+        page.goto(url)
+        page.wait_for_function("window.mamp.mode === 'record'")
+        width, height = handdrawn.CANVAS
+        page.fill("#width", str(width))
+        page.fill("#height", str(height))
+        page.click("#resize")
+        box = page.locator("#fg").bounding_box()
+        assert (box["width"], box["height"]) == (width, height)
+        _draw_set(page, box, strokes, height)
+        assert page.evaluate("window.mamp.strokes.length") == len(strokes)
+        page.click("#save")
+        page.wait_for_function("window.mamp.saved")
+        page.close()
+    finally:
+        server.shutdown()
+        server.server_close()
+    drawn = load_files(str(tmp_path / "demos" / "demo_*.npy"))
+    # The files are the strokes, within the pixel the browser rounds pointer positions to, and the same as the
+    # set written without a browser (tests/handdrawn.write_set, which the accuracy runs train on).
+    handdrawn.write_set(tmp_path / "direct", strokes)
+    direct = load_files(str(tmp_path / "direct" / "demo_*.npy"))
+    assert len(drawn) == len(direct) == len(strokes)
+    for got, want in zip(drawn, direct):
+        assert got.shape == want.shape
+        np.testing.assert_allclose(got, want, atol=1.0)
+    assert reversed_strokes(drawn) == ([len(strokes) - 1] if name == "THREE_GOALS" else [])
+
+
 def test_view_a_saved_run_in_chromium(browser, recorder):
     app, _, out = recorder
     run = out / "run"
