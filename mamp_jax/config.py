@@ -178,6 +178,17 @@ PRESETS: dict[str, Config] = {
 }
 
 
+# What a size preset sets for the multi-goal point-goal fields (the Multi-Condor family and stacked CONDOR;
+# not StableNODE, whose goals are fixed by its Lyapunov correction, nor PUMA's poses) on top of its own
+# values. `fast` anchors their goals:
+# hand-drawn ends scatter and imitation pulls the learned equilibria off the goals (2-goal drawing of
+# tests/handdrawn.py, 5 seeds, 2-core CPU: learned 2 seeds 5-7 % spurious at 1 % of the diagonal, goals up
+# to 2.9 % of it away; anchored 0 % and 0.0 %). Single-goal CONDOR stays learned: LASA's demonstrations end on
+# their goal (0.28 mm), and the correction would cost its minute on the CPU.
+MULTI_GOAL_PRESET_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
+    "fast": MappingProxyType({"goal_equilibria": "anchored"}),
+})
+
 # What each method name sets on top of a size preset (mamp_jax.registry holds the methods).
 METHODS: Mapping[str, Mapping[str, Any]] = MappingProxyType({n: method_spec(n).settings for n in method_names()})
 
@@ -194,6 +205,9 @@ def preset(name: str, method: str | None = None) -> Config:
     changes = dict(METHODS[method])
     if is_multi_goal(method):  # multi-goal methods keep the preset's n_goals only if it is not CONDOR's 1
         changes.setdefault("n_goals", max(config.n_goals, 2))
+        if method_spec(method).family in ("condor", "stacked"):
+            for key, value in MULTI_GOAL_PRESET_SETTINGS.get(name, {}).items():
+                changes.setdefault(key, value)
     return config.replace(**changes)
 
 
@@ -242,8 +256,8 @@ def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
     return out
 
 
-__all__ = ["ACTIVATION_DTYPES", "MATMUL_ALGORITHMS", "METHODS", "PARTS", "PRESETS", "REMAT_MODES", "THRESHOLD_PRESETS",
-           "Config",
+__all__ = ["ACTIVATION_DTYPES", "MATMUL_ALGORITHMS", "METHODS", "MULTI_GOAL_PRESET_SETTINGS", "PARTS", "PRESETS",
+           "REMAT_MODES", "THRESHOLD_PRESETS", "Config",
            "ContourConfig", "DataConfig", "EvalConfig", "ExecConfig", "FieldConfig", "LossConfig", "NetworkConfig",
            "OptimConfig", "PoseConfig", "SelectionConfig", "StableNodeConfig", "field_names", "is_multi_goal",
            "parse_overrides", "preset"]

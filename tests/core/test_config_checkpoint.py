@@ -47,6 +47,15 @@ def test_condor_preset_matches_the_published_settings():
     assert (c.hidden, c.n_layers, c.latent_dim) == (300, 3, 300)
 
 
+def test_the_fast_preset_anchors_the_goals_of_multi_goal_point_fields_only():
+    # Where a method's goals are fixed another way (StableNODE's Lyapunov correction), are a contour or poses,
+    # or are one goal a demonstration ends on, the fast preset keeps the learned step.
+    anchored = {m for m in ("condor", "multi_condor", "multi_condor_no_tf", "stacked_condor", "stable_node",
+                            "continuous", "multi_puma") if preset("fast", m).goal_equilibria == "anchored"}
+    assert anchored == {"multi_condor", "multi_condor_no_tf", "stacked_condor"}
+    assert preset("quick", "multi_condor").goal_equilibria == "learned"
+
+
 def test_checkpoint_round_trip_is_bit_exact(tmp_path, tiny_config, two_goal_data):
     model = make_model(tiny_config, 2)
     params = jax.vmap(lambda k: model.init(k, stats_from_dataset(two_goal_data.dataset)))(
