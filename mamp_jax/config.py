@@ -180,13 +180,14 @@ PRESETS: dict[str, Config] = {
 
 # What a size preset sets for the multi-goal point-goal fields (the Multi-Condor family and stacked CONDOR;
 # not StableNODE, whose goals are fixed by its Lyapunov correction, nor PUMA's poses) on top of its own
-# values. `fast` anchors their goals:
-# hand-drawn ends scatter and imitation pulls the learned equilibria off the goals (2-goal drawing of
-# tests/handdrawn.py, 5 seeds, 2-core CPU: learned 2 seeds 5-7 % spurious at 1 % of the diagonal, goals up
-# to 2.9 % of it away; anchored 0 % and 0.0 %). Single-goal CONDOR stays learned: LASA's demonstrations end on
-# their goal (0.28 mm), and the correction would cost its minute on the CPU.
+# values. `fast` anchors their goals: hand-drawn ends scatter and imitation pulls the learned equilibria off
+# the goals (2-goal drawing of tests/handdrawn.py, 5 seeds, 2-core CPU: learned 2 seeds 5-7 % spurious at 1 %
+# of the diagonal, goals up to 2.9 % of it away; anchored 0 % and 0.0 %). And it trains them twice as long,
+# about a minute per model there: at 4 000 iterations one seed of 5 on the 3-goal drawing left 1.7 % of the
+# grid trapped at a box corner and one on the close goals 2.9 % still moving; at 8 000 all ten are 0 %.
+# Single-goal CONDOR keeps the learned step and 4 000: LASA's demonstrations end on their goal (0.28 mm).
 MULTI_GOAL_PRESET_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
-    "fast": MappingProxyType({"goal_equilibria": "anchored"}),
+    "fast": MappingProxyType({"goal_equilibria": "anchored", "iterations": 8000}),
 })
 
 # What each method name sets on top of a size preset (mamp_jax.registry holds the methods).
