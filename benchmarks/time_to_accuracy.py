@@ -18,7 +18,6 @@ includes its compilation (in one process, datasets of the same shapes reuse the 
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import sys
 import tempfile
@@ -28,6 +27,7 @@ from pathlib import Path
 import numpy as np
 from _common import report
 
+from mamp_jax import jsonio
 from mamp_jax.config import parse_overrides, preset
 from mamp_jax.data import LASA_NAMES
 from mamp_jax.pipeline import train_job
@@ -62,7 +62,7 @@ def fresh_row(spec: str) -> dict:
             argv.append(arg)
     child = subprocess.run([sys.executable, __file__, *argv, "--data", spec, "--row-only"], check=True,
                            stdout=subprocess.PIPE, text=True)
-    return json.loads(child.stdout.strip().splitlines()[-1])
+    return jsonio.loads(child.stdout.strip().splitlines()[-1])
 
 
 def main():
@@ -93,7 +93,7 @@ def main():
             print(f"{spec}: trained in {r['train_seconds']} s, evaluated in {r['eval_seconds']} s, "
                   f"RMSE {r['rmse']:.3g}, {r['spurious_pct']:.3g} % spurious", file=sys.stderr, flush=True)
     if args.row_only:
-        print(json.dumps(rows[0]))
+        print(jsonio.dumps(rows[0]))
         return
     train = np.array([r["train_seconds"] for r in rows])
     job = np.array([r["job_seconds"] for r in rows])
