@@ -11,13 +11,15 @@ reports the training wall time (compilation included: ``train_seconds``), the ev
 RMSE and the % of spurious starts on a ``grid``-per-axis grid of ``steps`` steps at ``threshold`` data units
 (absolute; LASA's units are mm). The summary gives the mean RMSE, how many datasets have 0 % spurious, the
 mean and largest training time, and models per hour end to end (training + evaluation). ``--data lasa:all``
-names the 30 LASA shapes. ``--fresh`` trains each dataset in a new process, so that each training time
-includes its compilation (in one process, datasets of the same shapes reuse the first one's programs).
+names the 30 LASA shapes. ``--fresh`` trains each dataset in a new process without JAX's persistent compilation
+cache, so that each training time includes its compilation (in one process, datasets of the same shapes
+reuse the first one's programs).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -60,8 +62,11 @@ def fresh_row(spec: str) -> dict:
             skip = True
         elif arg != "--fresh" and not arg.startswith("--data="):
             argv.append(arg)
+    # Without JAX's persistent cache, which would load the programs an earlier child compiled.
+    env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
+    env["JAX_ENABLE_COMPILATION_CACHE"] = "false"
     child = subprocess.run([sys.executable, __file__, *argv, "--data", spec, "--row-only"], check=True,
-                           stdout=subprocess.PIPE, text=True)
+                           stdout=subprocess.PIPE, text=True, env=env)
     return jsonio.loads(child.stdout.strip().splitlines()[-1])
 
 

@@ -28,4 +28,4 @@ def test_fast_preset_reaches_its_measured_accuracy_on_sine(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["spurious_pct"]["mean"] == 0.0
     assert metrics["rmse"]["mean"] < 3.5  # mm: the fast preset's target mean over the 30 shapes
-    assert metrics["run"]["iterations"] == 4000 and metrics["run"]["selected_iteration"] > 0
+    assert metrics["run"]["iterations"] == 4000 and min(metrics["run"]["selected_iteration"]) > 0
