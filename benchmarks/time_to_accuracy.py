@@ -53,19 +53,12 @@ def train_row(config, spec: str, out: Path, seeds: int) -> dict:
 
 
 def fresh_row(spec: str) -> dict:
-    """:func:`train_row` of ``spec`` in a child process started with this call's arguments."""
-    argv, skip = [], False
-    for arg in sys.argv[1:]:  # this call's arguments without --data and --fresh
-        if skip:
-            skip = False
-        elif arg == "--data":
-            skip = True
-        elif arg != "--fresh" and not arg.startswith("--data="):
-            argv.append(arg)
+    """:func:`train_row` of ``spec`` in a child process started with this call's arguments (the appended
+    ``--data`` replaces this call's, and ``--row-only`` makes the child train in itself)."""
     # Without JAX's persistent cache, which would load the programs an earlier child compiled.
     env = {k: v for k, v in os.environ.items() if k != "JAX_COMPILATION_CACHE_DIR"}
     env["JAX_ENABLE_COMPILATION_CACHE"] = "false"
-    child = subprocess.run([sys.executable, __file__, *argv, "--data", spec, "--row-only"], check=True,
+    child = subprocess.run([sys.executable, __file__, *sys.argv[1:], "--data", spec, "--row-only"], check=True,
                            stdout=subprocess.PIPE, text=True, env=env)
     return jsonio.loads(child.stdout.strip().splitlines()[-1])
 
@@ -93,7 +86,8 @@ def main():
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for i, spec in enumerate(datasets(args.data)):
-            rows.append(fresh_row(spec) if args.fresh else train_row(config, spec, Path(tmp) / f"run{i}", args.seeds))
+            fresh = args.fresh and not args.row_only
+            rows.append(fresh_row(spec) if fresh else train_row(config, spec, Path(tmp) / f"run{i}", args.seeds))
             r = rows[-1]
             print(f"{spec}: trained in {r['train_seconds']} s, evaluated in {r['eval_seconds']} s, "
                   f"RMSE {r['rmse']:.3g}, {r['spurious_pct']:.3g} % spurious", file=sys.stderr, flush=True)

@@ -186,6 +186,7 @@ PRESETS: dict[str, Config] = {
 # about a minute per model there: at 4 000 iterations one seed of 5 on the 3-goal drawing left 1.7 % of the
 # grid trapped at a box corner and one on the close goals 2.9 % still moving; at 8 000 all ten are 0 %.
 # Single-goal CONDOR keeps the learned step and 4 000: LASA's demonstrations end on their goal (0.28 mm).
+_POINT_GOAL_FAMILIES = ("condor", "stacked")
 MULTI_GOAL_PRESET_SETTINGS: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     "fast": MappingProxyType({"goal_equilibria": "anchored", "iterations": 8000}),
 })
@@ -203,12 +204,12 @@ def preset(name: str, method: str | None = None) -> Config:
         return config
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r} (valid: {', '.join(METHODS)})")
-    changes = dict(METHODS[method])
-    if is_multi_goal(method):  # multi-goal methods keep the preset's n_goals only if it is not CONDOR's 1
+    spec = method_spec(method)
+    changes = dict(spec.settings)
+    if spec.multi_goal:  # multi-goal methods keep the preset's n_goals only if it is not CONDOR's 1
         changes.setdefault("n_goals", max(config.n_goals, 2))
-        if method_spec(method).family in ("condor", "stacked"):
-            for key, value in MULTI_GOAL_PRESET_SETTINGS.get(name, {}).items():
-                changes.setdefault(key, value)
+    if spec.multi_goal and spec.family in _POINT_GOAL_FAMILIES:
+        changes = {**MULTI_GOAL_PRESET_SETTINGS.get(name, {}), **changes}
     return config.replace(**changes)
 
 
