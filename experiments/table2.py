@@ -3,12 +3,17 @@
 Every variant trains ``--seeds`` models as one vmapped program on the same contour. Reported (mean ±
 std over seeds): the latent orientation error (mean wrapped angle per contour point, radians, and its
 sum over the contour points, the thesis' convention), the Chamfer distance between the contour and
-the grid end points (the thesis' squared form in px^2, the plain form in px and as a fraction of the
-shape's size), and % spurious (grid ends farther than ``--threshold`` px from the contour).
+the grid end points (the thesis' squared form in px^2, the plain form as a fraction of the shape's
+size, after ``--grid-steps`` and at convergence), how much of the contour the ends cover and the
+longest arc they leave bare, the drift along the contour, and % spurious (grid ends farther than
+``--threshold`` px from the contour). A row with the learned (not anchored) step shows what anchoring
+the contour changes. ``--shapes`` adds a table of the default variant on several contours (spurious
+threshold ``--shape-threshold-pct`` % of each contour's size).
 
 Usage::
 
     python experiments/table2.py [--preset contour] [--seeds 5] [--shape image:builtin/star]
+                                 [--shapes image:builtin/star,shape:ellipse,image:builtin/lshape]
                                  [--figures shapes,negatives,dynamics]
 
 Writes ``experiments/results/table2.{md,json}`` and ``table2_variants.png`` (one field per variant);
@@ -43,17 +48,31 @@ RESULTS = Path(__file__).with_name("results")
 VARIANTS = ["none", "contrastive_theta", "contrastive_z", "mse_theta", "mse_z"]
 LABELS = {"none": "without orientation mapping", "contrastive_theta": "contrastive on theta",
           "contrastive_z": "contrastive on z(theta)", "mse_theta": "MSE on theta", "mse_z": "MSE on z(theta)",
-          "mse_z_symmetric_norm": "MSE on z(theta), eq. 13 norm (negatives off the circle either way)"}
+          "mse_z_symmetric_norm": "MSE on z(theta), eq. 13 norm (negatives off the circle either way)",
+          "mse_z_learned_step": "MSE on z(theta), learned step (contour not anchored)"}
 SHAPES = ["shape:circle", "image:builtin/heart", "image:builtin/star", "image:builtin/hand"]
 METRICS = ("orientation_error", "orientation_error_sum", "chamfer", "chamfer_mean", "chamfer_fraction",
-           "spurious_pct", "goal_distance", "latent_radius")
+           "chamfer_converged_fraction", "coverage_pct", "largest_gap", "tangential_drift", "spurious_pct",
+           "still_moving_pct", "goal_distance", "latent_radius")
 # The contour preset: CONDOR's networks; every variant and seed of the table has to fit the GPU budget.
 PRESETS.setdefault("contour", PRESETS["condor"].replace(iterations=10_000, select_every=1000, threshold=5.0,
                                                         grid_steps=500))
 
 
-def train_variant(spec: str, config, n_seeds: int, seed: int, desc: str):
+def contour_size(prepared) -> float:
+    """The contour's bounding-box diagonal (data units)."""
+    points = np.asarray(prepared.contour.points)
+    span = (np.max(points, axis=0) - np.min(points, axis=0)) * (np.asarray(prepared.contour.x_max)
+                                                               - np.asarray(prepared.contour.x_min)) / 2.0
+    return float(np.linalg.norm(span))
+
+
+def train_variant(spec: str, config, n_seeds: int, seed: int, desc: str, threshold_pct: float | None = None):
+    """Trains ``n_seeds`` models of ``config`` on contour ``spec`` and evaluates them; the spurious threshold
+    is ``config.threshold``, or ``threshold_pct`` % of the contour's size when given."""
     prepared = prepare_spec(spec, config)
+    if threshold_pct is not None:
+        config = config.replace(threshold=threshold_pct / 100.0 * contour_size(prepared))
     result = fit(config, prepared.dataset, seed_keys(seed, n_seeds), desc=desc)
     model = build_model(config, 2)
     start = time.perf_counter()
@@ -63,17 +82,18 @@ def train_variant(spec: str, config, n_seeds: int, seed: int, desc: str):
     return prepared, model, result, ev, time.perf_counter() - start
 
 
-def panel(ax, prepared, model, params, ev, title: str):
+def panel(ax, prepared, model, params, ev, title: str, legend: bool = False):
+    """The field of the first run with the grid's ends where they stop."""
     p = first_run(params)
-    g = jax.device_get(first_run(ev.grid))
+    ev = jax.device_get(first_run(ev))
     s = p.stats
     bounds = (np.asarray(s.x_min), np.asarray(s.x_max))
     xs, ys, vel = field_on_grid(model, p, bounds, n=40)
     from mamp_jax.data.types import denormalize
 
     contour_panel(ax, xs, ys, vel, np.asarray(denormalize(s.goals, s.x_min, s.x_max)), bounds, title,
-                  ends=np.asarray(g.ends), spurious=np.asarray(g.spurious),
-                  theta=np.asarray(prepared.contour.theta))
+                  ends=np.asarray(ev.converged_ends), spurious=np.asarray(ev.converged_spurious),
+                  theta=np.asarray(prepared.contour.theta), legend=legend)
 
 
 def figure(path: Path, panels: list, ncols: int | None = None):
@@ -81,8 +101,8 @@ def figure(path: Path, panels: list, ncols: int | None = None):
     ncols = ncols or len(panels)
     nrows = -(-len(panels) // ncols)
     fig, axes = plt.subplots(nrows, ncols, figsize=(3.3 * ncols, 3.4 * nrows), squeeze=False)
-    for ax, args in zip(axes.flat, panels):
-        panel(ax, *args)
+    for i, (ax, args) in enumerate(zip(axes.flat, panels)):
+        panel(ax, *args, legend=i == 0)
     for ax in list(axes.flat)[len(panels):]:
         ax.axis("off")
     fig.tight_layout()
@@ -93,6 +113,20 @@ def fmt(cell: dict, digits: int = 2) -> str:
     return f"{cell['mean']:.{digits}f} ± {cell['std']:.{digits}f}"
 
 
+COLUMNS = ("| {first} | orientation error (rad) | orientation error (sum) | Chamfer (sq.) | Chamfer / size | "
+           "Chamfer / size, converged | coverage % | largest gap % | drift along | % spurious | "
+           "% spurious, converged | still moving % | latent radius | train s |")
+
+
+def row_cells(row: dict) -> str:
+    return (f"{fmt(row['orientation_error'], 3)} | {fmt(row['orientation_error_sum'], 1)} | {fmt(row['chamfer'])} | "
+            f"{fmt(row['chamfer_fraction'], 4)} | {fmt(row['chamfer_converged_fraction'], 4)} | "
+            f"{fmt(row['coverage_pct'], 1)} | {100 * row['largest_gap']['mean']:.1f} | "
+            f"{fmt(row['tangential_drift'], 4)} | {fmt(row['spurious_pct'])} | {fmt(row['converged_spurious_pct'])} | "
+            f"{fmt(row['still_moving_pct'], 1)} | "
+            f"{fmt(row['latent_radius'], 3)} | {row['train_seconds']:.0f} |")
+
+
 def markdown(table: dict) -> str:
     s = table["summary"]
     lines = ["# Table 2: orientation-mapping losses (continuous case)", "",
@@ -101,18 +135,25 @@ def markdown(table: dict) -> str:
              f"trained on {s['device']}. Grid {s['grid']}x{s['grid']} over the workspace, {s['grid_steps']} Euler "
              f"steps; spurious = grid end farther than {s['threshold']} data units from the contour. Orientation "
              "error: wrapped |atan2(psi(x)[1], psi(x)[0]) - theta| per contour point, mean (rad) and sum over the "
-             "points (the thesis' convention). Chamfer: the thesis' squared form (data units^2), the plain form "
-             "(data units) and the plain form over the size. Norm loss: signed (outside negatives beyond the "
-             "circle, inside ones within) unless the row says eq. 13. "
+             "points (the thesis' convention). Chamfer: the thesis' squared form (data units^2) and the plain form "
+             f"over the size, after {s['grid_steps']} steps and at convergence (each end rolled on until it moves "
+             f"less than threshold / 1000 per step, at most {s['converge_steps']} steps; 'still moving': ends that "
+             "had not stopped by then). Coverage: the share of the contour within "
+             f"{100 * s['coverage_fraction']:g} % of its size of a converged end; largest gap: the longest arc no end "
+             "covers, % of the contour's length; '% spurious, converged': ends farther than the threshold from the "
+             "contour once they stop; drift along: the step's speed along the contour at its segments' "
+             "middles over the grid starts' mean speed. Norm loss: signed (outside negatives beyond the circle, "
+             "inside ones within) unless the row says eq. 13; the contour anchored (every point an equilibrium of "
+             "the step) unless the row says learned step. "
              f"Overrides: {s['overrides'] or 'none'}. {s['date']}.",
-             "", "| orientation loss | orientation error (rad) | orientation error (sum) | Chamfer (sq.) | "
-             "Chamfer | Chamfer / size | % spurious | latent radius | train s |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "", COLUMNS.format(first="orientation loss"), "|---" + "|---:" * 13 + "|"]
     for variant, row in table["rows"].items():
-        lines.append(f"| {LABELS.get(variant, variant)} | {fmt(row['orientation_error'], 3)} | "
-                     f"{fmt(row['orientation_error_sum'], 1)} | {fmt(row['chamfer'])} | {fmt(row['chamfer_mean'])} | "
-                     f"{fmt(row['chamfer_fraction'], 4)} | {fmt(row['spurious_pct'])} | "
-                     f"{fmt(row['latent_radius'], 3)} | {row['train_seconds']:.0f} |")
+        lines.append(f"| {LABELS.get(variant, variant)} | {row_cells(row)}")
+    if table.get("shapes"):
+        lines += ["", f"## Shapes: MSE on z(theta), spurious threshold {s['shape_threshold_pct']:g} % of each "
+                  "contour's size", "", COLUMNS.format(first="contour (size, threshold)"), "|---" + "|---:" * 13 + "|"]
+        for spec, row in table["shapes"].items():
+            lines.append(f"| `{spec}` ({row['contour_size']:.0f}, {row['threshold']:.2f}) | {row_cells(row)}")
     lines.append("")
     return "\n".join(lines)
 
@@ -130,6 +171,11 @@ def main():
     ap.add_argument("--grid-steps", type=int, default=500)
     ap.add_argument("--no-symmetric-row", action="store_true",
                     help="skip the row of the best variant with the thesis' symmetric norm (eq. 13)")
+    ap.add_argument("--no-learned-row", action="store_true",
+                    help="skip the row of the best variant with the learned (not anchored) step")
+    ap.add_argument("--shapes", default="", help="contours for the shapes table (comma-separated specs)")
+    ap.add_argument("--shape-threshold-pct", type=float, default=1.0,
+                    help="the shapes table's spurious threshold, %% of each contour's size")
     ap.add_argument("--figures", default="", help="extra figures: shapes, negatives, dynamics (comma-separated)")
     ap.add_argument("--out", default=str(RESULTS / "table2"), help="output path without extension")
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
@@ -143,6 +189,8 @@ def main():
     table = {"summary": {"device": device_description(), "preset": args.preset, "iterations": base.iterations,
                          "seeds": args.seeds, "shape": args.shape, "grid": base.grid, "grid_steps": base.grid_steps,
                          "threshold": base.threshold, "contour_points": base.contour_points, "overrides": args.set,
+                         "converge_steps": base.converge_steps, "coverage_fraction": base.coverage_fraction,
+                         "shape_threshold_pct": args.shape_threshold_pct,
                          "date": time.strftime("%Y-%m-%d")}, "rows": {}}
     panels = []
     for variant in [v for v in args.variants.split(",") if v]:
@@ -156,19 +204,33 @@ def main():
         panels.append((prepared, model, result.params, ev, LABELS[variant]))
         print(f"{variant}: " + ", ".join(f"{k} {row[k]['mean']:.4g}" for k in METRICS), flush=True)
         jsonio.write(out.with_suffix(".json"), table, indent=2)
+    extra = []
     if not args.no_symmetric_row:  # the thesis' eq. 13 (negatives off the circle either way), best variant
-        config = base.replace(orientation_loss="mse_z", norm_sides="symmetric")
+        extra.append(("mse_z_symmetric_norm", base.replace(orientation_loss="mse_z", norm_sides="symmetric")))
+    if not args.no_learned_row:  # the step as decoded: the contour is no set of equilibria by construction
+        extra.append(("mse_z_learned_step", base.replace(orientation_loss="mse_z", goal_equilibria="learned")))
+    for name, config in extra:
         prepared, model, result, ev, eval_s = train_variant(args.shape, config, args.seeds, args.seed,
-                                                            f"mse_z symmetric x{args.seeds}")
+                                                            f"{name} x{args.seeds}")
         row = summarize_contour(ev)
         row.pop("contour_size")
         row.update(train_seconds=result.seconds, eval_seconds=eval_s)
-        table["rows"]["mse_z_symmetric_norm"] = row
-        panels.append((prepared, model, result.params, ev, LABELS["mse_z_symmetric_norm"]))
+        table["rows"][name] = row
+        panels.append((prepared, model, result.params, ev, LABELS[name]))
+        print(f"{name}: " + ", ".join(f"{k} {row[k]['mean']:.4g}" for k in METRICS), flush=True)
+        jsonio.write(out.with_suffix(".json"), table, indent=2)
+    best = base.replace(orientation_loss="mse_z")
+    for spec in [v for v in args.shapes.split(",") if v]:
+        prepared, model, result, ev, eval_s = train_variant(spec, best, args.seeds, args.seed, f"{spec} x{args.seeds}",
+                                                            threshold_pct=args.shape_threshold_pct)
+        row = summarize_contour(ev)
+        row.update(train_seconds=result.seconds, eval_seconds=eval_s,
+                   threshold=args.shape_threshold_pct / 100.0 * contour_size(prepared))
+        table.setdefault("shapes", {})[spec] = row
+        print(f"{spec}: " + ", ".join(f"{k} {row[k]['mean']:.4g}" for k in METRICS), flush=True)
         jsonio.write(out.with_suffix(".json"), table, indent=2)
     atomic_write(out.with_suffix(".md"), markdown(table))
     figure(out.with_name(out.name + "_variants.png"), panels, ncols=3)
-    best = base.replace(orientation_loss="mse_z")
     figures = {f for f in args.figures.split(",") if f}
     if "shapes" in figures:
         runs = []
@@ -197,10 +259,12 @@ def main():
 
 
 def _titled(label: str, ev, table: dict, group: str) -> str:
-    """``label`` with the run's % spurious and Chamfer fraction; also recorded in the table's JSON."""
+    """``label`` with the run's % spurious, coverage and Chamfer fraction at convergence; also recorded in the
+    table's JSON."""
     row = {k: v["mean"] for k, v in summarize_contour(ev).items() if isinstance(v, dict)}
     table.setdefault("figures", {}).setdefault(group, {})[label] = row
-    return f"{label}\n{row['spurious_pct']:.1f} % spurious, Chamfer/size {row['chamfer_fraction']:.3f}"
+    return (f"{label}\n{row['spurious_pct']:.1f} % spurious, {row['coverage_pct']:.0f} % covered, "
+            f"Chamfer/size {row['chamfer_converged_fraction']:.3f}")
 
 
 if __name__ == "__main__":

@@ -74,11 +74,13 @@ class FieldConfig(ConfigPart):
     saturate: bool = True
     # "anchored": every goal is an equilibrium of the task-space step by construction: the decoded velocity
     # minus, within anchor_radius of each goal, a smooth bump times the velocity decoded at that goal
-    # (mamp_jax.model.anchor_weights); "learned": the decoded velocity as it is (CONDOR), whose equilibrium
-    # lies wherever training put it. Point goals only (the continuous case's contour is left as learned).
+    # (mamp_jax.model.anchor_weights); for a contour (the continuous case), within anchor_radius of the
+    # contour, the bump of the distance to it times the velocity decoded at the nearest contour point, so
+    # every point of the contour is an equilibrium; "learned": the decoded velocity as it is (CONDOR),
+    # whose equilibria lie wherever training put them.
     goal_equilibria: str = "learned"
-    # The bump's radius in normalised units (the box is [-1, 1]), capped at half the smallest distance
-    # between two goals so that no goal lies in another goal's bump.
+    # The bump's radius in normalised units (the box is [-1, 1]); for point goals capped at half the smallest
+    # distance between two goals so that no goal lies in another goal's bump.
     anchor_radius: float = 0.2
 
     def problems(self) -> list[str]:

@@ -221,9 +221,18 @@ class EvalConfig(ConfigPart):
     # 2.2-2.9 % of its shapes' diagonals, so 2 % is at least as strict on every one of them.
     threshold: float = 0.0
     threshold_pct: float = 2.0
+    # Contours only (mamp_jax.methods.continuous_evaluation): a contour sample is covered when a grid end (at
+    # convergence) lies within coverage_fraction of the contour's size (its bounding-box diagonal);
+    # hold_steps: how long states placed on the contour are rolled out to measure how far they drift;
+    # converge_steps: the most steps in all the grid is rolled out for, until every end moves less than
+    # threshold / 1000 in a step (the Chamfer distance and the coverage at convergence).
+    coverage_fraction: float = 0.02
+    hold_steps: int = 1000
+    converge_steps: int = 5000
 
     def problems(self) -> list[str]:
         problems = at_least(self, ("grid", "grid_batch"), 1) + at_least(self, ("grid_steps",), 0)
+        problems += positive(self, ("coverage_fraction",)) + at_least(self, ("hold_steps", "converge_steps"), 0)
         if self.threshold < 0:
             problems.append(f"threshold={self.threshold} (must be >= 0)")
         problems += positive(self, ("threshold_pct",))

@@ -13,7 +13,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import dynamics, manifolds, nn
+from . import dynamics, manifolds, nn, polyline
 from .config import Config
 from .data.types import denormalize, normalize
 from .rollout import PYTHON
@@ -114,6 +114,8 @@ def make_model(config: Config, dim: int, layers: nn.Layers | None = None) -> Mod
         return (out + 1.0) * 0.5 * (s.vel_max - s.vel_min) + s.vel_min
 
     anchored = config.goal_equilibria == "anchored" and not curve
+    # The continuous case anchors its whole contour: each state's nearest contour point, not a few goals.
+    contour_anchored = config.goal_equilibria == "anchored" and curve
 
     def anchors(params):
         if not anchored:
@@ -122,12 +124,22 @@ def make_model(config: Config, dim: int, layers: nn.Layers | None = None) -> Mod
 
     def task_velocity(params, z, y, anchors_):
         dz = decode_velocity(params, y)
+        if contour_anchored:
+            return dz - contour_correction(params, z)
         if not anchored:
             return dz
         at_goals = anchors(params) if anchors_ is None else anchors_
         weights = anchor_weights(z, params.stats.goals, config.anchor_radius)  # (..., n_goals)
         # A sum over a few goals, elementwise: fused with its neighbours rather than a matmul kernel of its own.
         return dz - jnp.sum(weights[..., :, None] * at_goals, axis=-2)
+
+    def contour_correction(params, z):
+        # The velocity decoded at the contour point nearest to z, times a bump of the distance to it: the
+        # step is exactly zero on the contour (a curve of equilibria), unchanged farther than anchor_radius.
+        on = polyline.project(z, params.stats.goals)
+        at_contour = decode_velocity(params, encode_net(params.net, on.point))
+        r2 = jnp.sum((z - on.point) ** 2, axis=-1)  # not distance**2: sqrt has no derivative on the contour
+        return bump(r2, config.anchor_radius)[..., None] * at_contour
 
     def velocity_normalized(params, z, anchors_=None):
         return task_velocity(params, z, encode_net(params.net, z), anchors_)
@@ -186,8 +198,13 @@ def anchor_weights(z, goals, radius: float):
         gap = jnp.linalg.norm(goals[:, None, :] - goals[None, :, :], axis=-1)
         gap = jnp.where(jnp.eye(n_goals, dtype=bool), jnp.inf, gap)
         rho = jnp.minimum(rho, 0.5 * jnp.min(gap))
-    r2 = jnp.sum((z[..., None, :] - goals) ** 2, axis=-1)
-    inside = jnp.maximum(1.0 - r2 / rho**2, 0.0)
+    return bump(jnp.sum((z[..., None, :] - goals) ** 2, axis=-1), rho)
+
+
+def bump(r2, radius):
+    """``(1 - r^2 / rho^2)^2`` of squared distances ``r2``, 0 from ``r >= rho``: exactly 1 with zero slope at
+    ``r = 0``, so a correction weighted by it leaves the learned step's Jacobian at its centre unchanged."""
+    inside = jnp.maximum(1.0 - r2 / jnp.asarray(radius, jnp.float32) ** 2, 0.0)
     return inside * inside
 
 
@@ -227,5 +244,5 @@ def goals_data_units(stats: Stats):
     return denormalize(stats.goals, stats.x_min, stats.x_max)
 
 
-__all__ = ["Model", "Params", "Stats", "anchor_weights", "config_layers", "data_unit_functions", "goals_data_units",
-           "make_model", "stats_from_dataset", "stepper"]
+__all__ = ["Model", "Params", "Stats", "anchor_weights", "bump", "config_layers", "data_unit_functions",
+           "goals_data_units", "make_model", "stats_from_dataset", "stepper"]

@@ -216,46 +216,84 @@ def _smoothed_curves(values: np.ndarray, max_points: int, width: int = 50):
 
 
 def contour_panel(ax, xs, ys, velocity, contour, bounds, title: str, negatives=None, ends=None, spurious=None,
-                  theta=None) -> None:
+                  theta=None, legend: bool = False) -> None:
     """Streamlines of the learned field with the goal contour (coloured by its assigned angle ``theta``),
-    optional hard negatives (grey dots) and grid end points (black; spurious ones red)."""
+    optional hard negatives (grey dots) and grid end points (black; spurious ones red crosses); ``legend``
+    names each."""
     ax.streamplot(xs, ys, velocity[..., 0], velocity[..., 1], color=np.linalg.norm(velocity, axis=-1),
                   cmap="viridis", density=0.9, linewidth=0.6, arrowsize=0.6)
     if negatives is not None:
-        ax.plot(negatives[:, 0], negatives[:, 1], ".", color="0.6", ms=1.0)
+        ax.plot(negatives[:, 0], negatives[:, 1], ".", color="0.6", ms=1.0, label="hard negatives")
     closed = np.concatenate([contour, contour[:1]])
     if theta is None:
-        ax.plot(closed[:, 0], closed[:, 1], "-", color="tab:red", lw=1.5)
+        ax.plot(closed[:, 0], closed[:, 1], "-", color="tab:red", lw=1.5, label="contour")
     else:
-        ax.scatter(contour[:, 0], contour[:, 1], c=theta, cmap="hsv", s=3, vmin=-np.pi, vmax=np.pi, zorder=3)
+        ax.scatter(contour[:, 0], contour[:, 1], c=theta, cmap="hsv", s=3, vmin=-np.pi, vmax=np.pi, zorder=3,
+                   label="contour (colour: assigned angle)")
     if ends is not None:
         good = ~spurious if spurious is not None else np.ones(len(ends), bool)
-        ax.plot(ends[good, 0], ends[good, 1], ".", color="k", ms=2.5, zorder=4)
+        ax.plot(ends[good, 0], ends[good, 1], ".", color="k", ms=2.5, zorder=4, label="grid ends")
         if spurious is not None and spurious.any():
-            ax.plot(ends[spurious, 0], ends[spurious, 1], "x", color="red", ms=4, zorder=5)
+            ax.plot(ends[spurious, 0], ends[spurious, 1], "x", color="red", ms=4, zorder=5,
+                    label=f"spurious ends ({int(spurious.sum())})")
     ax.set_xlim(bounds[0][0], bounds[1][0])
     ax.set_ylim(bounds[0][1], bounds[1][1])
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
     ax.set_title(title, fontsize=8)
+    if legend:
+        ax.legend(loc="upper right", fontsize=6, markerscale=2.0, framealpha=0.85)
+
+
+def arc_panel(ax, arc_fraction, covered, bins: int = 100, coverage_pct: float | None = None) -> None:
+    """Where the grid's ends sit along the contour: a histogram of their positions ``arc_fraction``
+    ``(n_ends,)`` (fractions of its length from the first sample, NaN for spurious ends), with the arcs no end
+    covers (``covered`` ``(n_points,)`` False, samples uniform in arc length) shaded red."""
+    arc = np.asarray(arc_fraction, float)
+    arc = arc[np.isfinite(arc)]
+    ax.hist(100.0 * arc, bins=bins, range=(0.0, 100.0), color="0.25", label="grid ends")
+    covered = np.asarray(covered, bool)
+    n = covered.size
+    gaps = np.flatnonzero(~covered)
+    for i in gaps:
+        ax.axvspan(100.0 * i / n, 100.0 * (i + 1) / n, color="tab:red", alpha=0.25, lw=0)
+    if gaps.size:
+        ax.plot([], [], "s", color="tab:red", alpha=0.4, label="not covered")
+    ax.set_xlim(0.0, 100.0)
+    ax.set_xlabel("position along the contour (% of its length)")
+    ax.set_ylabel("grid ends per bin")
+    title = "grid ends along the contour"
+    if coverage_pct is not None:
+        title += f": {coverage_pct:.1f} % of it covered"
+    ax.set_title(title, fontsize=8)
+    ax.legend(fontsize=6)
 
 
 def contour_figure(path, xs, ys, velocity, contour, theta, negatives, ends, spurious, latent, bounds,
-                   title="learned contour field", demos=None, lengths=None):
-    """Two panels: the task-space field (contour, negatives, grid ends, optional demonstrations in white)
-    and the encoded contour in the latent plane ``psi(x)[:2]`` coloured by the assigned angle."""
+                   title="learned contour field", demos=None, lengths=None, arc_fraction=None, covered=None):
+    """The task-space field (contour, negatives, grid ends, optional demonstrations in white, a legend), the
+    encoded contour in the latent plane ``psi(x)[:2]`` coloured by the assigned angle and, given
+    ``arc_fraction`` and ``covered`` (see :func:`arc_panel`), the ends along the contour's arc length."""
     plt = _plt()
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4.8))
-    contour_panel(a, xs, ys, velocity, contour, bounds, title, negatives, ends, spurious, theta)
+    arcs = arc_fraction is not None and covered is not None
+    fig, axes = plt.subplots(1, 3 if arcs else 2, figsize=(15 if arcs else 10, 4.8))
+    a, b = axes[0], axes[1]
+    contour_panel(a, xs, ys, velocity, contour, bounds, title, negatives, ends, spurious, theta, legend=True)
     if demos is not None and len(demos):
         _draw_demos(a, demos, lengths, color="white", lw=2.2, zorder=6)
         _draw_demos(a, demos, lengths, color="tab:red", lw=1.0, zorder=7)
     t = np.linspace(-np.pi, np.pi, 200)
-    b.plot(np.cos(t), np.sin(t), "k--", lw=0.8)
-    b.scatter(latent[:, 0], latent[:, 1], c=theta, cmap="hsv", s=4, vmin=-np.pi, vmax=np.pi)
+    b.plot(np.cos(t), np.sin(t), "k--", lw=0.8, label="unit circle")
+    b.scatter(latent[:, 0], latent[:, 1], c=theta, cmap="hsv", s=4, vmin=-np.pi, vmax=np.pi, label="encoded contour")
     b.set_aspect("equal")
+    b.set_xlabel("psi(x)[0]")
+    b.set_ylabel("psi(x)[1]")
+    b.legend(fontsize=6, loc="upper right")
     b.set_title("contour in the latent plane psi(x)[:2] (colour: assigned angle)", fontsize=8)
+    if arcs:
+        covered = np.asarray(covered, bool)
+        arc_panel(axes[2], arc_fraction, covered, coverage_pct=100.0 * covered.mean())
     fig.tight_layout()
     return save_figure(fig, path)
 

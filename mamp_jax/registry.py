@@ -105,10 +105,13 @@ register(MethodSpec("stacked_condor", "stacked", "several", dict(latent_dynamics
                     "baseline: one CONDOR model per goal, the workspace split by distance to the goals"))
 register(MethodSpec("stable_node", "stable_node", "several", dict(latent_dynamics="single", mapping_weight=0.0),
                     "baseline: StableNODE, a Lyapunov-corrected neural ODE through a coupling-layer bijection"))
-# The encoder must reach negative latent values on the unit circle, so its output is linear.
+# The encoder must reach negative latent values on the unit circle, so its output is linear. The contour is
+# anchored: with the learned step the grid's ends slide along the contour into a few points (star, L and
+# ellipse, quick networks, 8 000 iterations, 5 seeds, H200: 3-23 % of the contour covered, drift along it
+# 25-52 % of the approach speed); anchored, 100 % covered and no drift (docs/methods.md).
 register(MethodSpec("continuous", "continuous", "contour",
                     dict(latent_dynamics="circle", mapping_weight=0.0, imitation_weight=0.0, encoder_output="linear",
-                         n_goals=1),
+                         n_goals=1, goal_equilibria="anchored"),
                     "every point of a closed contour is a goal, on the latent unit circle"))
 # PUMA with the PUMA paper's first-order settings (lr 1e-4 without weight decay, equal loss weights, a 2-step
 # stability window, triplet margin 1.25e-4; networks and batch from the size preset) ...

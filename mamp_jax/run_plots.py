@@ -79,11 +79,13 @@ def write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, ru
     negatives = np.asarray(to_data(prepared.contour.negatives, s.x_min, s.x_max))
     latent = np.asarray(jax.jit(model.encode_normalized)(p, s.goals))
     xs, ys, vel = field_on_grid(model, p, bounds)
+    covered = np.asarray(ev.covered_distance) <= float(np.asarray(ev.coverage_radius))
     written = [plot.contour_figure(plots_dir / "contour_field.png", xs, ys, vel, contour,
-                                   np.asarray(prepared.contour.theta), negatives, np.asarray(ev.grid.ends),
-                                   np.asarray(ev.grid.spurious), latent, bounds,
-                                   title=f"{prepared.name}: learned field, grid ends",
-                                   demos=prepared.demos, lengths=prepared.lengths)]
+                                   np.asarray(prepared.contour.theta), negatives, np.asarray(ev.converged_ends),
+                                   np.asarray(ev.converged_spurious), latent, bounds,
+                                   title=f"{prepared.name}: learned field, grid ends where they stop",
+                                   demos=prepared.demos, lengths=prepared.lengths,
+                                   arc_fraction=np.asarray(ev.arc_fraction), covered=covered)]
     if logs:
         written.append(plot.losses(plots_dir / "losses.png", logs))
     return written

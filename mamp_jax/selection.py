@@ -22,6 +22,7 @@ import jax.numpy as jnp
 from .config import Config
 from .data.types import denormalize
 from .evaluate import at_own_goal, held_at_own_goal
+from .metrics.contour import nearest_distances
 from .metrics.curves import curve_metrics
 from .metrics.grid import classify_ends, end_states, grid_points
 from .metrics.threshold import spurious_threshold
@@ -115,7 +116,9 @@ def _score_grid_apart(model: Model, params: Params, data, config: Config, step) 
                          spurious_threshold(config, s.x_min, s.x_max))
         spurious = jnp.sum(grid.spurious).astype(jnp.float32)
     if hasattr(data, "theta"):  # the continuous case: every contour point is a goal, no demos to compare
-        return Score(spurious, jnp.mean(grid.goal_distance))
+        # The plain Chamfer distance: its contour -> ends half grows when the ends gather on a few points.
+        spread = nearest_distances(goals_data_units(s), grid.ends)
+        return Score(spurious, 0.5 * (jnp.mean(grid.goal_distance) + jnp.mean(spread)))
     T = data.demos.shape[1]
     full = jnp.swapaxes(rollout(step, data.demos[:, 0], T - 1), 0, 1)
     failures, error = spurious, _demo_error(full, data, config, s)

@@ -1,4 +1,4 @@
-"""Formulas of the analytic closed curves (circle, triangle, star, heart), in data units.
+"""Formulas of the analytic closed curves (circle, ellipse, triangle, star, heart), in data units.
 
 Shared by the analytic shapes (:func:`~mamp_jax.data.shapes.analytic_contour`) and the built-in drawings
 (:func:`~mamp_jax.data.contour_image.builtin_image`), so the star and the heart look the same in both.
@@ -30,6 +30,9 @@ def _analytic_points(name: str, size: float) -> np.ndarray:
     if name == "circle":
         t = 2 * np.pi * np.arange(4096) / 4096
         return 0.5 * size * np.stack([np.cos(t), np.sin(t)], axis=1)
+    if name == "ellipse":  # `size` wide, 0.6 x as tall
+        t = 2 * np.pi * np.arange(4096) / 4096
+        return 0.5 * size * np.stack([np.cos(t), 0.6 * np.sin(t)], axis=1)
     if name == "triangle":  # equilateral, a vertex up, `size` wide
         angle = np.pi / 2 + 2 * np.pi * np.arange(3) / 3
         radius = size / np.sqrt(3.0)

@@ -32,7 +32,7 @@ __all__ = [
     "write_builtin_images",
 ]
 
-BUILTIN_IMAGE_NAMES: tuple[str, ...] = ("circle", "star", "heart", "blob", "gear", "key", "hand")
+BUILTIN_IMAGE_NAMES: tuple[str, ...] = ("circle", "star", "heart", "blob", "gear", "key", "hand", "lshape")
 
 # Hard negatives of images: a 13x13 elliptical kernel, 3 dilations (outer rings), 1 erosion (inner ring).
 KERNEL_SIZE = 13
@@ -286,8 +286,9 @@ def builtin_image(name: str) -> np.ndarray:
     ``circle``; ``star`` (five tips); ``heart``; ``blob`` (a rounded, wavy outline); ``gear`` (12 teeth and
     a hole, which the contour ignores); ``key`` (a ring with a hole, a 24 px shaft and two 14 px wide bits:
     thin protrusions); ``hand`` (a palm with four 18 px wide fingers and a thumb: thin protrusions with
-    narrow gaps). Drawn with OpenCV at ``BUILTIN_SIZE`` x ``BUILTIN_SIZE`` (400 x 400) pixels with
-    anti-aliased edges; deterministic.
+    narrow gaps); ``lshape`` (an L 260 px tall and wide, its bars 90 px thick: five convex corners and a
+    reflex one, not star-shaped about its centroid). Drawn with OpenCV at ``BUILTIN_SIZE`` x ``BUILTIN_SIZE``
+    (400 x 400) pixels with anti-aliased edges; deterministic.
 
     Returns
     -------
@@ -334,6 +335,9 @@ def builtin_image(name: str) -> np.ndarray:
         for x_base, x_tip, y_tip in ((146, 140, 95), (182, 182, 60), (218, 222, 70), (254, 262, 110)):
             cv2.line(image, (x_base, 220), (x_tip, y_tip), ink, thickness=18, lineType=aa)
         cv2.line(image, (140, 300), (62, 215), ink, thickness=22, lineType=aa)  # thumb
+    elif name == "lshape":
+        corners = [(70, 70), (160, 70), (160, 240), (330, 240), (330, 330), (70, 330)]
+        cv2.fillPoly(image, [np.array(corners, np.int32)], (40, 40, 40), lineType=aa)
     return image
 
 

@@ -65,7 +65,7 @@ __all__ = [
     "write_builtin_images",
 ]
 
-SHAPE_NAMES: tuple[str, ...] = ("circle", "triangle", "star", "heart")
+SHAPE_NAMES: tuple[str, ...] = ("circle", "ellipse", "triangle", "star", "heart")
 CONTOUR_SPEC_FORMS: tuple[str, ...] = (
     "image:PATH (an image file: a dark shape on a light background)",
     "image:builtin/NAME (a built-in drawing: " + ", ".join(BUILTIN_IMAGE_NAMES) + ")",
@@ -170,8 +170,9 @@ def analytic_contour(
     """A :class:`Contour` of an analytic shape, sampled from its formula (data units: mm).
 
     Shapes (:data:`SHAPE_NAMES`), each about ``size`` wide and centred on its area centroid at the origin:
-    ``circle`` (diameter ``size``), ``triangle`` (equilateral, a vertex up), ``star`` (five tips, one up,
-    inner radius 0.4 x outer) and ``heart`` (the classic ``16 sin^3 t, 13 cos t - 5 cos 2t - ...`` curve).
+    ``circle`` (diameter ``size``), ``ellipse`` (0.6 x as tall as wide), ``triangle`` (equilateral, a vertex
+    up), ``star`` (five tips, one up, inner radius 0.4 x outer) and ``heart`` (the classic
+    ``16 sin^3 t, 13 cos t - 5 cos 2t - ...`` curve).
     Negatives: the contour scaled by 1.1, 1.2, 1.3 (outer rings +1, +2, +3) and 0.85 (inner ring -1) about
     the centroid. The polygons (triangle, star) are resampled exactly along their edges.
 

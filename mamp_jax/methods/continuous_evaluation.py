@@ -1,7 +1,11 @@
-"""Evaluation of continuous-case models (a closed curve of goals): grid, Chamfer, orientation.
+"""Evaluation of continuous-case models (a closed curve of goals): grid, coverage, Chamfer, drift, orientation.
 
 Data units throughout (pixels for image contours). Parameters may carry leading run axes (seeds): the
 evaluation is vmapped over them and compiled once per model and settings.
+
+A contour is held when a state that reaches it stops there: the grid's ends then spread over the whole
+curve (coverage), stay where they are once there (the Chamfer distance is the same at any later step), and
+a state placed on the contour does not slide along it (tangential drift).
 """
 
 from __future__ import annotations
@@ -13,25 +17,71 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import polyline
 from ..data.types import denormalize
 from ..losses import latent_angle, wrapped_angle_error
-from ..metrics.contour import nearest_distances, nearest_points
-from ..metrics.grid import GridResult, end_states, grid_points
+from ..metrics.contour import arc_entropy, largest_gap, nearest_distances, nearest_points
+from ..metrics.grid import GridResult, grid_points
 from ..model import Model, Params, goals_data_units
+from ..rollout import final_state
+
+CONVERGE_CHUNK = 100  # steps between two convergence checks of a grid end
+
+
+class ContourSettings(NamedTuple):
+    """What a contour evaluation measures (hashable: one compiled program per settings).
+
+    Attributes:
+        grid: starts per axis of the uniform grid over the workspace.
+        grid_steps: Euler steps of the grid rollout (the spurious share and the Chamfer distance there).
+        threshold: a grid end farther than this from the contour is spurious (data units).
+        coverage_fraction: a contour sample is covered when an end lies within this fraction of the size.
+        hold_steps: steps of the rollout from states placed on the contour (how far they drift).
+        converge_steps: the most steps, in all, the grid is rolled out until each end moves less than
+            ``threshold / 1000`` per step (0: no rollout past ``grid_steps``).
+        grid_batch: starts rolled out at once (``None``: the whole grid).
+    """
+
+    grid: int
+    grid_steps: int
+    threshold: float
+    coverage_fraction: float = 0.02
+    hold_steps: int = 1000
+    converge_steps: int = 5000
+    grid_batch: int | None = None
 
 
 class ContourEvaluation(NamedTuple):
     """Per-run results (run axes in front).
 
     Attributes:
-        grid: the grid starts and ends (data units); ``nearest_goal`` is the index of the contour point
-            nearest to each end, ``spurious`` marks ends farther than the threshold from the contour.
+        grid: the grid starts and ends after ``grid_steps`` (data units); ``nearest_goal`` is the index of the
+            contour point nearest to each end, ``spurious`` marks ends farther than the threshold from it.
         chamfer: the thesis' Chamfer distance between contour and grid ends (squared data units).
         chamfer_mean: the Chamfer distance with plain distances (data units).
         size: the contour's bounding-box diagonal (data units), to express distances as a fraction.
         orientation_error: ``(n_points,)`` wrapped angle between ``atan2(psi(x)[1], psi(x)[0])`` and the
             assigned ``theta`` per contour point (radians).
         latent_radius: ``(n_points,)`` ``|psi(x)[:2]|`` per contour point (1 when the norm loss holds).
+        converged_ends: ``(n_grid,)`` the grid ends rolled on until they stop (data units).
+        converged_steps: ``(n_grid,)`` the steps each end took to stop (``converge_steps`` if it did not).
+        converged_moving: ``(n_grid,)`` ends still moving more than ``threshold / 1000`` per step when the
+            rollout stopped at ``converge_steps``.
+        converged_spurious: ``(n_grid,)`` converged ends farther than the threshold from the contour.
+        chamfer_converged: the plain Chamfer distance at convergence (data units).
+        covered_distance: ``(n_points,)`` distance from each contour sample to the nearest converged end
+            that is not spurious (data units).
+        coverage_radius: how near an end must be to cover a sample (``coverage_fraction`` times the size).
+        arc_fraction: ``(n_grid,)`` where each converged end sits along the contour, as a fraction of its
+            length from the first sample (NaN for spurious ends).
+        approach_speed: mean per-step displacement of the grid starts (data units per step).
+        tangential_speed: ``(n_points,)`` the step's component along the contour at the middle of each
+            segment (absolute, data units per step).
+        hold_distance: ``(n_points,)`` how far a state placed at the middle of each segment is after
+            ``hold_steps`` steps (data units).
+        normal_rate: ``(n_points,)`` ``n . (dv/dn)`` of the per-step displacement at each contour sample,
+            ``n`` its unit normal: ``1 + normal_rate`` is the step map's factor across the contour, which
+            attracts from both sides when it lies in ``(-1, 1)``.
     """
 
     grid: GridResult
@@ -40,68 +90,176 @@ class ContourEvaluation(NamedTuple):
     size: jnp.ndarray
     orientation_error: jnp.ndarray
     latent_radius: jnp.ndarray
+    converged_ends: jnp.ndarray
+    converged_steps: jnp.ndarray
+    converged_moving: jnp.ndarray
+    converged_spurious: jnp.ndarray
+    chamfer_converged: jnp.ndarray
+    covered_distance: jnp.ndarray
+    coverage_radius: jnp.ndarray
+    arc_fraction: jnp.ndarray
+    approach_speed: jnp.ndarray
+    tangential_speed: jnp.ndarray
+    hold_distance: jnp.ndarray
+    normal_rate: jnp.ndarray
 
 
-def evaluate_contour_one(model: Model, params: Params, theta, *, grid: int, grid_steps: int, threshold: float,
-                         grid_batch: int | None = None) -> ContourEvaluation:
+def _ends(step, to_data, start, settings: ContourSettings):
+    """One start: its state after ``grid_steps`` and, rolled on in chunks until it moves less than
+    ``threshold / 1000`` in a step (at most ``converge_steps`` in all), where it stops, after how many steps,
+    and whether it was still moving then."""
+    end = final_state(step, start, settings.grid_steps)
+    tolerance = settings.threshold / 1000.0
+
+    def moving(x):  # NaN (diverged) compares False: a diverged state stops the loop
+        return jnp.linalg.norm(to_data(step(x)) - to_data(x)) > tolerance
+
+    def go_on(carry):
+        steps, x = carry
+        return (steps < settings.converge_steps) & moving(x)
+
+    def chunk(carry):
+        steps, x = carry
+        n = jnp.minimum(CONVERGE_CHUNK, settings.converge_steps - steps)  # never past converge_steps
+        return steps + n, jax.lax.fori_loop(0, n, lambda _, z: step(z), x)
+
+    steps, converged = jax.lax.while_loop(go_on, chunk, (jnp.asarray(settings.grid_steps), end))
+    return end, converged, steps, moving(converged)
+
+
+def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourSettings) -> ContourEvaluation:
     s = params.stats
+    to_data = lambda z: denormalize(z, s.x_min, s.x_max)
     contour = goals_data_units(s)  # (n_points, 2): the goals are the contour
-    starts = grid_points(grid, model.dim)
-    ends = denormalize(end_states(lambda z: model.step_normalized(params, z), starts, grid_steps, grid_batch),
-                       s.x_min, s.x_max)
+    n_points = contour.shape[0]
+    size = jnp.linalg.norm(jnp.max(contour, axis=0) - jnp.min(contour, axis=0))
+    step = model.stepper(params)
+    starts = grid_points(settings.grid, model.dim)
+    one = lambda x: _ends(step, to_data, x, settings)
+    if settings.grid_batch is None or settings.grid_batch >= starts.shape[0]:
+        ends, converged, steps, moving = jax.vmap(one)(starts)
+    else:
+        ends, converged, steps, moving = jax.lax.map(one, starts, batch_size=settings.grid_batch)
+    ends, converged = to_data(ends), to_data(converged)
 
     # Each direction of the nearest-point search once: ends -> contour (spurious, goal distance, Chamfer)
     # and contour -> ends (the Chamfer's coverage half).
     distance, index = nearest_points(ends, contour, batch=4096)
     coverage = nearest_distances(contour, ends)
-    result = GridResult(denormalize(starts, s.x_min, s.x_max), ends, index, distance, ~(distance <= threshold))
-    y = model.encode_normalized(params, s.goals)
-    size = jnp.linalg.norm(jnp.max(contour, axis=0) - jnp.min(contour, axis=0))
+    result = GridResult(to_data(starts), ends, index, distance, ~(distance <= settings.threshold))
     chamfer = jnp.mean(coverage**2) + jnp.mean(distance**2)  # = metrics.contour.chamfer_squared
     chamfer_plain = 0.5 * (jnp.mean(coverage) + jnp.mean(distance))  # = metrics.contour.chamfer_mean
+
+    on = polyline.project(converged, contour)
+    converged_spurious = ~(on.distance <= settings.threshold)
+    # Spurious ends cover nothing: moved out of reach before the contour -> ends search.
+    reaching = jnp.where(converged_spurious[:, None], jnp.inf, converged)
+    covered = nearest_distances(contour, reaching)
+    chamfer_converged = 0.5 * (jnp.mean(nearest_distances(contour, converged)) + jnp.mean(on.distance))
+    arc = jnp.where(converged_spurious, jnp.nan, on.arc_position(n_points) / n_points)
+
+    velocity = lambda x: model.velocity(params, x)  # data units per step
+    approach = jnp.mean(jnp.linalg.norm(velocity(to_data(starts)), axis=-1))
+    middles = polyline.segment_midpoints(contour)
+    along = contour[(jnp.arange(n_points) + 1) % n_points] - contour
+    along = along / jnp.linalg.norm(along, axis=-1, keepdims=True)
+    tangential = jnp.abs(jnp.sum(velocity(middles) * along, axis=-1))
+    middles_normalized = polyline.segment_midpoints(s.goals)
+    held = to_data(final_state(step, middles_normalized, settings.hold_steps))
+    hold_distance = jnp.linalg.norm(held - middles, axis=-1)
+    tangent = polyline.tangents(contour)
+    normal = jnp.stack([-tangent[:, 1], tangent[:, 0]], axis=-1)
+    _, dv = jax.jvp(velocity, (contour,), (normal,))
+    normal_rate = jnp.sum(dv * normal, axis=-1)
+
+    y = model.encode_normalized(params, s.goals)
     return ContourEvaluation(result, chamfer, chamfer_plain, size, wrapped_angle_error(latent_angle(y), theta),
-                             jnp.linalg.norm(y[..., :2], axis=-1))
+                             jnp.linalg.norm(y[..., :2], axis=-1), converged, steps, moving, converged_spurious,
+                             chamfer_converged, covered, settings.coverage_fraction * size, arc, approach,
+                             tangential, hold_distance, normal_rate)
 
 
 def evaluate_contour(model: Model, params: Params, theta, *, grid: int, grid_steps: int, threshold: float,
-                     grid_batch: int | None = None, run_axes: int = 1) -> ContourEvaluation:
+                     grid_batch: int | None = None, run_axes: int = 1, coverage_fraction: float | None = None,
+                     hold_steps: int | None = None, converge_steps: int | None = None) -> ContourEvaluation:
     """:func:`evaluate_contour_one` vmapped over ``run_axes`` leading axes of ``params``; ``theta``
-    ``(n_points,)`` is the orientation assigned to the contour points (``params.stats.goals``)."""
-    fn = _compiled(model, grid, grid_steps, threshold, grid_batch, run_axes)
-    return fn(params, jnp.asarray(theta, jnp.float32))
+    ``(n_points,)`` is the orientation assigned to the contour points (``params.stats.goals``). The coverage,
+    hold and convergence settings default to the model's config (:class:`~mamp_jax.config_model.ContourConfig`)."""
+    config = model.config
+    settings = ContourSettings(
+        grid, grid_steps, float(threshold),
+        float(config.coverage_fraction if coverage_fraction is None else coverage_fraction),
+        int(config.hold_steps if hold_steps is None else hold_steps),
+        int(config.converge_steps if converge_steps is None else converge_steps), grid_batch)
+    # Full float32 products: a GPU's default TF32 rounding (about 1e-3 relative) of the decoded velocities
+    # jitters states on an anchored contour by more than the still-moving tolerance at every step.
+    with jax.default_matmul_precision("float32"):
+        return _compiled(model, settings, run_axes)(params, jnp.asarray(theta, jnp.float32))
 
 
 @functools.lru_cache(maxsize=16)
-def _compiled(model, grid, grid_steps, threshold, grid_batch, run_axes):
-    fn = lambda p, t: evaluate_contour_one(model, p, t, grid=grid, grid_steps=grid_steps, threshold=threshold,
-                                           grid_batch=grid_batch)
+def _compiled(model, settings: ContourSettings, run_axes):
+    fn = lambda p, t: evaluate_contour_one(model, p, t, settings)
     for _ in range(run_axes):
         fn = jax.vmap(fn, in_axes=(0, None))
     return jax.jit(fn)
 
 
-def summarize_contour(ev: ContourEvaluation) -> dict:
+def summarize_contour(ev: ContourEvaluation, arc_bins: int = 50) -> dict:
     """JSON-ready metrics (mean/std/per_seed over runs).
 
-    ``spurious_pct``: grid ends farther than the threshold from the contour; ``goal_distance``: mean
-    distance of the ends to the contour; ``chamfer`` (squared data units, the thesis' definition),
-    ``chamfer_mean`` (data units) and ``chamfer_fraction`` (``chamfer_mean`` over the contour's size);
-    ``orientation_error``: mean wrapped angle error per contour point (radians) and
-    ``orientation_error_sum`` its sum over the contour points (the thesis' Table 2 convention, which
-    depends on the number of points); ``latent_radius``: mean ``|psi(x)[:2]|`` on the contour.
+    At ``grid_steps``: ``spurious_pct`` (grid ends farther than the threshold from the contour),
+    ``goal_distance`` (mean distance of the ends to the contour), ``chamfer`` (squared data units, the
+    thesis' definition), ``chamfer_mean`` (data units) and ``chamfer_fraction`` (``chamfer_mean`` over the
+    contour's size). At convergence (each end rolled on until it stops): ``chamfer_converged_fraction``,
+    ``converged_spurious_pct``, ``still_moving_pct`` (ends that had not stopped at ``converge_steps``),
+    ``converged_steps`` (the most any end took), ``coverage_pct`` (the share of the contour's samples,
+    uniform in arc length, within the coverage radius of some end: ``coverage_fraction`` of the size),
+    ``largest_gap`` (the longest arc no end covers, a fraction of the length) and ``arc_entropy`` (how
+    evenly the ends spread along the contour, 1 even, :func:`~mamp_jax.metrics.contour.arc_entropy`). On the
+    contour: ``tangential_drift`` and
+    ``tangential_drift_max`` (the step's speed along the contour, mean and largest over its segments, over
+    the grid starts' mean speed), ``hold_max_fraction`` (the farthest a state placed on the contour gets in
+    ``hold_steps``, over the size), ``attracting_pct`` (the contour samples where the step map contracts
+    across the contour) and ``normal_rate_max`` (the weakest such contraction, ``n . dv/dn``; below 0
+    attracts). ``orientation_error``: mean wrapped angle error per contour point (radians) and
+    ``orientation_error_sum`` its sum over the contour points (the thesis' Table 2 convention, which depends
+    on the number of points); ``latent_radius``: mean ``|psi(x)[:2]|`` on the contour.
     """
     from ..evaluate import _mean_std
 
+    size = np.asarray(ev.size)
+    covered = np.asarray(ev.covered_distance) <= np.asarray(ev.coverage_radius)[..., None]
+    arc = np.asarray(ev.arc_fraction)
+    runs = covered.reshape(-1, covered.shape[-1])
+    arcs = arc.reshape(-1, arc.shape[-1])
+    lead = covered.shape[:-1]
+    rate = np.asarray(ev.normal_rate)
+    approach = np.asarray(ev.approach_speed)[..., None]
     per_run = {
         "spurious_pct": np.asarray(ev.grid.spurious_pct),
         "goal_distance": np.asarray(ev.grid.mean_goal_distance),
         "chamfer": np.asarray(ev.chamfer),
         "chamfer_mean": np.asarray(ev.chamfer_mean),
-        "chamfer_fraction": np.asarray(ev.chamfer_mean) / np.asarray(ev.size),
+        "chamfer_fraction": np.asarray(ev.chamfer_mean) / size,
+        "chamfer_converged_fraction": np.asarray(ev.chamfer_converged) / size,
+        "converged_spurious_pct": 100.0 * np.asarray(ev.converged_spurious).mean(axis=-1),
+        "still_moving_pct": 100.0 * np.asarray(ev.converged_moving).mean(axis=-1),
+        "converged_steps": np.asarray(ev.converged_steps).max(axis=-1),
+        "coverage_pct": 100.0 * covered.mean(axis=-1),
+        "largest_gap": np.array([largest_gap(r) for r in runs]).reshape(lead),
+        "arc_entropy": np.array([arc_entropy(a, arc_bins) for a in arcs]).reshape(lead),
+        "tangential_drift": (np.asarray(ev.tangential_speed) / approach).mean(axis=-1),
+        "tangential_drift_max": (np.asarray(ev.tangential_speed) / approach).max(axis=-1),
+        "hold_max_fraction": np.asarray(ev.hold_distance).max(axis=-1) / size,
+        "attracting_pct": 100.0 * ((rate < 0) & (rate > -2)).mean(axis=-1),
+        "normal_rate_max": np.where(np.isfinite(rate), rate, np.inf).max(axis=-1),  # NaN counts as the worst
         "orientation_error": np.asarray(ev.orientation_error).mean(axis=-1),
         "orientation_error_sum": np.asarray(ev.orientation_error).sum(axis=-1),
         "latent_radius": np.asarray(ev.latent_radius).mean(axis=-1),
     }
     out = {k: _mean_std(v) for k, v in per_run.items()}
-    out["contour_size"] = float(np.asarray(ev.size).reshape(-1)[0])
+    out["contour_size"] = float(size.reshape(-1)[0])
+    out["coverage_fraction"] = float((np.asarray(ev.coverage_radius) / size).reshape(-1)[0])
     return out
+

@@ -48,11 +48,13 @@ def test_condor_preset_matches_the_published_settings():
 
 
 def test_the_fast_preset_anchors_and_trains_longer_only_the_multi_goal_point_fields():
-    # Where a method's goals are fixed another way (StableNODE's Lyapunov correction), are a contour or poses,
-    # or are one goal a demonstration ends on, the fast preset keeps the learned step.
+    # Where a method's goals are fixed another way (StableNODE's Lyapunov correction), are poses, or are one
+    # goal a demonstration ends on, the fast preset keeps the learned step. A contour is anchored by its
+    # method at every preset.
     anchored = {m for m in ("condor", "multi_condor", "multi_condor_no_tf", "stacked_condor", "stable_node",
                             "continuous", "multi_puma") if preset("fast", m).goal_equilibria == "anchored"}
-    assert anchored == {"multi_condor", "multi_condor_no_tf", "stacked_condor"}
+    assert anchored == {"multi_condor", "multi_condor_no_tf", "stacked_condor", "continuous"}
+    assert all(preset(p, "continuous").goal_equilibria == "anchored" for p in ("quick", "condor", "tiny"))
     assert (preset("fast", "condor").iterations, preset("fast", "multi_condor").iterations) == (4000, 8000)
     assert preset("quick", "multi_condor").goal_equilibria == "learned"
 

@@ -292,7 +292,7 @@ CASES = [
     ("unknown-builtin-image", lambda d: load_contour_spec("image:builtin/hart"),
      r"'image:builtin/hart': unknown built-in image 'hart'\. Did you mean 'heart'\? Valid names: circle, star"),
     ("unknown-analytic-shape", lambda d: load_contour_spec("shape:hexagon"),
-     r"'shape:hexagon': unknown analytic shape 'hexagon'\. Valid shapes: circle, triangle, star, heart"),
+     r"'shape:hexagon': unknown analytic shape 'hexagon'\. Valid shapes: circle, ellipse, triangle, star, heart"),
 ]
 
 

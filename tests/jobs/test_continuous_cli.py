@@ -12,7 +12,8 @@ from mamp_jax.config import preset
 from mamp_jax.data.contour_data import circle_through_goals
 from mamp_jax.prepared import prepare_spec
 
-FAST = ["--preset", "tiny", "--iterations", "60", "--no-progress", "--set", "chunk=30", "grid=6", "grid_steps=20"]
+FAST = ["--preset", "tiny", "--iterations", "60", "--no-progress", "--set", "chunk=30", "grid=6", "grid_steps=20",
+        "converge_steps=100", "hold_steps=50"]
 
 
 def test_train_on_a_user_image_writes_contour_metrics_and_figure(tmp_path, capsys):
@@ -24,8 +25,11 @@ def test_train_on_a_user_image_writes_contour_metrics_and_figure(tmp_path, capsy
     assert main(["train", "--method", "continuous", "--data", f"image:{path}", "--out", str(out), *FAST]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
     for key in ("spurious_pct", "goal_distance", "chamfer", "chamfer_mean", "chamfer_fraction", "orientation_error",
-                "orientation_error_sum", "latent_radius"):
+                "orientation_error_sum", "latent_radius", "chamfer_converged_fraction", "coverage_pct", "largest_gap",
+                "tangential_drift", "hold_max_fraction", "attracting_pct"):
         assert np.isfinite(metrics[key]["mean"]), key
+    assert 20 <= metrics["converged_steps"]["mean"] <= 100  # from grid_steps on, never past converge_steps
+    assert metrics["hold_max_fraction"]["mean"] < 1e-4  # the contour is anchored: states placed on it stay
     assert 0.0 <= metrics["spurious_pct"]["mean"] <= 100.0
     assert 300 < metrics["contour_size"] < 400  # bounding-box diagonal of 280 x 220 px = 356
     assert (out / "plots" / "contour_field.png").stat().st_size > 10_000

@@ -132,3 +132,108 @@ def test_inside_test_and_signed_norm_order_the_latent_radius_across_the_curve():
     swapped = jnp.array([[0.3, 0.0], [1.5, 0.0]])  # eq. 13 accepts both; the signed form does not
     assert float(losses.contrastive_norm(on, swapped, 0.1)) == pytest.approx(0.0, abs=1e-6)
     assert float(losses.signed_norm(on, swapped, side, 0.1)) > 0.5
+
+
+def drawn_contours():
+    """Closed curves the tests draw themselves (data units, a 0..100 workspace): an ellipse, an L and a star."""
+    t = np.linspace(0.0, 2 * np.pi, 720, endpoint=False)
+    ellipse = np.stack([50 + 35 * np.cos(t), 50 + 20 * np.sin(t)], -1)
+    ell = np.array([[20, 20], [80, 20], [80, 40], [40, 40], [40, 80], [20, 80]], float)
+    angle = np.pi / 2 + np.arange(10) * np.pi / 5
+    radius = np.where(np.arange(10) % 2 == 0, 35.0, 15.0)
+    star = np.stack([50 + radius * np.cos(angle), 50 + radius * np.sin(angle)], -1)
+    return {"ellipse": ellipse, "L": ell, "star": star}
+
+
+def untrained(shape: str, equilibria: str):
+    from mamp_jax.data.shapes import contour_from_points
+    from mamp_jax.model import Stats
+
+    contour = contour_from_points(drawn_contours()[shape], ordered=True, n_points=400, n_per_ring=50)
+    config = preset("tiny", "continuous").replace(goal_equilibria=equilibria)
+    data = continuous_data(contour, config.contour_speed)
+    model = make_continuous(config).model
+    stats = Stats(data.x_min, data.x_max, data.vel_min, data.vel_max, data.goals)
+    return model, model.init(jax.random.PRNGKey(3), stats), data
+
+
+@pytest.mark.parametrize("shape", ["ellipse", "L", "star"])
+def test_anchored_contour_is_a_curve_of_equilibria_whatever_the_weights(shape):
+    from mamp_jax import polyline
+
+    model, params, data = untrained(shape, "anchored")
+    learned, _, _ = untrained(shape, "learned")
+    on = jnp.concatenate([data.goals, polyline.segment_midpoints(data.goals)])
+    assert float(jnp.max(jnp.abs(model.velocity_normalized(params, on)))) < 1e-6
+    assert float(jnp.max(jnp.abs(learned.velocity_normalized(params, on)))) > 1e-3  # the random field moves
+    # A state placed on the contour stays there: 1 000 steps move it by float rounding only.
+    from mamp_jax.rollout import final_state
+
+    held = final_state(model.stepper(params), on, 1000)
+    assert float(jnp.max(jnp.linalg.norm(held - on, axis=-1))) < 1e-5
+    # Farther than the anchor radius from the contour the step is the learned one.
+    far = jnp.array([[-0.95, -0.95], [0.95, 0.95], [-0.95, 0.95]])
+    assert float(jnp.min(polyline.project(far, data.goals).distance)) > model.config.anchor_radius
+    np.testing.assert_allclose(model.velocity_normalized(params, far), learned.velocity_normalized(params, far),
+                               atol=1e-7)
+
+
+def test_anchoring_keeps_the_learned_rate_across_the_contour_and_removes_the_one_along_it():
+    from mamp_jax import polyline
+
+    model, params, data = untrained("ellipse", "anchored")
+    learned, _, _ = untrained("ellipse", "learned")
+    # Mid-segment, where the normal is exactly perpendicular to the polyline (at its corners it is not).
+    at = polyline.segment_midpoints(data.goals)[::40]
+    along = jnp.roll(data.goals, -1, axis=0) - data.goals
+    tangent = (along / jnp.linalg.norm(along, axis=-1, keepdims=True))[::40]
+    normal = jnp.stack([-tangent[:, 1], tangent[:, 0]], -1)
+    across = lambda m: jax.jvp(lambda z: m.velocity_normalized(params, z), (at,), (normal,))[1]
+    np.testing.assert_allclose(across(model), across(learned), rtol=1e-4, atol=1e-6)
+    _, along = jax.jvp(lambda z: model.velocity_normalized(params, z), (at,), (tangent,))
+    assert float(jnp.max(jnp.abs(along))) < 1e-5
+    assert np.all(np.isfinite(np.asarray(jax.grad(lambda z: jnp.sum(model.velocity_normalized(params, z)))(at))))
+
+
+def test_contour_evaluation_tells_a_held_contour_from_one_that_slides():
+    """The same random weights, anchored and learned: the anchored field holds the whole contour, the learned
+    one moves states placed on it; the metrics say so."""
+    reports = {}
+    for equilibria in ("anchored", "learned"):
+        model, params, data = untrained("ellipse", equilibria)
+        batch = jax.tree.map(lambda a: a[None], params)
+        ev = evaluate_contour(model, batch, jnp.zeros(data.goals.shape[0]), grid=8, grid_steps=50, threshold=1.0,
+                              hold_steps=200, converge_steps=200)
+        reports[equilibria] = summarize_contour(ev)
+    held, slides = reports["anchored"], reports["learned"]
+    assert held["tangential_drift_max"]["mean"] < 1e-4
+    assert held["hold_max_fraction"]["mean"] < 1e-5
+    assert slides["tangential_drift"]["mean"] > 0.01
+    assert slides["hold_max_fraction"]["mean"] > 0.01
+    for report in reports.values():
+        for key in ("coverage_pct", "largest_gap", "arc_entropy", "chamfer_converged_fraction", "attracting_pct",
+                    "converged_steps", "still_moving_pct"):
+            assert key in report, key
+        assert 0.0 <= report["coverage_pct"]["mean"] <= 100.0
+        assert report["coverage_fraction"] == pytest.approx(0.02)
+
+
+@pytest.mark.parametrize("shape", ["ellipse"])
+def test_trained_anchored_contour_holds_its_states_and_the_grid_covers_it(shape):
+    """Trained briefly on a contour the test draws: states placed on it stay within 0.1 % of its size for
+    1 000 steps, and the ends of a uniform grid cover most of it."""
+    from mamp_jax.data.shapes import contour_from_points
+
+    contour = contour_from_points(drawn_contours()[shape], ordered=True, n_points=400, n_per_ring=100)
+    config = preset("tiny", "continuous").replace(iterations=1500, chunk=500, batch_size=64, grid=16,
+                                                  grid_steps=300, threshold=2.0)
+    assert config.goal_equilibria == "anchored"  # the continuous method's default
+    data = continuous_data(contour, config.contour_speed)
+    result = fit(config, data, seed_keys(0, 1), progress=False)
+    model = make_continuous(config).model
+    ev = evaluate_contour(model, result.params, contour.theta, grid=config.grid, grid_steps=config.grid_steps,
+                          threshold=config.threshold, hold_steps=1000, converge_steps=2000)
+    report = summarize_contour(ev)
+    assert report["hold_max_fraction"]["mean"] < 1e-3
+    assert report["coverage_pct"]["mean"] > 80.0
+    assert report["converged_spurious_pct"]["mean"] < 5.0
