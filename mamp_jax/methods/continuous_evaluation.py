@@ -150,7 +150,8 @@ def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourS
     chamfer = jnp.mean(coverage**2) + jnp.mean(distance**2)  # = metrics.contour.chamfer_squared
     chamfer_plain = 0.5 * (jnp.mean(coverage) + jnp.mean(distance))  # = metrics.contour.chamfer_mean
 
-    on = polyline.project(converged, contour)
+    # In batches, like the searches above: memory is batch x n_points, never the whole grid x n_points.
+    on = jax.lax.map(lambda x: polyline.project(x, contour), converged, batch_size=min(4096, converged.shape[0]))
     converged_spurious = ~(on.distance <= settings.threshold)
     # Spurious ends cover nothing: moved out of reach before the contour -> ends search.
     reaching = jnp.where(converged_spurious[:, None], jnp.inf, converged)

@@ -218,7 +218,8 @@ def test_contour_evaluation_tells_a_held_contour_from_one_that_slides():
         assert report["coverage_fraction"] == pytest.approx(0.02)
 
 
-@pytest.mark.parametrize("shape", ["ellipse"])
+@pytest.mark.parametrize("shape", ["ellipse", pytest.param("L", marks=pytest.mark.slow),
+                                   pytest.param("star", marks=pytest.mark.slow)])
 def test_trained_anchored_contour_holds_its_states_and_the_grid_covers_it(shape):
     """Trained briefly on a contour the test draws: states placed on it stay within 0.1 % of its size for
     1 000 steps, and the ends of a uniform grid cover most of it."""
