@@ -35,6 +35,7 @@ import numpy as np
 from mamp_jax import jsonio
 from mamp_jax.checkpoint import atomic_write
 from mamp_jax.config import PRESETS, parse_overrides, preset
+from mamp_jax.data.contour import contour_data_units
 from mamp_jax.device import device_description
 from mamp_jax.methods import build_model
 from mamp_jax.methods.continuous_evaluation import evaluate_contour, summarize_contour
@@ -61,10 +62,7 @@ PRESETS.setdefault("contour", PRESETS["condor"].replace(iterations=10_000, selec
 
 def contour_size(prepared) -> float:
     """The contour's bounding-box diagonal (data units)."""
-    points = np.asarray(prepared.contour.points)
-    span = (np.max(points, axis=0) - np.min(points, axis=0)) * (np.asarray(prepared.contour.x_max)
-                                                               - np.asarray(prepared.contour.x_min)) / 2.0
-    return float(np.linalg.norm(span))
+    return float(np.linalg.norm(np.ptp(contour_data_units(prepared.contour), axis=0)))
 
 
 def train_variant(spec: str, config, n_seeds: int, seed: int, desc: str, threshold_pct: float | None = None):

@@ -253,12 +253,13 @@ def arc_panel(ax, arc_fraction, covered, bins: int = 100, coverage_pct: float | 
     arc = np.asarray(arc_fraction, float)
     arc = arc[np.isfinite(arc)]
     ax.hist(100.0 * arc, bins=bins, range=(0.0, 100.0), color="0.25", label="grid ends")
-    covered = np.asarray(covered, bool)
-    n = covered.size
-    gaps = np.flatnonzero(~covered)
-    for i in gaps:
-        ax.axvspan(100.0 * i / n, 100.0 * (i + 1) / n, color="tab:red", alpha=0.25, lw=0)
-    if gaps.size:
+    bare = ~np.asarray(covered, bool)
+    n = bare.size
+    # One span per run of uncovered samples: where a run starts and where it stops.
+    edges = np.flatnonzero(np.diff(np.r_[0, bare.astype(np.int8), 0]))
+    for start, stop in edges.reshape(-1, 2):
+        ax.axvspan(100.0 * start / n, 100.0 * stop / n, color="tab:red", alpha=0.25, lw=0)
+    if edges.size:
         ax.plot([], [], "s", color="tab:red", alpha=0.4, label="not covered")
     ax.set_xlim(0.0, 100.0)
     ax.set_xlabel("position along the contour (% of its length)")

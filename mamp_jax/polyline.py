@@ -57,9 +57,15 @@ def tangents(points):
     return forward / jnp.maximum(jnp.linalg.norm(forward, axis=-1, keepdims=True), 1e-30)
 
 
+def segment_directions(points):
+    """``(n_points, dim)`` unit directions of the segments ``points[i] -> points[i + 1]`` (wrapping)."""
+    along = jnp.roll(points, -1, axis=0) - points
+    return along / jnp.maximum(jnp.linalg.norm(along, axis=-1, keepdims=True), 1e-30)
+
+
 def segment_midpoints(points):
     """``(n_points, dim)`` the middle of each segment ``points[i] -> points[i + 1]`` (wrapping)."""
     return 0.5 * (points + jnp.roll(points, -1, axis=0))
 
 
-__all__ = ["Projection", "project", "segment_midpoints", "tangents"]
+__all__ = ["Projection", "project", "segment_directions", "segment_midpoints", "tangents"]

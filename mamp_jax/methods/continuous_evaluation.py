@@ -45,10 +45,10 @@ class ContourSettings(NamedTuple):
     grid: int
     grid_steps: int
     threshold: float
-    coverage_fraction: float = 0.02
-    hold_steps: int = 1000
-    converge_steps: int = 5000
-    grid_batch: int | None = None
+    coverage_fraction: float
+    hold_steps: int
+    converge_steps: int
+    grid_batch: int | None
 
 
 class ContourEvaluation(NamedTuple):
@@ -162,9 +162,7 @@ def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourS
     velocity = lambda x: model.velocity(params, x)  # data units per step
     approach = jnp.mean(jnp.linalg.norm(velocity(to_data(starts)), axis=-1))
     middles = polyline.segment_midpoints(contour)
-    along = contour[(jnp.arange(n_points) + 1) % n_points] - contour
-    along = along / jnp.linalg.norm(along, axis=-1, keepdims=True)
-    tangential = jnp.abs(jnp.sum(velocity(middles) * along, axis=-1))
+    tangential = jnp.abs(jnp.sum(velocity(middles) * polyline.segment_directions(contour), axis=-1))
     middles_normalized = polyline.segment_midpoints(s.goals)
     held = to_data(final_state(step, middles_normalized, settings.hold_steps))
     hold_distance = jnp.linalg.norm(held - middles, axis=-1)

@@ -185,8 +185,7 @@ def test_anchoring_keeps_the_learned_rate_across_the_contour_and_removes_the_one
     learned, _, _ = untrained("ellipse", "learned")
     # Mid-segment, where the normal is exactly perpendicular to the polyline (at its corners it is not).
     at = polyline.segment_midpoints(data.goals)[::40]
-    along = jnp.roll(data.goals, -1, axis=0) - data.goals
-    tangent = (along / jnp.linalg.norm(along, axis=-1, keepdims=True))[::40]
+    tangent = polyline.segment_directions(data.goals)[::40]
     normal = jnp.stack([-tangent[:, 1], tangent[:, 0]], -1)
     across = lambda m: jax.jvp(lambda z: m.velocity_normalized(params, z), (at,), (normal,))[1]
     np.testing.assert_allclose(across(model), across(learned), rtol=1e-4, atol=1e-6)
