@@ -20,7 +20,7 @@ import numpy as np
 from .. import polyline
 from ..data.types import denormalize
 from ..losses import latent_angle, wrapped_angle_error
-from ..metrics.contour import arc_entropy, largest_gap, nearest_distances, nearest_points
+from ..metrics.contour import arc_entropy, largest_gap, nearest_distances
 from ..metrics.grid import GridResult, grid_points
 from ..model import Model, Params, goals_data_units
 from ..rollout import final_state
@@ -55,10 +55,13 @@ class ContourEvaluation(NamedTuple):
     """Per-run results (run axes in front).
 
     Attributes:
-        grid: the grid starts and ends after ``grid_steps`` (data units); ``nearest_goal`` is the index of the
-            contour point nearest to each end, ``spurious`` marks ends farther than the threshold from it.
-        chamfer: the thesis' Chamfer distance between contour and grid ends (squared data units).
-        chamfer_mean: the Chamfer distance with plain distances (data units).
+        grid: the grid starts and ends after ``grid_steps`` (data units); ``goal_distance`` is each end's
+            distance to the contour's polyline, ``nearest_goal`` the contour sample nearest to where it lands
+            on it, ``spurious`` marks ends farther than the threshold from the polyline.
+        chamfer: the thesis' Chamfer distance between the contour's samples and the grid ends as point sets
+            (squared data units).
+        chamfer_mean: the Chamfer distance with plain distances, the ends' half to the polyline (data units),
+            as ``chamfer_converged``.
         size: the contour's bounding-box diagonal (data units), to express distances as a fraction.
         orientation_error: ``(n_points,)`` wrapped angle between ``atan2(psi(x)[1], psi(x)[0])`` and the
             assigned ``theta`` per contour point (radians).
@@ -127,6 +130,15 @@ def _ends(step, to_data, start, settings: ContourSettings):
     return end, converged, steps, moving(converged)
 
 
+def _onto(points, contour) -> polyline.Projection:
+    # In batches, like the nearest-point searches: memory is batch x n_points, never the whole grid x n_points.
+    return jax.lax.map(lambda x: polyline.project(x, contour), points, batch_size=min(4096, points.shape[0]))
+
+
+def _nearest_vertex(on: polyline.Projection, n_points: int):
+    return jnp.mod(on.segment + (on.fraction > 0.5), n_points)
+
+
 def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourSettings) -> ContourEvaluation:
     s = params.stats
     to_data = lambda z: denormalize(z, s.x_min, s.x_max)
@@ -142,16 +154,19 @@ def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourS
         ends, converged, steps, moving = jax.lax.map(one, starts, batch_size=settings.grid_batch)
     ends, converged = to_data(ends), to_data(converged)
 
-    # Each direction of the nearest-point search once: ends -> contour (spurious, goal distance, Chamfer)
-    # and contour -> ends (the Chamfer's coverage half).
-    distance, index = nearest_points(ends, contour, batch=4096)
+    # The thesis' Chamfer distance is between point sets: the ends and the contour's samples.
+    sample_distance = nearest_distances(ends, contour, batch=4096)
     coverage = nearest_distances(contour, ends)
-    result = GridResult(to_data(starts), ends, index, distance, ~(distance <= settings.threshold))
-    chamfer = jnp.mean(coverage**2) + jnp.mean(distance**2)  # = metrics.contour.chamfer_squared
-    chamfer_plain = 0.5 * (jnp.mean(coverage) + jnp.mean(distance))  # = metrics.contour.chamfer_mean
+    chamfer = jnp.mean(coverage**2) + jnp.mean(sample_distance**2)  # = metrics.contour.chamfer_squared
+    # Everything else measures the ends' distance to the curve itself (the polyline through the samples), at
+    # grid_steps as at convergence: to the nearest sample an end on the curve can still be half a sample
+    # spacing away (0.0014 of the star's size), which would make a held contour look unconverged.
+    at_steps = _onto(ends, contour)
+    result = GridResult(to_data(starts), ends, _nearest_vertex(at_steps, n_points), at_steps.distance,
+                        ~(at_steps.distance <= settings.threshold))
+    chamfer_plain = 0.5 * (jnp.mean(coverage) + jnp.mean(at_steps.distance))
 
-    # In batches, like the searches above: memory is batch x n_points, never the whole grid x n_points.
-    on = jax.lax.map(lambda x: polyline.project(x, contour), converged, batch_size=min(4096, converged.shape[0]))
+    on = _onto(converged, contour)
     converged_spurious = ~(on.distance <= settings.threshold)
     # Spurious ends cover nothing: moved out of reach before the contour -> ends search.
     reaching = jnp.where(converged_spurious[:, None], jnp.inf, converged)
@@ -208,8 +223,8 @@ def summarize_contour(ev: ContourEvaluation, arc_bins: int = 50) -> dict:
     """JSON-ready metrics (mean/std/per_seed over runs).
 
     At ``grid_steps``: ``spurious_pct`` (grid ends farther than the threshold from the contour),
-    ``goal_distance`` (mean distance of the ends to the contour), ``chamfer`` (squared data units, the
-    thesis' definition), ``chamfer_mean`` (data units) and ``chamfer_fraction`` (``chamfer_mean`` over the
+    ``goal_distance`` (mean distance of the ends to the contour's polyline), ``chamfer`` (squared data
+    units, the thesis' definition on point sets), ``chamfer_mean`` (data units) and ``chamfer_fraction`` (``chamfer_mean`` over the
     contour's size). At convergence (each end rolled on until it stops): ``chamfer_converged_fraction``,
     ``converged_spurious_pct``, ``still_moving_pct`` (ends that had not stopped at ``converge_steps``),
     ``converged_steps`` (the most any end took), ``coverage_pct`` (the share of the contour's samples,

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from mamp_jax import dynamics, losses
 from mamp_jax.config import preset
 from mamp_jax.data.contour_data import continuous_data
-from mamp_jax.data.types import Contour, normalize
+from mamp_jax.data.types import Contour, denormalize, normalize
 from mamp_jax.methods.continuous import make_continuous
 from mamp_jax.methods.continuous_evaluation import evaluate_contour, summarize_contour
 from mamp_jax.train import fit, seed_keys
@@ -145,11 +145,11 @@ def drawn_contours():
     return {"ellipse": ellipse, "L": ell, "star": star}
 
 
-def untrained(shape: str, equilibria: str):
+def untrained(shape: str, equilibria: str, n_points: int = 400):
     from mamp_jax.data.shapes import contour_from_points
     from mamp_jax.model import Stats
 
-    contour = contour_from_points(drawn_contours()[shape], ordered=True, n_points=400, n_per_ring=50)
+    contour = contour_from_points(drawn_contours()[shape], ordered=True, n_points=n_points, n_per_ring=50)
     config = preset("tiny", "continuous").replace(goal_equilibria=equilibria)
     data = continuous_data(contour, config.contour_speed)
     model = make_continuous(config).model
@@ -237,3 +237,25 @@ def test_trained_anchored_contour_holds_its_states_and_the_grid_covers_it(shape)
     assert report["hold_max_fraction"]["mean"] < 1e-3
     assert report["coverage_pct"]["mean"] > 80.0
     assert report["converged_spurious_pct"]["mean"] < 5.0
+
+
+def test_grid_ends_are_measured_to_the_curve_not_to_its_samples():
+    """With few samples (6 px apart on the L) the distance to the nearest sample would differ from the one to
+    the curve by up to 3 px; the evaluation reports the one to the curve."""
+    model, params, data = untrained("L", "anchored", n_points=40)
+    batch = jax.tree.map(lambda a: a[None], params)
+    ev = evaluate_contour(model, batch, jnp.zeros(data.goals.shape[0]), grid=12, grid_steps=40, threshold=1.0,
+                          hold_steps=10, converge_steps=40)
+    ends = np.asarray(ev.grid.ends[0])
+    contour = np.asarray(denormalize(data.goals, data.x_min, data.x_max))
+    # Brute force: the distance to 200 points on every segment.
+    a, b = contour, np.roll(contour, -1, axis=0)
+    dense = (a[:, None] + np.linspace(0, 1, 200)[None, :, None] * (b - a)[:, None]).reshape(-1, 2)
+    brute = np.min(np.linalg.norm(ends[:, None] - dense[None], axis=-1), axis=1)
+    spacing = np.max(np.linalg.norm(b - a, axis=-1))
+    np.testing.assert_allclose(np.asarray(ev.grid.goal_distance[0]), brute, atol=spacing / 199)
+    to_samples = np.min(np.linalg.norm(ends[:, None] - contour[None], axis=-1), axis=1)
+    assert np.max(to_samples - brute) > spacing / 10  # the two measures differ on this grid
+    # The reported nearest sample is one end of the segment the end lands on.
+    nearest = np.linalg.norm(contour[np.asarray(ev.grid.nearest_goal[0])] - ends, axis=-1)
+    assert np.all(nearest <= brute + spacing / 2 + 1e-4)
