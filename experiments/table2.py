@@ -111,14 +111,18 @@ def fmt(cell: dict, digits: int = 2) -> str:
     return f"{cell['mean']:.{digits}f} ± {cell['std']:.{digits}f}"
 
 
-COLUMNS = ("| {first} | orientation error (rad) | orientation error (sum) | Chamfer (sq.) | Chamfer / size | "
-           "Chamfer / size, converged | coverage % | largest gap % | drift along | % spurious | "
+def permille(cell: dict) -> str:
+    return fmt({"mean": 1000 * cell["mean"], "std": 1000 * cell["std"]}, 3)
+
+
+COLUMNS = ("| {first} | orientation error (rad) | orientation error (sum) | Chamfer (sq.) | Chamfer ‰ of size | "
+           "Chamfer ‰ of size, converged | coverage % | largest gap % | drift along | % spurious | "
            "% spurious, converged | still moving % | latent radius | train s |")
 
 
 def row_cells(row: dict) -> str:
     return (f"{fmt(row['orientation_error'], 3)} | {fmt(row['orientation_error_sum'], 1)} | {fmt(row['chamfer'])} | "
-            f"{fmt(row['chamfer_fraction'], 4)} | {fmt(row['chamfer_converged_fraction'], 4)} | "
+            f"{permille(row['chamfer_fraction'])} | {permille(row['chamfer_converged_fraction'])} | "
             f"{fmt(row['coverage_pct'], 1)} | {100 * row['largest_gap']['mean']:.1f} | "
             f"{fmt(row['tangential_drift'], 4)} | {fmt(row['spurious_pct'])} | {fmt(row['converged_spurious_pct'])} | "
             f"{fmt(row['still_moving_pct'], 1)} | "
@@ -133,8 +137,8 @@ def markdown(table: dict) -> str:
              f"trained on {s['device']}. Grid {s['grid']}x{s['grid']} over the workspace, {s['grid_steps']} Euler "
              f"steps; spurious = grid end farther than {s['threshold']} data units from the contour. Orientation "
              "error: wrapped |atan2(psi(x)[1], psi(x)[0]) - theta| per contour point, mean (rad) and sum over the "
-             "points (the thesis' convention). Chamfer: the thesis' squared form (data units^2) and the plain form "
-             f"over the size, after {s['grid_steps']} steps and at convergence (each end rolled on until it moves "
+             "points (the thesis' convention). Chamfer: the thesis' squared form (data units^2, ends to the contour's "
+             "samples) and the plain form (ends to the contour's polyline) in ‰ of the size, after {s['grid_steps']} steps and at convergence (each end rolled on until it moves "
              f"less than threshold / 1000 per step, at most {s['converge_steps']} steps; 'still moving': ends that "
              "had not stopped by then). Coverage: the share of the contour within "
              f"{100 * s['coverage_fraction']:g} % of its size of a converged end; largest gap: the longest arc no end "
