@@ -1,6 +1,7 @@
 """Training speed of a preset: iterations per second of the jitted ``lax.scan`` training chunk.
 
-Usage: ``python benchmarks/train_step.py [--preset condor] [--chunk 500] [--seeds 1] [--narrow 0|1]``.
+Usage: ``python benchmarks/train_step.py [--preset condor] [--method condor] [--data lasa:Sshape] [--chunk 500]
+[--seeds 1] [--narrow 0|1]`` (e.g. ``--method continuous --data image:builtin/star`` for a contour).
 Prints JSON (device, iterations/s, projected time for the preset's iterations) and appends it to
 ``benchmarks/results.jsonl``; the curated table lives in ``benchmarks/RESULTS.md``.
 """
@@ -26,6 +27,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=1, help="models trained at once (vmapped)")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--data", default="lasa:Sshape")
+    ap.add_argument("--method", default=None, help="a method's settings on top of the preset (e.g. continuous)")
     ap.add_argument("--unroll", type=int, choices=(0, 1), default=None, help="override config.unroll")
     ap.add_argument("--shared", type=int, choices=(0, 1), default=None, help="override config.shared_rollout")
     ap.add_argument("--narrow", type=int, choices=(0, 1), default=1,
@@ -35,13 +37,13 @@ def main():
     narrow = tape.NARROW if args.narrow else 0
 
     # Time the training iterations alone: checkpoint selection (every 1000 iterations) is off here.
-    config = preset(args.preset).replace(select_every=0, **parse_overrides(args.set))
+    config = preset(args.preset, args.method).replace(select_every=0, **parse_overrides(args.set))
     if args.unroll is not None:
         config = config.replace(unroll=bool(args.unroll))
     if args.shared is not None:
         config = config.replace(shared_rollout=bool(args.shared))
     data = jax.tree.map(jnp.asarray, benchmark_dataset(config, args.data).dataset)
-    trainer = make_trainer(config, data.demos.shape[-1], runs=args.seeds, narrow=narrow)
+    trainer = make_trainer(config, data.goals.shape[-1], runs=args.seeds, narrow=narrow)
     if args.seeds == 1:  # the single-model program, as `mamp train` runs it
         state = jax.jit(trainer.init)(jax.random.key(0), data)
         run = jax.jit(lambda s, d: trainer.run(s, d, args.chunk))
@@ -55,7 +57,8 @@ def main():
     seconds = timed(run, state, data, repeats=args.repeats)
     its = args.chunk / seconds
     report("train_step", {
-        "preset": args.preset, "batch_size": config.batch_size, "window": config.window,
+        "preset": args.preset, "method": config.method, "data": args.data, "batch_size": config.batch_size,
+        "window": config.window,
         "latent_dim": config.latent_dim, "hidden": config.hidden, "seeds": args.seeds, "chunk": args.chunk,
         "unroll": config.unroll, "shared_rollout": config.shared_rollout,
         "deferred_weight_grads": uses_deferred_grads(config, args.seeds),

@@ -54,7 +54,7 @@ LABELS = {"none": "without orientation mapping", "contrastive_theta": "contrasti
 SHAPES = ["shape:circle", "image:builtin/heart", "image:builtin/star", "image:builtin/hand"]
 METRICS = ("orientation_error", "orientation_error_sum", "chamfer", "chamfer_mean", "chamfer_fraction",
            "chamfer_converged_fraction", "coverage_pct", "largest_gap", "tangential_drift", "spurious_pct",
-           "still_moving_pct", "goal_distance", "latent_radius")
+           "still_moving_pct", "converged_unstable_pct", "goal_distance", "latent_radius")
 # The contour preset: CONDOR's networks; every variant and seed of the table has to fit the GPU budget.
 PRESETS.setdefault("contour", PRESETS["condor"].replace(iterations=10_000, select_every=1000, threshold=5.0,
                                                         grid_steps=500))
@@ -117,7 +117,7 @@ def permille(cell: dict) -> str:
 
 COLUMNS = ("| {first} | orientation error (rad) | orientation error (sum) | Chamfer (sq.) | Chamfer ‰ of size | "
            "Chamfer ‰ of size, converged | coverage % | largest gap % | drift along | % spurious | "
-           "% spurious, converged | still moving % | latent radius | train s |")
+           "% spurious, converged | at a saddle % | still moving % | latent radius | train s |")
 
 
 def row_cells(row: dict) -> str:
@@ -125,7 +125,7 @@ def row_cells(row: dict) -> str:
             f"{permille(row['chamfer_fraction'])} | {permille(row['chamfer_converged_fraction'])} | "
             f"{fmt(row['coverage_pct'], 1)} | {100 * row['largest_gap']['mean']:.1f} | "
             f"{fmt(row['tangential_drift'], 4)} | {fmt(row['spurious_pct'])} | {fmt(row['converged_spurious_pct'])} | "
-            f"{fmt(row['still_moving_pct'], 1)} | "
+            f"{fmt(row['converged_unstable_pct'])} | {fmt(row['still_moving_pct'], 1)} | "
             f"{fmt(row['latent_radius'], 3)} | {row['train_seconds']:.0f} |")
 
 
@@ -138,22 +138,24 @@ def markdown(table: dict) -> str:
              f"steps; spurious = grid end farther than {s['threshold']} data units from the contour. Orientation "
              "error: wrapped |atan2(psi(x)[1], psi(x)[0]) - theta| per contour point, mean (rad) and sum over the "
              "points (the thesis' convention). Chamfer: the thesis' squared form (data units^2, ends to the contour's "
-             "samples) and the plain form (ends to the contour's polyline) in ‰ of the size, after {s['grid_steps']} steps and at convergence (each end rolled on until it moves "
+             "samples) and the plain form (ends to the contour's polyline) in ‰ of the size, after "
+             f"{s['grid_steps']} steps and at convergence (each end rolled on until it moves "
              f"less than threshold / 1000 per step, at most {s['converge_steps']} steps; 'still moving': ends that "
              "had not stopped by then). Coverage: the share of the contour within "
              f"{100 * s['coverage_fraction']:g} % of its size of a converged end; largest gap: the longest arc no end "
              "covers, % of the contour's length; '% spurious, converged': ends farther than the threshold from the "
-             "contour once they stop; drift along: the step's speed along the contour at its segments' "
-             "middles over the grid starts' mean speed. Norm loss: signed (outside negatives beyond the circle, "
-             "inside ones within) unless the row says eq. 13; the contour anchored (every point an equilibrium of "
-             "the step) unless the row says learned step. "
+             "contour once they stop, of which 'at a saddle': stopped where the step map repels along some "
+             "direction (a saddle or source, which the ends leave only slowly); drift along: the step's speed along "
+             "the contour at its segments' middles over the grid starts' mean speed. Norm loss: signed (outside "
+             "negatives beyond the circle, inside ones within) unless the row says eq. 13; the contour anchored "
+             "(every point an equilibrium of the step) unless the row says learned step. "
              f"Overrides: {s['overrides'] or 'none'}. {s['date']}.",
-             "", COLUMNS.format(first="orientation loss"), "|---" + "|---:" * 13 + "|"]
+             "", COLUMNS.format(first="orientation loss"), "|---" + "|---:" * 14 + "|"]
     for variant, row in table["rows"].items():
         lines.append(f"| {LABELS.get(variant, variant)} | {row_cells(row)}")
     if table.get("shapes"):
         lines += ["", f"## Shapes: MSE on z(theta), spurious threshold {s['shape_threshold_pct']:g} % of each "
-                  "contour's size", "", COLUMNS.format(first="contour (size, threshold)"), "|---" + "|---:" * 13 + "|"]
+                  "contour's size", "", COLUMNS.format(first="contour (size, threshold)"), "|---" + "|---:" * 14 + "|"]
         for spec, row in table["shapes"].items():
             lines.append(f"| `{spec}` ({row['contour_size']:.0f}, {row['threshold']:.2f}) | {row_cells(row)}")
     lines.append("")

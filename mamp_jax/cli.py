@@ -255,7 +255,7 @@ def _print_summary(out, metrics: dict) -> None:
     keys = ("rmse", "rmse_relative", "dtwd", "frechet", "spurious_pct", "goal_distance", "held_own_goal_pct",
             "min_basin_pct",
             "chamfer_mean", "chamfer_fraction", "chamfer_converged_fraction", "coverage_pct", "largest_gap",
-            "tangential_drift",
+            "converged_spurious_pct", "converged_unstable_pct", "tangential_drift",
             "orientation_error", "converged_pct", "orientation_rmse_deg")
     summary = {k: metrics[k]["mean"] for k in keys if k in metrics}
     if "goals_stable" in metrics:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 
 
@@ -42,12 +43,19 @@ def project(z, points) -> Projection:
     a = points
     ab = jnp.roll(points, -1, axis=0) - points  # (n_points, dim) segment i: points[i] -> points[i + 1]
     length2 = jnp.maximum(jnp.sum(ab * ab, axis=-1), 1e-30)
-    offset = z[..., None, :] - a  # (..., n_points, dim)
-    t = jnp.clip(jnp.sum(offset * ab, axis=-1) / length2, 0.0, 1.0)
-    d2 = jnp.sum((offset - t[..., None] * ab) ** 2, axis=-1)  # (..., n_points)
+
+    def along(offset, ab, length2):  # where on a segment the perpendicular from its start's offset falls
+        return jnp.clip(jnp.sum(offset * ab, axis=-1) / length2, 0.0, 1.0)
+
+    # The search runs on constants: the nearest point's derivative is that of its own segment, so the backward
+    # pass touches one segment per state instead of all of them.
+    offset = jax.lax.stop_gradient(z)[..., None, :] - jax.lax.stop_gradient(a)  # (..., n_points, dim)
+    t = along(offset, jax.lax.stop_gradient(ab), jax.lax.stop_gradient(length2))
+    d2 = jnp.sum((offset - t[..., None] * jax.lax.stop_gradient(ab)) ** 2, axis=-1)  # (..., n_points)
     segment = jnp.argmin(d2, axis=-1)
-    fraction = jnp.take_along_axis(t, segment[..., None], axis=-1)[..., 0]
-    point = a[segment] + fraction[..., None] * ab[segment]
+    start, direction = a[segment], ab[segment]
+    fraction = along(z - start, direction, length2[segment])
+    point = start + fraction[..., None] * direction
     return Projection(point, jnp.linalg.norm(z - point, axis=-1), segment, fraction)
 
 

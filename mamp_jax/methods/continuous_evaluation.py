@@ -26,6 +26,9 @@ from ..model import Model, Params, goals_data_units
 from ..rollout import final_state
 
 CONVERGE_CHUNK = 100  # steps between two convergence checks of a grid end
+# How far above 1 the step map's spectral radius must be for a stopped end to count as repelled: well above the
+# float32 Jacobian's rounding (about 1e-6), well below the weakest saddles seen on trained fields (1e-3).
+UNSTABLE_MARGIN = 1e-4
 
 
 class ContourSettings(NamedTuple):
@@ -71,6 +74,10 @@ class ContourEvaluation(NamedTuple):
         converged_moving: ``(n_grid,)`` ends still moving more than ``threshold / 1000`` per step when the
             rollout stopped at ``converge_steps``.
         converged_spurious: ``(n_grid,)`` converged ends farther than the threshold from the contour.
+        converged_unstable: ``(n_grid,)`` of those, the ends that stopped (not still moving) where the step
+            map repels along some direction (spectral radius of its Jacobian above ``1 + UNSTABLE_MARGIN``): a
+            saddle or a source, which starts on its stable manifold approach and leave only slowly, not a
+            spurious attractor.
         chamfer_converged: the plain Chamfer distance at convergence (data units).
         covered_distance: ``(n_points,)`` distance from each contour sample to the nearest converged end
             that is not spurious (data units).
@@ -97,6 +104,7 @@ class ContourEvaluation(NamedTuple):
     converged_steps: jnp.ndarray
     converged_moving: jnp.ndarray
     converged_spurious: jnp.ndarray
+    converged_unstable: jnp.ndarray
     chamfer_converged: jnp.ndarray
     covered_distance: jnp.ndarray
     coverage_radius: jnp.ndarray
@@ -130,6 +138,19 @@ def _ends(step, to_data, start, settings: ContourSettings):
     return end, converged, steps, moving(converged)
 
 
+def _spectral_radius(step, states, batch: int | None):
+    """``(n,)`` the largest eigenvalue magnitude of the step map's 2 x 2 Jacobian at each state."""
+
+    def radius(z):
+        jac = jax.jacfwd(step)(z)
+        half_trace, det = 0.5 * (jac[0, 0] + jac[1, 1]), jnp.linalg.det(jac)
+        disc = half_trace**2 - det
+        real = jnp.abs(half_trace) + jnp.sqrt(jnp.maximum(disc, 0.0))
+        return jnp.where(disc >= 0.0, real, jnp.sqrt(jnp.maximum(det, 0.0)))  # complex pair: |lambda|^2 = det
+
+    return jax.lax.map(radius, states, batch_size=min(batch or 4096, states.shape[0]))
+
+
 def _onto(points, contour) -> polyline.Projection:
     # In batches, like the nearest-point searches: memory is batch x n_points, never the whole grid x n_points.
     return jax.lax.map(lambda x: polyline.project(x, contour), points, batch_size=min(4096, points.shape[0]))
@@ -152,6 +173,8 @@ def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourS
         ends, converged, steps, moving = jax.vmap(one)(starts)
     else:
         ends, converged, steps, moving = jax.lax.map(one, starts, batch_size=settings.grid_batch)
+    # The step's Jacobian has the same eigenvalues in normalised and in data units (a diagonal rescaling).
+    repelling = _spectral_radius(step, converged, settings.grid_batch) > 1.0 + UNSTABLE_MARGIN
     ends, converged = to_data(ends), to_data(converged)
 
     # The thesis' Chamfer distance is between point sets: the ends and the contour's samples.
@@ -168,6 +191,7 @@ def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourS
 
     on = _onto(converged, contour)
     converged_spurious = ~(on.distance <= settings.threshold)
+    converged_unstable = converged_spurious & ~moving & repelling
     # Spurious ends cover nothing: moved out of reach before the contour -> ends search.
     reaching = jnp.where(converged_spurious[:, None], jnp.inf, converged)
     covered = nearest_distances(contour, reaching)
@@ -189,8 +213,8 @@ def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourS
     y = model.encode_normalized(params, s.goals)
     return ContourEvaluation(result, chamfer, chamfer_plain, size, wrapped_angle_error(latent_angle(y), theta),
                              jnp.linalg.norm(y[..., :2], axis=-1), converged, steps, moving, converged_spurious,
-                             chamfer_converged, covered, settings.coverage_fraction * size, arc, approach,
-                             tangential, hold_distance, normal_rate)
+                             converged_unstable, chamfer_converged, covered, settings.coverage_fraction * size, arc,
+                             approach, tangential, hold_distance, normal_rate)
 
 
 def evaluate_contour(model: Model, params: Params, theta, *, grid: int, grid_steps: int, threshold: float,
@@ -224,9 +248,12 @@ def summarize_contour(ev: ContourEvaluation, arc_bins: int = 50) -> dict:
 
     At ``grid_steps``: ``spurious_pct`` (grid ends farther than the threshold from the contour),
     ``goal_distance`` (mean distance of the ends to the contour's polyline), ``chamfer`` (squared data
-    units, the thesis' definition on point sets), ``chamfer_mean`` (data units) and ``chamfer_fraction`` (``chamfer_mean`` over the
-    contour's size). At convergence (each end rolled on until it stops): ``chamfer_converged_fraction``,
-    ``converged_spurious_pct``, ``still_moving_pct`` (ends that had not stopped at ``converge_steps``),
+    units, the thesis' definition on point sets), ``chamfer_mean`` (data units) and ``chamfer_fraction``
+    (``chamfer_mean`` over the contour's size). At convergence (each end rolled on until it stops):
+    ``chamfer_converged_fraction``, ``converged_spurious_pct``, ``still_moving_pct`` (ends that had not
+    stopped at ``converge_steps``),
+    ``converged_unstable_pct`` (spurious ends stopped at a saddle or source rather than an attractor;
+    ``converged_spurious_pct - still_moving_pct - converged_unstable_pct`` are trapped),
     ``converged_steps`` (the most any end took), ``coverage_pct`` (the share of the contour's samples,
     uniform in arc length, within the coverage radius of some end: ``coverage_fraction`` of the size),
     ``largest_gap`` (the longest arc no end covers, a fraction of the length) and ``arc_entropy`` (how
@@ -259,6 +286,7 @@ def summarize_contour(ev: ContourEvaluation, arc_bins: int = 50) -> dict:
         "chamfer_converged_fraction": np.asarray(ev.chamfer_converged) / size,
         "converged_spurious_pct": 100.0 * np.asarray(ev.converged_spurious).mean(axis=-1),
         "still_moving_pct": 100.0 * np.asarray(ev.converged_moving).mean(axis=-1),
+        "converged_unstable_pct": 100.0 * np.asarray(ev.converged_unstable).mean(axis=-1),
         "converged_steps": np.asarray(ev.converged_steps).max(axis=-1),
         "coverage_pct": 100.0 * covered.mean(axis=-1),
         "largest_gap": np.array([largest_gap(r) for r in runs]).reshape(lead),

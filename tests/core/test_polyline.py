@@ -53,6 +53,25 @@ def test_projection_segment_and_fraction_locate_the_point():
     np.testing.assert_allclose(np.asarray(p.distance), [0.5, 0.3, 0.1], atol=1e-6)
 
 
+def test_the_nearest_point_moves_along_its_segment_and_the_distance_grows_along_the_normal():
+    """Derivatives: off a segment's ends the nearest point moves with the state's component along the segment
+    and not at all across it; beyond a corner it stays at the corner."""
+    import jax
+
+    square = jnp.asarray(SQUARE)
+    point = lambda z: polyline.project(z, square).point
+    distance = lambda z: polyline.project(z, square).distance
+    # Below the bottom edge (segment 0), right of the right edge (segment 1): the projection onto the edge.
+    np.testing.assert_allclose(np.asarray(jax.jacobian(point)(jnp.array([0.3, -0.4]))), [[1, 0], [0, 0]], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(jax.jacobian(point)(jnp.array([1.5, 0.6]))), [[0, 0], [0, 1]], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(jax.grad(distance)(jnp.array([0.3, -0.4]))), [0, -1], atol=1e-6)
+    # Past the corner (1, 0): the nearest point is the corner, the distance grows radially.
+    np.testing.assert_allclose(np.asarray(jax.jacobian(point)(jnp.array([1.3, -0.4]))), np.zeros((2, 2)), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(jax.grad(distance)(jnp.array([1.3, -0.4]))), [0.6, -0.8], atol=1e-6)
+    # Inside, nearer the top edge: the distance falls towards it.
+    np.testing.assert_allclose(np.asarray(jax.grad(distance)(jnp.array([0.4, 0.8]))), [0, -1], atol=1e-6)
+
+
 def test_tangents_and_midpoints_of_a_closed_polyline():
     t = np.asarray(polyline.tangents(jnp.asarray(ellipse(400))))
     np.testing.assert_allclose(np.linalg.norm(t, axis=-1), 1.0, atol=1e-6)

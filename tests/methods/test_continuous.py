@@ -214,6 +214,7 @@ def test_contour_evaluation_tells_a_held_contour_from_one_that_slides():
                     "converged_steps", "still_moving_pct"):
             assert key in report, key
         assert 0.0 <= report["coverage_pct"]["mean"] <= 100.0
+        assert report["converged_unstable_pct"]["mean"] <= report["converged_spurious_pct"]["mean"]
         assert report["coverage_fraction"] == pytest.approx(0.02)
 
 
@@ -259,3 +260,19 @@ def test_grid_ends_are_measured_to_the_curve_not_to_its_samples():
     # The reported nearest sample is one end of the segment the end lands on.
     nearest = np.linalg.norm(contour[np.asarray(ev.grid.nearest_goal[0])] - ends, axis=-1)
     assert np.all(nearest <= brute + spacing / 2 + 1e-4)
+
+
+def test_stopped_ends_are_told_apart_at_saddles_and_at_attractors():
+    """The step map's spectral radius at a state: a saddle's expanding eigenvalue, a focus' complex pair."""
+    from mamp_jax.methods.continuous_evaluation import UNSTABLE_MARGIN, _spectral_radius
+
+    c, s_ = np.cos(0.7), np.sin(0.7)
+    maps = {"saddle": np.array([[1.002, 0.3], [0.0, 0.6]]), "node": np.array([[0.99, 0.2], [0.0, -0.95]]),
+            "focus": 0.9 * np.array([[c, -s_], [s_, c]]), "source focus": 1.01 * np.array([[c, -s_], [s_, c]])}
+    states = jnp.array([[0.3, -0.2], [0.0, 0.0]])
+    for name, a in maps.items():
+        matrix = jnp.asarray(a, jnp.float32)
+        radius = np.asarray(_spectral_radius(lambda z, m=matrix: m @ z, states, None))
+        expected = np.max(np.abs(np.linalg.eigvals(a)))
+        np.testing.assert_allclose(radius, expected, rtol=1e-5, err_msg=name)
+        assert (radius > 1 + UNSTABLE_MARGIN).all() == (name in ("saddle", "source focus")), name
