@@ -36,25 +36,23 @@ class Projection(NamedTuple):
 def project(z, points) -> Projection:
     """The :class:`Projection` of states ``z`` ``(..., dim)`` onto the closed polyline through ``points``.
 
-    Every segment is tried (one pass over them, fused: no ``(..., n_points, dim)`` array is kept), so the
+    Every segment is tried (one pass over them, coordinate by coordinate), so the
     point is the exact nearest point of the polyline whatever its shape: sharp tips, where samples of the
     other side come nearer than a segment's own ends, included. A point on the polyline projects onto itself.
     """
     a = points
     ab = jnp.roll(points, -1, axis=0) - points  # (n_points, dim) segment i: points[i] -> points[i + 1]
     length2 = jnp.maximum(jnp.sum(ab * ab, axis=-1), 1e-30)
-
-    def along(offset, ab, length2):  # where on a segment the perpendicular from its start's offset falls
-        return jnp.clip(jnp.sum(offset * ab, axis=-1) / length2, 0.0, 1.0)
-
     # The search runs on constants: the nearest point's derivative is that of its own segment, so the backward
-    # pass touches one segment per state instead of all of them.
-    offset = jax.lax.stop_gradient(z)[..., None, :] - jax.lax.stop_gradient(a)  # (..., n_points, dim)
-    t = along(offset, jax.lax.stop_gradient(ab), jax.lax.stop_gradient(length2))
-    d2 = jnp.sum((offset - t[..., None] * jax.lax.stop_gradient(ab)) ** 2, axis=-1)  # (..., n_points)
+    # pass touches one segment per state instead of all of them. It works per coordinate on (..., n_points)
+    # arrays: a trailing axis of 2 vectorises badly on a CPU (7x slower for 10 000 states x 1 000 segments).
+    zs, as_, abs_ = (jax.lax.stop_gradient(v) for v in (z, a, ab))
+    offsets = [zs[..., None, k] - as_[:, k] for k in range(z.shape[-1])]  # dim x (..., n_points)
+    t = jnp.clip(sum(o * abs_[:, k] for k, o in enumerate(offsets)) / jax.lax.stop_gradient(length2), 0.0, 1.0)
+    d2 = sum((o - t * abs_[:, k]) ** 2 for k, o in enumerate(offsets))  # (..., n_points)
     segment = jnp.argmin(d2, axis=-1)
     start, direction = a[segment], ab[segment]
-    fraction = along(z - start, direction, length2[segment])
+    fraction = jnp.clip(jnp.sum((z - start) * direction, axis=-1) / length2[segment], 0.0, 1.0)
     point = start + fraction[..., None] * direction
     return Projection(point, jnp.linalg.norm(z - point, axis=-1), segment, fraction)
 
