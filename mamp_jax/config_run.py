@@ -225,13 +225,16 @@ class EvalConfig(ConfigPart):
     # convergence) lies within coverage_fraction of the contour's size (its bounding-box diagonal);
     # hold_steps: how long states placed on the contour are rolled out to measure how far they drift;
     # converge_steps: the most steps in all the grid is rolled out for, until every end moves less than
-    # threshold / 1000 in a step (the Chamfer distance and the coverage at convergence).
+    # threshold / 1000 in a step (the Chamfer distance and the coverage at convergence); converge_batch: ends
+    # rolled on together, each batch until its slowest end stops (small on a CPU, where a few slow ends would
+    # otherwise hold the whole grid; the whole grid on an accelerator, which steps it at the cost of one).
     coverage_fraction: float = 0.02
     hold_steps: int = 1000
     converge_steps: int = 5000
+    converge_batch: int = 16_384
 
     def problems(self) -> list[str]:
-        problems = at_least(self, ("grid", "grid_batch"), 1) + at_least(self, ("grid_steps",), 0)
+        problems = at_least(self, ("grid", "grid_batch", "converge_batch"), 1) + at_least(self, ("grid_steps",), 0)
         problems += positive(self, ("coverage_fraction",)) + at_least(self, ("hold_steps", "converge_steps"), 0)
         if self.threshold < 0:
             problems.append(f"threshold={self.threshold} (must be >= 0)")

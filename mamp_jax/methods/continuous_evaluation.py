@@ -43,6 +43,8 @@ class ContourSettings(NamedTuple):
         converge_steps: the most steps, in all, the grid is rolled out until each end moves less than
             ``threshold / 1000`` per step (0: no rollout past ``grid_steps``).
         grid_batch: starts rolled out at once (``None``: the whole grid).
+        converge_batch: ends rolled on together until the slowest of them stops (``None``: the whole grid):
+            smaller batches let those without a slow end stop early, larger ones keep an accelerator busy.
     """
 
     grid: int
@@ -52,6 +54,7 @@ class ContourSettings(NamedTuple):
     hold_steps: int
     converge_steps: int
     grid_batch: int | None
+    converge_batch: int | None
 
 
 class ContourEvaluation(NamedTuple):
@@ -115,11 +118,17 @@ class ContourEvaluation(NamedTuple):
     normal_rate: jnp.ndarray
 
 
-def _ends(step, to_data, start, settings: ContourSettings):
-    """One start: its state after ``grid_steps`` and, rolled on in chunks until it moves less than
-    ``threshold / 1000`` in a step (at most ``converge_steps`` in all), where it stops, after how many steps,
-    and whether it was still moving then."""
-    end = final_state(step, start, settings.grid_steps)
+def _batched(fn, xs, batch: int | None):
+    """``fn`` vmapped over the leading axis of ``xs``, ``batch`` rows at a time (``None``: all at once)."""
+    if batch is None or batch >= xs.shape[0]:
+        return jax.vmap(fn)(xs)
+    return jax.lax.map(fn, xs, batch_size=batch)
+
+
+def _converge(step, to_data, end, settings: ContourSettings):
+    """One grid end after ``grid_steps``, rolled on in chunks until it moves less than ``threshold / 1000``
+    in a step (at most ``converge_steps`` in all): where it stops, after how many steps, and whether it was
+    still moving then."""
     tolerance = settings.threshold / 1000.0
 
     def moving(x):  # NaN (diverged) compares False: a diverged state stops the loop
@@ -135,7 +144,7 @@ def _ends(step, to_data, start, settings: ContourSettings):
         return steps + n, jax.lax.fori_loop(0, n, lambda _, z: step(z), x)
 
     steps, converged = jax.lax.while_loop(go_on, chunk, (jnp.asarray(settings.grid_steps), end))
-    return end, converged, steps, moving(converged)
+    return converged, steps, moving(converged)
 
 
 def _spectral_radius(step, states, batch: int | None):
@@ -168,11 +177,9 @@ def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourS
     size = jnp.linalg.norm(jnp.max(contour, axis=0) - jnp.min(contour, axis=0))
     step = model.stepper(params)
     starts = grid_points(settings.grid, model.dim)
-    one = lambda x: _ends(step, to_data, x, settings)
-    if settings.grid_batch is None or settings.grid_batch >= starts.shape[0]:
-        ends, converged, steps, moving = jax.vmap(one)(starts)
-    else:
-        ends, converged, steps, moving = jax.lax.map(one, starts, batch_size=settings.grid_batch)
+    ends = _batched(lambda x: final_state(step, x, settings.grid_steps), starts, settings.grid_batch)
+    converged, steps, moving = _batched(lambda e: _converge(step, to_data, e, settings), ends,
+                                        settings.converge_batch)
     # The step's Jacobian has the same eigenvalues in normalised and in data units (a diagonal rescaling).
     repelling = _spectral_radius(step, converged, settings.grid_batch) > 1.0 + UNSTABLE_MARGIN
     ends, converged = to_data(ends), to_data(converged)
@@ -219,16 +226,18 @@ def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourS
 
 def evaluate_contour(model: Model, params: Params, theta, *, grid: int, grid_steps: int, threshold: float,
                      grid_batch: int | None = None, run_axes: int = 1, coverage_fraction: float | None = None,
-                     hold_steps: int | None = None, converge_steps: int | None = None) -> ContourEvaluation:
+                     hold_steps: int | None = None, converge_steps: int | None = None,
+                     converge_batch: int | None = None) -> ContourEvaluation:
     """:func:`evaluate_contour_one` vmapped over ``run_axes`` leading axes of ``params``; ``theta``
     ``(n_points,)`` is the orientation assigned to the contour points (``params.stats.goals``). The coverage,
-    hold and convergence settings default to the model's config (:class:`~mamp_jax.config_model.ContourConfig`)."""
+    hold and convergence settings default to the model's config (:class:`~mamp_jax.config_run.EvalConfig`)."""
     config = model.config
     settings = ContourSettings(
         grid, grid_steps, float(threshold),
         float(config.coverage_fraction if coverage_fraction is None else coverage_fraction),
         int(config.hold_steps if hold_steps is None else hold_steps),
-        int(config.converge_steps if converge_steps is None else converge_steps), grid_batch)
+        int(config.converge_steps if converge_steps is None else converge_steps), grid_batch,
+        int(config.converge_batch if converge_batch is None else converge_batch))
     # Full float32 products: a GPU's default TF32 rounding (about 1e-3 relative) of the decoded velocities
     # jitters states on an anchored contour by more than the still-moving tolerance at every step.
     with jax.default_matmul_precision("float32"):

@@ -276,3 +276,16 @@ def test_stopped_ends_are_told_apart_at_saddles_and_at_attractors():
         expected = np.max(np.abs(np.linalg.eigvals(a)))
         np.testing.assert_allclose(radius, expected, rtol=1e-5, err_msg=name)
         assert (radius > 1 + UNSTABLE_MARGIN).all() == (name in ("saddle", "source focus")), name
+
+
+def test_converging_in_batches_gives_the_grid_evaluation_as_a_whole():
+    """Batches of the convergence loop stop at their own slowest end; where the ends stop does not change."""
+    model, params, data = untrained("star", "learned", n_points=100)
+    batch = jax.tree.map(lambda a: a[None], params)
+    common = dict(grid=9, grid_steps=20, threshold=1.0, hold_steps=10, converge_steps=300)
+    whole = evaluate_contour(model, batch, jnp.zeros(data.goals.shape[0]), converge_batch=81, **common)
+    parts = evaluate_contour(model, batch, jnp.zeros(data.goals.shape[0]), converge_batch=10, **common)
+    steps = np.asarray(parts.converged_steps[0])
+    assert steps.min() < steps.max()  # some ends stop earlier than others
+    np.testing.assert_array_equal(steps, np.asarray(whole.converged_steps[0]))
+    np.testing.assert_allclose(np.asarray(parts.converged_ends), np.asarray(whole.converged_ends), atol=1e-5)
