@@ -12,6 +12,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow  # three trainings and evaluations, each compiled: 40 s of the default suite's 10 minutes
 def test_table2_reports_coverage_for_each_row_and_a_table_of_contours(tmp_path):
     out = tmp_path / "t2"
     cmd = [sys.executable, str(ROOT / "experiments" / "table2.py"), "--preset", "tiny", "--seeds", "2",
