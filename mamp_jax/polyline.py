@@ -36,9 +36,9 @@ class Projection(NamedTuple):
 def project(z, points) -> Projection:
     """The :class:`Projection` of states ``z`` ``(..., dim)`` onto the closed polyline through ``points``.
 
-    Every segment is tried (one pass over them, coordinate by coordinate), so the
-    point is the exact nearest point of the polyline whatever its shape: sharp tips, where samples of the
-    other side come nearer than a segment's own ends, included. A point on the polyline projects onto itself.
+    Every segment is tried (one pass over them, coordinate by coordinate), so the point is the exact nearest
+    point of the polyline whatever its shape: sharp tips, where samples of the other side come nearer than a
+    segment's own ends, included. A point on the polyline projects onto itself.
     """
     a = points
     ab = jnp.roll(points, -1, axis=0) - points  # (n_points, dim) segment i: points[i] -> points[i + 1]

@@ -21,7 +21,7 @@ from .. import polyline
 from ..data.types import denormalize
 from ..losses import latent_angle, wrapped_angle_error
 from ..metrics.contour import arc_entropy, largest_gap, nearest_distances
-from ..metrics.grid import GridResult, grid_points
+from ..metrics.grid import GridResult, end_states, grid_points, map_batched
 from ..model import Model, Params, goals_data_units
 from ..rollout import final_state
 
@@ -118,13 +118,6 @@ class ContourEvaluation(NamedTuple):
     normal_rate: jnp.ndarray
 
 
-def _batched(fn, xs, batch: int | None):
-    """``fn`` vmapped over the leading axis of ``xs``, ``batch`` rows at a time (``None``: all at once)."""
-    if batch is None or batch >= xs.shape[0]:
-        return jax.vmap(fn)(xs)
-    return jax.lax.map(fn, xs, batch_size=batch)
-
-
 def _converge(step, to_data, end, settings: ContourSettings):
     """One grid end after ``grid_steps``, rolled on in chunks until it moves less than ``threshold / 1000``
     in a step (at most ``converge_steps`` in all): where it stops, after how many steps, and whether it was
@@ -157,12 +150,12 @@ def _spectral_radius(step, states, batch: int | None):
         real = jnp.abs(half_trace) + jnp.sqrt(jnp.maximum(disc, 0.0))
         return jnp.where(disc >= 0.0, real, jnp.sqrt(jnp.maximum(det, 0.0)))  # complex pair: |lambda|^2 = det
 
-    return jax.lax.map(radius, states, batch_size=min(batch or 4096, states.shape[0]))
+    return map_batched(radius, states, batch or 4096)
 
 
 def _onto(points, contour) -> polyline.Projection:
     # In batches, like the nearest-point searches: memory is batch x n_points, never the whole grid x n_points.
-    return jax.lax.map(lambda x: polyline.project(x, contour), points, batch_size=min(4096, points.shape[0]))
+    return map_batched(lambda x: polyline.project(x, contour), points, 4096)
 
 
 def _nearest_vertex(on: polyline.Projection, n_points: int):
@@ -177,9 +170,9 @@ def evaluate_contour_one(model: Model, params: Params, theta, settings: ContourS
     size = jnp.linalg.norm(jnp.max(contour, axis=0) - jnp.min(contour, axis=0))
     step = model.stepper(params)
     starts = grid_points(settings.grid, model.dim)
-    ends = _batched(lambda x: final_state(step, x, settings.grid_steps), starts, settings.grid_batch)
-    converged, steps, moving = _batched(lambda e: _converge(step, to_data, e, settings), ends,
-                                        settings.converge_batch)
+    ends = end_states(step, starts, settings.grid_steps, settings.grid_batch)
+    converged, steps, moving = map_batched(lambda e: _converge(step, to_data, e, settings), ends,
+                                           settings.converge_batch)
     # The step's Jacobian has the same eigenvalues in normalised and in data units (a diagonal rescaling).
     repelling = _spectral_radius(step, converged, settings.grid_batch) > 1.0 + UNSTABLE_MARGIN
     ends, converged = to_data(ends), to_data(converged)
@@ -260,9 +253,9 @@ def summarize_contour(ev: ContourEvaluation, arc_bins: int = 50) -> dict:
     units, the thesis' definition on point sets), ``chamfer_mean`` (data units) and ``chamfer_fraction``
     (``chamfer_mean`` over the contour's size). At convergence (each end rolled on until it stops):
     ``chamfer_converged_fraction``, ``converged_spurious_pct``, ``still_moving_pct`` (ends that had not
-    stopped at ``converge_steps``),
-    ``converged_unstable_pct`` (spurious ends stopped at a saddle or source rather than an attractor;
-    ``converged_spurious_pct - still_moving_pct - converged_unstable_pct`` are trapped),
+    stopped at ``converge_steps``), ``converged_unstable_pct`` (spurious ends stopped at a saddle or source
+    rather than an attractor; ``converged_spurious_pct - still_moving_pct - converged_unstable_pct`` are
+    trapped),
     ``converged_steps`` (the most any end took), ``coverage_pct`` (the share of the contour's samples,
     uniform in arc length, within the coverage radius of some end: ``coverage_fraction`` of the size),
     ``largest_gap`` (the longest arc no end covers, a fraction of the length) and ``arc_entropy`` (how

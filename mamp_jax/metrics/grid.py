@@ -96,7 +96,7 @@ def end_states(step: Callable, starts, n_steps: int, batch_size: int | None = No
     The whole grid is one program: ``lax.map`` runs vmapped batches of ``batch_size`` starts, so the
     memory is bounded by the batch, never by a Python loop.
     """
-    return _batched(lambda x: final_state(step, x, n_steps), starts, batch_size)
+    return map_batched(lambda x: final_state(step, x, n_steps), starts, batch_size)
 
 
 def end_and_next_states(step: Callable, starts, n_steps: int, batch_size: int | None = None):
@@ -108,10 +108,12 @@ def end_and_next_states(step: Callable, starts, n_steps: int, batch_size: int | 
         end = final_state(step, x, n_steps)
         return end, step(end)
 
-    return _batched(one, starts, batch_size)
+    return map_batched(one, starts, batch_size)
 
 
-def _batched(fn: Callable, starts, batch_size: int | None):
+def map_batched(fn: Callable, starts, batch_size: int | None):
+    """``fn`` of one row vmapped over the leading axis of ``starts``, ``batch_size`` rows at a time (``lax.map``
+    of vmapped batches; ``None`` or a batch at least as large: one vmap)."""
     if batch_size is None or batch_size >= starts.shape[0]:
         return jax.vmap(fn)(starts)
     return jax.lax.map(fn, starts, batch_size=batch_size)
