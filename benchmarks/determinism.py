@@ -19,7 +19,7 @@ from mamp_jax.evaluate import evaluate, summarize
 from mamp_jax.methods import build_model
 from mamp_jax.prepared import prepare_spec
 from mamp_jax.run_metrics import run_threshold
-from mamp_jax.train import fit_method, seed_keys
+from mamp_jax.training import fit_method, seed_keys
 
 METRICS = ("rmse", "dtwd", "frechet", "spurious_pct", "goal_distance")
 

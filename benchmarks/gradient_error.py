@@ -30,7 +30,7 @@ from mamp_jax.config import parse_overrides, preset
 from mamp_jax.emulate import round_dot_operands
 from mamp_jax.methods import make_method
 from mamp_jax.model import stats_from_dataset
-from mamp_jax.train import make_trainer
+from mamp_jax.training import make_trainer
 
 VARIANTS = ("tf32_matmuls", "bf16_matmuls", "bf16_layers", "bf16_hidden", "fp16_layers", "fp16_hidden",
             "fp16_unscaled", "bf16_stored")

@@ -47,7 +47,7 @@ from _common import benchmark_dataset, report  # noqa: E402
 from train_sweep import DEFAULT_DATA, GOAL_SETS  # noqa: E402
 
 from mamp_jax.config import parse_overrides, preset  # noqa: E402
-from mamp_jax.train import (  # noqa: E402
+from mamp_jax.training import (  # noqa: E402
     chunk_program,
     make_trainer,
     seed_keys,

@@ -30,7 +30,7 @@ from jax.sharding import Mesh
 from train_sweep import DEFAULT_DATA, GOAL_SETS
 
 from mamp_jax.config import parse_overrides, preset
-from mamp_jax.train import RUN_AXIS, make_trainer, run_sharding, runs_per_device, seed_keys, shard_runs
+from mamp_jax.training import RUN_AXIS, make_trainer, run_sharding, runs_per_device, seed_keys, shard_runs
 
 
 def device_counts(text: str, available: int, seeds: int) -> list[int]:

@@ -2,7 +2,7 @@
 
 Usage: ``python benchmarks/soak.py [--preset tiny] [--iterations 100000] [--grid 1000] [--steps 500]``.
 Prints the peak resident memory of the process after each phase (and its growth over the run) and
-appends the row to ``results.jsonl``. Training is the chunked ``lax.scan`` loop of ``mamp_jax.train.fit``
+appends the row to ``results.jsonl``. Training is the chunked ``lax.scan`` loop of ``mamp_jax.training.fit``
 (host memory grows only by the loss logs, 4 bytes per term and iteration); the grid runs as ``lax.map``
 batches of ``grid_batch`` starts, so device memory is bounded by the batch, not by the grid.
 """
@@ -23,7 +23,7 @@ from mamp_jax.evaluate import evaluate
 from mamp_jax.methods import build_model
 from mamp_jax.prepared import prepare_spec
 from mamp_jax.run_metrics import run_threshold
-from mamp_jax.train import fit_method, seed_keys
+from mamp_jax.training import fit_method, seed_keys
 
 
 def peak_mib() -> float:

@@ -31,7 +31,7 @@ from train_sweep import DEFAULT_DATA, GOAL_SETS
 from mamp_jax.config import parse_overrides, preset
 from mamp_jax.methods import make_method
 from mamp_jax.model import stats_from_dataset
-from mamp_jax.train import make_trainer, seed_keys, training_layers
+from mamp_jax.training import make_trainer, seed_keys, training_layers
 
 
 def step_cost(config, spec: str, seeds: int) -> dict:

@@ -17,7 +17,7 @@ from _common import benchmark_dataset, report, timed
 
 from mamp_jax import tape
 from mamp_jax.config import parse_overrides, preset
-from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads, uses_lean_norm_gelu
+from mamp_jax.training import make_trainer, seed_keys, uses_deferred_grads, uses_lean_norm_gelu
 
 
 def main():

@@ -21,7 +21,7 @@ import jax.numpy as jnp
 from _common import append_table, benchmark_dataset, compile_and_time, int_list, report, settings_suffix
 
 from mamp_jax.config import is_multi_goal, parse_overrides, preset
-from mamp_jax.train import chunk_program, make_trainer, seed_keys, uses_deferred_grads, uses_lean_norm_gelu
+from mamp_jax.training import chunk_program, make_trainer, seed_keys, uses_deferred_grads, uses_lean_norm_gelu
 
 GOAL_SETS = {2: "synthetic:two_goals", 3: "synthetic:three_goals", 5: "synthetic:five_goals",
              8: "synthetic:eight_goals"}

@@ -32,7 +32,7 @@ from mamp_jax.plot import save_figure
 from mamp_jax.prepared import prepare_spec
 from mamp_jax.run_metrics import first_run
 from mamp_jax.run_plots import field_on_grid
-from mamp_jax.train import fit, seed_keys
+from mamp_jax.training import fit, seed_keys
 
 RESULTS = Path(__file__).with_name("results")
 

@@ -34,7 +34,7 @@ from mamp_jax.methods.puma_evaluation import evaluate_pose, summarize_pose
 from mamp_jax.plot import _plt, save_figure
 from mamp_jax.prepared import prepare_spec
 from mamp_jax.run_plots import pose_paths_figure
-from mamp_jax.train import fit_method, seed_keys
+from mamp_jax.training import fit_method, seed_keys
 
 RESULTS = Path(__file__).with_name("results")
 SELECTION_NAMES = {"task": "(a) nearest goal", "latent": "(b) nearest latent goal", "demo": "(c) nearest demo point"}

@@ -33,7 +33,7 @@ from mamp_jax.plot import field_panel, save_figure
 from mamp_jax.prepared import prepare_spec
 from mamp_jax.run_metrics import latent_entry
 from mamp_jax.run_plots import field_on_grid
-from mamp_jax.train import make_trainer
+from mamp_jax.training import make_trainer
 
 RESULTS = Path(__file__).with_name("results")
 

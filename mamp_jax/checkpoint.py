@@ -98,10 +98,10 @@ TRAIN_STATE_FILE = "train_state.npz"
 
 
 def save_progress(path, progress) -> None:
-    """Writes a :class:`mamp_jax.train.Progress` (state arrays, chunks done, logs so far) atomically."""
+    """Writes a :class:`mamp_jax.training.Progress` (state arrays, chunks done, logs so far) atomically."""
     import io
 
-    from .train import state_leaves
+    from .training import state_leaves
 
     arrays = {f"leaf_{i:04d}": a for i, a in enumerate(state_leaves(progress.state))}
     arrays.update({f"log_{k}": np.asarray(v) for k, v in progress.history.items()})
@@ -112,9 +112,9 @@ def save_progress(path, progress) -> None:
 
 
 def load_progress(path):
-    """The :class:`mamp_jax.train.Progress` saved by :func:`save_progress`; its ``state`` is a list of
-    host arrays that :func:`mamp_jax.train.fit` puts back into the shape of a fresh state."""
-    from .train import Progress
+    """The :class:`mamp_jax.training.Progress` saved by :func:`save_progress`; its ``state`` is a list of
+    host arrays that :func:`mamp_jax.training.fit` puts back into the shape of a fresh state."""
+    from .training import Progress
 
     path = Path(path)
     if not path.is_file():

@@ -9,9 +9,8 @@ from collections import Counter
 
 from . import jsonio
 from .cli_parser import parser as _parser
-from .config import parse_overrides, preset
+from .config import parse_overrides
 from .extras import MissingExtra, require
-from .registry import method_spec
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -45,11 +44,16 @@ def _command(args) -> int:
             require("tune", "mamp tune")
             return _tune(args)
         if args.command == "evaluate":
+            from pathlib import Path
+
             from .pipeline import evaluate_job
+            from .report import table
 
             metrics = evaluate_job(args.run, spec=args.data, grid=args.grid, steps=args.steps, out_file=args.out,
                                    dataset=args.dataset)
-            print(jsonio.dumps(metrics, indent=2))
+            out_file = args.out or Path(args.run) / "evaluation.json"
+            title = f"{args.run} (all metrics: {out_file})"
+            print(jsonio.dumps(metrics, indent=2) if args.json else table(metrics, title))
             return 0
         if args.command in ("simulate", "robot-demos"):
             require("robot", f"mamp {args.command}")
@@ -71,7 +75,7 @@ def _command(args) -> int:
         if args.command == "plot":
             from .pipeline import plot_job
 
-            for path in plot_job(args.run, seed=args.seed, steps=args.steps, dataset=args.dataset):
+            for path in plot_job(args.run, seed=args.seed, steps=args.steps, dataset=args.dataset, out_dir=args.out):
                 print(path)
             return 0
     except (ValueError, MissingExtra) as err:
@@ -89,7 +93,7 @@ def _command(args) -> int:
         print(f"mamp {args.command}: {_interrupted(args.command, err)}", file=sys.stderr)
         return 130
     except Exception as err:
-        from .train import NumericalFault
+        from .training import NumericalFault
 
         if not isinstance(err, NumericalFault):
             raise
@@ -129,7 +133,7 @@ def _resume(args) -> int:
     if args.iterations is not None:
         overrides["iterations"] = args.iterations
     metrics = resume_job(args.resume, progress=not args.no_progress, overrides=overrides)
-    _print_summary(args.resume, metrics)
+    _print_summary(args.resume, metrics, args.json)
     return 0
 
 
@@ -143,10 +147,10 @@ def _train(args) -> int:
 
         initialize(args.coordinator, args.num_processes, args.process_id)  # before any JAX computation
     config = _base_config(args)
+    from .api import default_out
     from .pipeline import train_job
-    from .run_folder import free_default
 
-    out = args.out or free_default(f"runs/{args.method}-{_slug(args.data)}")
+    out = args.out or default_out(args.method, args.data)
     devices = args.devices
     if devices is not None and devices != "all":
         if not devices.isdigit():
@@ -154,7 +158,7 @@ def _train(args) -> int:
         devices = int(devices)
     metrics = train_job(config, args.data, out, n_seeds=args.seeds, seed=args.seed, progress=not args.no_progress,
                         devices=devices, overwrite=args.overwrite)
-    _print_summary(out, metrics)
+    _print_summary(out, metrics, args.json)
     return 0
 
 
@@ -179,43 +183,22 @@ def _serve(args) -> int:
     return serve(app, args.port, open_browser=graphical and not args.no_browser)
 
 
-def _auto_goals(spec: str) -> int:
-    """The number of goals :func:`mamp_jax.data.stroke_checks.auto_goal_count` finds in ``spec``'s demos."""
-    from .data import load_spec
-    from .data.stroke_checks import auto_goal_count
-
-    n_goals = auto_goal_count(load_spec(spec)[0])
-    print(f"--goals auto: {n_goals} goal{'s' if n_goals != 1 else ''} in {spec}", file=sys.stderr, flush=True)
-    return n_goals
-
-
-def _slug(spec: str) -> str:
-    return spec.replace(':', '_').replace('/', '_').replace('*', 'x')
-
-
 def _base_config(args):
     """The config ``mamp train``/``mamp tune`` build from --method, --preset, --data, --goals, --iterations and
-    --set (the same rules for both, so a tuned config trains the same way)."""
-    overrides = parse_overrides(args.set)
-    if args.goals == "auto":
-        overrides["n_goals"] = _auto_goals(args.data)
-    elif args.goals is not None:
-        overrides["n_goals"] = args.goals
-    elif method_spec(args.method).goals != "one" and args.data.startswith("synthetic:"):
-        from .data import synthetic_n_goals
+    --set (:func:`mamp_jax.api.run_config`, the same rules for both, so a tuned config trains the same way);
+    ``--preset auto`` is resolved here and announced."""
+    from .api import expected_time, resolve_preset, run_config
 
-        overrides["n_goals"] = synthetic_n_goals(args.data.partition(":")[2].partition("?")[0])
-    if args.data.startswith("poses:"):  # the built-in pose sets: 2 goal poses, their own state space
-        from .data.poses import pose_set_space
+    name = resolve_preset(args.preset)
+    if args.preset == "auto":
+        import jax
 
-        if args.goals is None and method_spec(args.method).multi_goal:
-            overrides["n_goals"] = 2
-        overrides.setdefault("space", pose_set_space(args.data.partition(":")[2].partition("?")[0]))
-    if args.iterations is not None:
-        overrides["iterations"] = args.iterations
-    if not method_spec(args.method).demonstrations and not args.data.startswith(("image:", "shape:")):
-        overrides.setdefault("imitation_weight", 1.0)  # demonstrations given: imitate them (circle through goals)
-    return preset(args.preset, args.method).replace(**overrides)
+        backend = jax.default_backend()
+        took = expected_time(name, backend)
+        print(f"mamp {args.command}: --preset auto: {name} ({'no accelerator' if backend == 'cpu' else backend} "
+              f"found{'; ' + took if took else ''}; --preset NAME to choose)",
+              file=sys.stderr, flush=True)
+    return run_config(args.method, args.data, name, args.goals, args.iterations, parse_overrides(args.set))
 
 
 def _tune(args) -> int:
@@ -226,8 +209,12 @@ def _tune(args) -> int:
     from .tune import SearchSpace, best_summary, tune  # Optuna is imported only now
 
     space = SearchSpace.load(args.space) if args.space else None
-    out = args.out or f"runs/tune-{args.method}-{_slug(args.data)}"
-    train_args = ["--method", args.method, "--data", args.data, "--preset", args.preset, "--seed", str(args.seed)]
+    from .api import resolve_preset
+
+    slug = args.data.replace(":", "_").replace("/", "_").replace("*", "x")
+    out = args.out or f"runs/tune-{args.method}-{slug}"
+    train_args = ["--method", args.method, "--data", args.data, "--preset", resolve_preset(args.preset),
+                  "--seed", str(args.seed)]
     if args.goals is not None:
         train_args += ["--goals", str(args.goals)]
     if args.iterations is not None:
@@ -251,7 +238,12 @@ def _tune(args) -> int:
     return 0
 
 
-def _print_summary(out, metrics: dict) -> None:
+def _print_summary(out, metrics: dict, as_json: bool = False) -> None:
+    if not as_json:
+        from .report import table
+
+        print(table(metrics, f"{out} (all metrics: {out}/metrics.json)"))
+        return
     keys = ("rmse", "rmse_relative", "dtwd", "frechet", "spurious_pct", "goal_distance", "held_own_goal_pct",
             "min_basin_pct",
             "chamfer_mean", "chamfer_fraction", "chamfer_converged_fraction", "coverage_pct", "largest_gap",

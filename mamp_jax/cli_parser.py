@@ -5,20 +5,22 @@ from __future__ import annotations
 import argparse
 
 from .config import METHODS, PRESETS
+from .names import canonical, closest
 
 
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``mamp``."""
-    p = argparse.ArgumentParser(prog="mamp", description="Multistable motion primitives in JAX.")
+    p = argparse.ArgumentParser(prog="mamp", description="Multistable motion primitives in JAX.", epilog=EXIT_CODES,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True)
 
     t = sub.add_parser("train", help="train a model, evaluate it and write metrics, checkpoint and plots")
-    t.add_argument("--method", default="multi_condor", choices=sorted(METHODS),
-                   help="learning method (default: multi_condor)")
+    t.add_argument("--method", default="multi_condor", type=_method, metavar="METHOD",
+                   help=f"learning method: {', '.join(METHODS)} (default: multi_condor)")
     t.add_argument("--data", default="synthetic:two_goals",
                    help="lasa:NAME | synthetic:NAME | files:GLOB | mix:A+B | poses:NAME; for --method continuous: "
                         "image:PATH | image:builtin/NAME | shape:NAME (default: synthetic:two_goals)")
-    t.add_argument("--preset", default="condor", choices=sorted(PRESETS), help="hyperparameter preset")
+    t.add_argument("--preset", default="auto", type=_preset, metavar="PRESET", help=PRESET_HELP)
     t.add_argument("--goals", type=_goal_count, default=None,
                    help="number of goals, found by k-means of the demos' end points, or 'auto' (from the end "
                         "points' clusters; default: 1 for condor, the set's own number for synthetic data, else 2)")
@@ -40,14 +42,16 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument("--overwrite", action="store_true",
                    help="replace the run in --out (it is kept until the new run has written its parameters)")
     t.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="override config fields")
-    t.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    t.add_argument("--no-progress", "--quiet", action="store_true", dest="no_progress",
+                   help="no progress output (errors and the final table only)")
+    t.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
     t.add_argument("--resume", default=None, metavar="DIR",
                    help="continue the interrupted run in DIR with its config and data (--set may change "
                         "learning_rate, iterations and grad_clip; other options are refused)")
 
     tu = sub.add_parser("tune", help="hyperparameter search with Optuna: many trainings, pruned early when poor")
-    tu.add_argument("--method", default="multi_condor", choices=sorted(METHODS),
-                    help="learning method (default: multi_condor)")
+    tu.add_argument("--method", default="multi_condor", type=_method, metavar="METHOD",
+                    help=f"learning method: {', '.join(METHODS)} (default: multi_condor)")
     tu.add_argument("--data", default="synthetic:two_goals", help="data spec, as for 'mamp train'")
     tu.add_argument("--trials", type=int, required=True, help="trials this process runs (added to the study)")
     tu.add_argument("--storage", default=None, metavar="URL",
@@ -55,7 +59,8 @@ def parser() -> argparse.ArgumentParser:
                          "--study share one study, e.g. postgresql://user:pass@host/db across machines")
     tu.add_argument("--study", default=None, metavar="NAME", help="study name (default: METHOD-DATA)")
     tu.add_argument("--iterations", type=int, default=None, help="training iterations per trial")
-    tu.add_argument("--preset", default="condor", choices=sorted(PRESETS), help="base hyperparameter preset")
+    tu.add_argument("--preset", default="auto", type=_preset, metavar="PRESET",
+                    help="base hyperparameter preset, as for 'mamp train' (default: auto)")
     tu.add_argument("--goals", type=_goal_count, default=None, help="number of goals, as for 'mamp train'")
     tu.add_argument("--space", default=None, metavar="FILE.json",
                     help="search space (default: the method's, see mamp_jax.tune.default_space)")
@@ -70,6 +75,7 @@ def parser() -> argparse.ArgumentParser:
     e.add_argument("--grid", type=int, default=None, help="grid points per axis")
     e.add_argument("--steps", type=int, default=None, help="Euler steps of the grid rollout")
     e.add_argument("--out", default=None, help="JSON file (default: RUN/evaluation.json)")
+    e.add_argument("--json", action="store_true", help="print all the metrics as JSON instead of the short table")
     e.add_argument("--dataset", default=None, metavar="NAME",
                    help="for a Table 1 cell (table1.py --save-params): the dataset (name or index) whose runs to "
                         "evaluate, on its own data unless --data is given")
@@ -82,6 +88,9 @@ def parser() -> argparse.ArgumentParser:
                     help="Euler steps of the grid rollout (default: the run's grid_steps)")
     pl.add_argument("--dataset", default=None, metavar="NAME",
                     help="for a Table 1 cell: the dataset (name or index) whose runs to draw, under RUN/plots/NAME/")
+    pl.add_argument("--out", default=None, metavar="DIR",
+                    help="write the figures to DIR (default: the run's plots/ folder, or a subfolder of it for --seed, "
+                         "--steps or --dataset); the run's own figures are never replaced by a --out elsewhere")
 
     s = sub.add_parser("simulate", help="drive many simulated iiwa arms (MuJoCo MJX) with a trained position or pose "
                                         "model")
@@ -116,6 +125,41 @@ def parser() -> argparse.ArgumentParser:
     vw.add_argument("--run", required=True, metavar="DIR", help="run folder written by 'mamp train'")
     _server_args(vw)
     return p
+
+
+EXIT_CODES = """exit codes:
+  0  done
+  1  no command ran
+  2  bad input (the message names the input and the problem), a missing optional extra, a folder that
+     cannot be written, out of memory
+  3  training diverged (NaN/inf; the run folder keeps the last good checkpoint, see fault.json)
+  4  mamp tune: no trial finished
+  130  interrupted (Ctrl-C); the run folder says what was kept and how to resume"""
+
+PRESET_HELP = ("hyperparameter preset: auto (default: quick on a CPU, condor on a GPU), condor (CONDOR's "
+               "published settings, 41 000 iterations: hours on a CPU), fast, quick (a few minutes on a 2-core "
+               "CPU), tiny (seconds, for smoke tests); any case")
+
+
+def _method(text: str) -> str:
+    """``--method``: a registered method, in any case."""
+    found = canonical(text, METHODS)
+    if found is None:
+        near = closest(text, METHODS)
+        hint = f"; did you mean {near!r}?" if near else ""
+        raise argparse.ArgumentTypeError(f"unknown method {text!r}{hint} (valid: {', '.join(METHODS)})")
+    return found
+
+
+def _preset(text: str) -> str:
+    """``--preset``: ``auto`` or a preset name, in any case (``auto`` is resolved when the command runs)."""
+    choices = ["auto", *PRESETS]
+    found = canonical(text, choices)
+    if found is None:
+        near = closest(text, choices)
+        hint = f"; did you mean {near!r}?" if near else ""
+        raise argparse.ArgumentTypeError(f"unknown preset {text!r}{hint} (valid: {', '.join(choices)})")
+    return found
 
 
 def _server_args(parser) -> None:

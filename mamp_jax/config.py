@@ -30,6 +30,7 @@ from .config_run import (
     OptimConfig,
     SelectionConfig,
 )
+from .names import canonical
 from .registry import method_names, method_spec
 
 _MULTI_CONDOR = method_names(family="condor", multi_goal=True)
@@ -196,12 +197,16 @@ METHODS: Mapping[str, Mapping[str, Any]] = MappingProxyType({n: method_spec(n).s
 
 
 def preset(name: str, method: str | None = None) -> Config:
-    """The size preset ``name``, with the settings of ``method`` (a key of :data:`METHODS`) applied."""
+    """The size preset ``name``, with the settings of ``method`` (a key of :data:`METHODS`) applied; both in
+    any case. ``"auto"`` is :func:`mamp_jax.api.resolve_preset`'s (it needs the backend)."""
+    name = canonical(name, PRESETS) or name
     if name not in PRESETS:
-        raise ValueError(f"unknown preset {name!r} (valid: {', '.join(PRESETS)})")
+        hint = " (resolve it first: mamp_jax.resolve_preset)" if str(name).casefold() == "auto" else ""
+        raise ValueError(f"unknown preset {name!r}{hint} (valid: {', '.join(PRESETS)})")
     config = PRESETS[name]
     if method is None:
         return config
+    method = canonical(method, METHODS) or method
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r} (valid: {', '.join(METHODS)})")
     spec = method_spec(method)

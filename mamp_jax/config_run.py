@@ -106,7 +106,7 @@ class ExecConfig(ConfigPart):
     # its input and two numbers per row and recomputes the normalisation and the GELU's tanh. The same
     # function; its gradient in float32. "on" / "off"; "auto": on for up to 16 models per device on a GPU,
     # where it is measured faster, off for more (slower there: XLA keeps a float32 cotangent between its
-    # passes) and on CPUs (not timed there): mamp_jax.train.uses_lean_norm_gelu, benchmarks/RESULTS.md.
+    # passes) and on CPUs (not timed there): mamp_jax.training.uses_lean_norm_gelu, benchmarks/RESULTS.md.
     lean_norm_gelu: str = "auto"
     # Rematerialisation of the CONDOR-family rollouts' steps (jax.checkpoint around each Euler step): "off"
     # stores every step's activations for the backward pass; "step" stores only each step's input and
@@ -118,7 +118,7 @@ class ExecConfig(ConfigPart):
     # passes, with no recomputation.
     remat: str = "off"
     # Runs vmapped in one call (seeds, datasets) are split into this many groups whose steps are traced side
-    # by side in one loop body (mamp_jax.train.chunk_program): independent, smaller kernel chains that a GPU's
+    # by side in one loop body (mamp_jax.training.chunk_program): independent, smaller kernel chains that a GPU's
     # CUDA graph with concurrent regions may overlap. The same models; 1: one vmapped group (2 and 4 groups
     # are measured slower on a GPU: each smaller kernel costs about as much as the whole batch's;
     # benchmarks/RESULTS.md).

@@ -2,7 +2,7 @@
 
 The program is the same on every process: each one calls :func:`initialize` first, then runs the same
 ``mamp train ... --devices all``; ``jax.devices()`` then lists the devices of every process, the run axis of
-:func:`mamp_jax.train.fit` is sharded over all of them, and each process computes its share of the seeds.
+:func:`mamp_jax.training.fit` is sharded over all of them, and each process computes its share of the seeds.
 :func:`to_host` gathers the results so every process holds all of them; only process 0 writes files.
 """
 

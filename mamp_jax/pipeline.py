@@ -45,7 +45,7 @@ from .run_metrics import (
 )
 from .run_plots import write_plots
 from .run_size import check_run_size
-from .train import FitResult, NumericalFault, Progress, fit_method, seed_keys
+from .training import FitResult, NumericalFault, Progress, fit_method, seed_keys
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -86,7 +86,7 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
               progress: bool = True, resume: Progress | None = None, devices=None,
               on_progress: Callable[[int, int], None] | None = None, overwrite: bool = False) -> dict:
     """Trains ``n_seeds`` models in one vmapped program (sharded over ``devices``, see
-    :func:`~mamp_jax.train.fit`), evaluates them and writes the run folder ``out_dir``.
+    :func:`~mamp_jax.training.fit`), evaluates them and writes the run folder ``out_dir``.
 
     Every check (data, config, sizes, the folder) runs before anything is written. A folder that holds a
     run is refused unless ``overwrite``; then that run is moved to ``out_dir.previous-<time>`` and removed
@@ -98,7 +98,7 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
     ``metrics.json``, the plots under ``plots/`` and the status ``"complete"``. Every file is written
     atomically. On Ctrl-C the last finished chunk is checkpointed (status ``"interrupted"``) and
     :class:`RunInterrupted` is raised; on a NaN/inf the last good state stays checkpointed, ``fault.json``
-    says where it happened (status ``"diverged"``) and :class:`~mamp_jax.train.NumericalFault` is raised.
+    says where it happened (status ``"diverged"``) and :class:`~mamp_jax.training.NumericalFault` is raised.
     ``on_progress(iterations_done, iterations)`` is called after every finished chunk (e.g. a progress bar
     in ``mamp record``'s page). Returns the metrics dictionary.
     """
@@ -232,7 +232,7 @@ def _evaluate_and_write(job: _Job, out_dir: Path, params: Params, logs: dict, tr
 
 
 def _last_chunk(config: Config, p: Progress) -> int:
-    from .train import chunk_lengths
+    from .training import chunk_lengths
 
     return chunk_lengths(config)[p.chunks_done - 1]
 
@@ -354,7 +354,7 @@ def evaluate_job(run_dir, *, spec: str | None = None, grid: int | None = None, s
 
 
 def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None,
-             dataset: str | None = None) -> list[Path]:
+             dataset: str | None = None, out_dir=None) -> list[Path]:
     """Redraws the figures of a saved run from its checkpoint and data.
 
     A run trained with ``--seeds N`` holds N models (seeds ``seed .. seed + N - 1`` of its config.json); the
@@ -362,7 +362,10 @@ def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None,
     starts) with that many Euler steps instead of the config's ``grid_steps``. Either writes the figures under
     ``RUN/plots/seed<K>[_steps<S>]/`` and leaves the training figures as they are. ``dataset`` picks one
     dataset's runs of a Table 1 cell (see :func:`select_cell_dataset`), drawn under ``RUN/plots/<NAME>/``.
+    ``out_dir``: write the figures there instead (a folder; made if missing).
     """
+    if out_dir is not None and Path(out_dir).exists() and not Path(out_dir).is_dir():
+        raise ValueError(f"--out {out_dir}: exists and is not a folder")
     params, config, meta = load_run(run_dir)
     params, spec, selection = cell_runs(run_dir, params, meta, dataset, None, data_option=False)
     first_seed = int(meta.get("seed", 0))
@@ -379,18 +382,18 @@ def plot_job(run_dir, *, seed: int | None = None, steps: int | None = None,
             "" if steps is None else f"_steps{steps}")
         seed = first_seed if seed is None else seed
         return write_plots(run_dir, model, params, prepared, evaluation, None, run=seed - first_seed, subdir=subdir,
-                           steps=steps)
+                           steps=steps, plots_dir=out_dir)
     if seed is None and steps is None:
         logs = None
         losses_path = Path(run_dir) / "losses.npz"
         if losses_path.is_file():
             with np.load(losses_path) as f:
                 logs = {k: f[k] for k in f.files}
-        return write_plots(run_dir, model, params, prepared, evaluation, logs)
+        return write_plots(run_dir, model, params, prepared, evaluation, logs, plots_dir=out_dir)
     seed = first_seed if seed is None else seed
     subdir = f"seed{seed}" + ("" if steps is None else f"_steps{steps}")
     return write_plots(run_dir, model, params, prepared, evaluation, None, run=seed - first_seed, subdir=subdir,
-                       steps=steps)
+                       steps=steps, plots_dir=out_dir)
 
 
 __all__ = ["RunInterrupted", "evaluate_job", "plot_job", "resume_job", "train_job"]

@@ -8,11 +8,12 @@ Every ``--method`` is one :class:`MethodSpec`, registered here once; the rest of
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Any
+
+from .names import canonical, closest
 
 FAMILIES = ("condor", "stacked", "stable_node", "continuous", "puma")
 GOALS = ("one", "several", "contour")
@@ -74,10 +75,10 @@ def register(spec: MethodSpec) -> MethodSpec:
 def method_spec(name: str) -> MethodSpec:
     """The registered method ``name``; a ValueError naming the close matches otherwise."""
     try:
-        return _REGISTRY[name]
+        return _REGISTRY[canonical(name, _REGISTRY) or name]
     except (KeyError, TypeError):
-        close = difflib.get_close_matches(str(name), list(_REGISTRY), n=1)
-        hint = f"; did you mean {close[0]!r}?" if close else ""
+        close = closest(name, _REGISTRY)
+        hint = f"; did you mean {close!r}?" if close else ""
         raise ValueError(f"unknown method {name!r}{hint} (valid: {', '.join(_REGISTRY)})") from None
 
 

@@ -29,14 +29,15 @@ def field_on_grid(model: Model, params: Params, bounds, n: int = 60):
 
 def write_plots(out_dir, model: Model, params: Params, prepared: Prepared, evaluation: Evaluation,
                 logs: dict | None = None, run: int = 0, subdir: str | None = None,
-                steps: int | None = None) -> list[Path]:
-    """Writes the standard figures of run ``run`` (seed index) under ``out_dir/plots`` (``/subdir`` if given).
+                steps: int | None = None, plots_dir=None) -> list[Path]:
+    """Writes the standard figures of run ``run`` (seed index) under ``out_dir/plots`` (``/subdir`` if given),
+    or into ``plots_dir`` if given.
 
     ``steps``: the Euler steps the evaluation was rolled for, when not the config's ``grid_steps`` (the pose
     figure rolls its paths again and must match)."""
     from .methods.evaluation import evaluator  # which figures: the method's (it imports this module)
 
-    plots_dir = Path(out_dir) / "plots" / (subdir or "")
+    plots_dir = Path(plots_dir) if plots_dir is not None else Path(out_dir) / "plots" / (subdir or "")
     return evaluator(model.config).write_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps)
 
 

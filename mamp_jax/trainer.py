@@ -2,7 +2,7 @@
 
 ``make_train(config, data)`` returns a pure ``train(key) -> (params, logs)``; ``jax.vmap(train)(keys)``
 trains many seeds in one compiled call. :func:`make_trainer` gives the pieces (init, a chunk of steps,
-checkpoint selection) that :func:`mamp_jax.train.fit` runs in jitted chunks.
+checkpoint selection) that :func:`mamp_jax.training.fit` runs in jitted chunks.
 """
 
 from __future__ import annotations

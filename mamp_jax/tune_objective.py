@@ -21,7 +21,7 @@ from .model import Params, stats_from_dataset
 from .prepared import prepare_spec
 from .registry import method_spec
 from .run_metrics import evaluate_run, summarize_any
-from .train import NumericalFault, Progress, chunk_lengths, fit_method, seed_keys
+from .training import NumericalFault, Progress, chunk_lengths, fit_method, seed_keys
 from .tune_space import SearchSpace
 
 # Weights of objective_value: one percentage point of spurious grid starts costs as much as one data unit
@@ -82,7 +82,7 @@ def coarse_config(config: Config) -> Config:
 
 
 def progress_params(config: Config, progress: Progress, dataset) -> Params:
-    """The selected model so far of a one-seed :func:`~mamp_jax.train.fit_method` run, as params with a
+    """The selected model so far of a one-seed :func:`~mamp_jax.training.fit_method` run, as params with a
     leading run axis of 1 (what :func:`~mamp_jax.pipeline.evaluate_run` takes)."""
     net = progress.state.best_net  # (1, ...) leaves; stacked_condor: (n_goals, ...), one per goal
     if method_spec(config.method).family == "stacked":
@@ -109,7 +109,7 @@ def make_objective(config: Config, spec: str, space: SearchSpace, *, seed: int =
     Every ``report_every`` chunks (default :func:`default_report_every`) the selected model so far is
     evaluated on :func:`coarse_config`'s grid and ``trial.report(value, iterations_done)``; a trial the
     pruner stops raises :class:`optuna.TrialPruned`. A NaN/inf in training
-    (:class:`~mamp_jax.train.NumericalFault`) prunes the trial too, its message kept in the trial's
+    (:class:`~mamp_jax.training.NumericalFault`) prunes the trial too, its message kept in the trial's
     ``fault`` user attribute. User attributes of a finished trial: ``params``, ``metrics`` (run means),
     ``train_seconds``, ``selected_iteration``.
     """

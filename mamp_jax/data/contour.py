@@ -14,12 +14,12 @@ argument checks here. scipy.spatial is imported only inside the functions that u
 
 from __future__ import annotations
 
-import difflib
 import numbers
 from collections.abc import Sequence
 
 import numpy as np
 
+from ..names import closest
 from .types import Contour, denormalize, normalize
 from .workspace import check_workspace, workspace_bounds
 
@@ -55,8 +55,8 @@ def _check_margin(margin, label: str) -> float:
 
 
 def _did_you_mean(name, choices: Sequence[str]) -> str:
-    close = difflib.get_close_matches(str(name), list(choices), n=1)
-    return f" Did you mean {close[0]!r}?" if close else ""
+    close = closest(name, choices)
+    return f" Did you mean {close!r}?" if close else ""
 
 
 # ---------------------------------------------------------------------------------------- ordering

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..extras import require
+from ..names import canonical
 from .analytic_curves import _heart_curve, _star_vertices
 from .contour import _assemble, _check_count, _check_margin, _did_you_mean, _GapError, _ordered_ring
 from .types import Contour
@@ -295,6 +296,7 @@ def builtin_image(name: str) -> np.ndarray:
     np.ndarray
         ``(400, 400, 3)`` uint8 BGR.
     """
+    name = canonical(name, BUILTIN_IMAGE_NAMES) or name
     if name not in BUILTIN_IMAGE_NAMES:
         raise ValueError(f"unknown built-in image {name!r}.{_did_you_mean(name, BUILTIN_IMAGE_NAMES)} "
                          f"Valid names: {', '.join(BUILTIN_IMAGE_NAMES)}")

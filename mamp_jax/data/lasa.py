@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import contextlib
-import difflib
 import io
 
 import numpy as np
+
+from ..names import canonical, closest
 
 __all__ = ["LASA_NAMES", "load_lasa"]
 
@@ -59,7 +60,7 @@ def load_lasa(name: str) -> list[np.ndarray]:
     Parameters
     ----------
     name : str
-        One of :data:`LASA_NAMES` (case-sensitive, e.g. ``"Angle"``, ``"Multi_Models_2"``).
+        One of :data:`LASA_NAMES` (any case, e.g. ``"Angle"``, ``"sshape"``, ``"Multi_Models_2"``).
 
     Returns
     -------
@@ -71,10 +72,12 @@ def load_lasa(name: str) -> list[np.ndarray]:
     ValueError
         If ``name`` is not a LASA shape; the message lists the valid names and the closest match.
     """
-    if name not in LASA_NAMES:
-        close = difflib.get_close_matches(str(name), LASA_NAMES, n=1)
-        hint = f" Did you mean {close[0]!r}?" if close else ""
+    found = canonical(name, LASA_NAMES)
+    if found is None:
+        close = closest(name, LASA_NAMES)
+        hint = f" Did you mean {close!r}?" if close else ""
         raise ValueError(f"unknown LASA shape {name!r}.{hint} Valid names: {', '.join(LASA_NAMES)}")
+    name = found
     shape = getattr(_lasa_dataset(), name)
     # The package stores positions as (2, T); we use (T, 2).
     return [np.array(demo.pos, dtype=np.float64).T.copy() for demo in shape.demos]

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..names import canonical
+
 __all__ = ["POSE_SETS", "WORKSPACE_MM", "make_pose_set", "pose_demos", "pose_goals", "pose_set_space",
            "poses_from_matrices", "random_quaternions", "slerp"]
 
@@ -120,6 +122,7 @@ def poses_from_matrices(positions, rotations) -> np.ndarray:
 
 def pose_set_space(name: str) -> str:
     """The ``config.space`` of the built-in set ``name``: ``"R3xS3"`` with orientation, else ``"euclidean"``."""
+    name = canonical(name, POSE_SETS) or name
     if name not in POSE_SETS:
         raise ValueError(f"unknown pose set {name!r} (valid: {', '.join(POSE_SETS)})")
     return "R3xS3" if POSE_SETS[name][0] else "euclidean"
@@ -127,6 +130,7 @@ def pose_set_space(name: str) -> str:
 
 def make_pose_set(name: str, seed: int = 0, n_demos: int = 10, n_points: int = 200) -> list[np.ndarray]:
     """The built-in set ``name`` of :data:`POSE_SETS`: ``n_demos`` demonstrations to 2 goal poses."""
+    name = canonical(name, POSE_SETS) or name
     if name not in POSE_SETS:
         raise ValueError(f"unknown pose set {name!r} (valid: {', '.join(POSE_SETS)})")
     orientation, close = POSE_SETS[name]

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..names import canonical
 from .analytic_curves import _analytic_points
 from .contour import GAP_FACTOR as GAP_FACTOR
 from .contour import (
@@ -187,6 +188,7 @@ def analytic_contour(
     ValueError
         For an unknown name (listing the valid ones), a non-positive ``size``, or bad sizes / margin.
     """
+    name = canonical(name, SHAPE_NAMES) or name
     if name not in SHAPE_NAMES:
         raise ValueError(f"unknown analytic shape {name!r}.{_did_you_mean(name, SHAPE_NAMES)} "
                          f"Valid shapes: {', '.join(SHAPE_NAMES)}")
@@ -232,6 +234,7 @@ def load_contour_spec(spec: str, *, n_points: int = 1000, n_per_ring: int = 250,
     if sep and rest and kind == "image":
         if rest.startswith("builtin/"):
             name = rest[len("builtin/"):]
+            name = canonical(name, BUILTIN_IMAGE_NAMES) or name
             if name not in BUILTIN_IMAGE_NAMES:
                 raise ValueError(f"{text!r}: unknown built-in image {name!r}."
                                  f"{_did_you_mean(name, BUILTIN_IMAGE_NAMES)} Valid names: "
@@ -242,6 +245,7 @@ def load_contour_spec(spec: str, *, n_points: int = 1000, n_per_ring: int = 250,
         contour = contour_from_image(rest, n_points=n_points, n_per_ring=n_per_ring, margin=margin, name=text)
         return contour, Path(rest).stem or "image"
     if sep and rest and kind == "shape":
+        rest = canonical(rest, SHAPE_NAMES) or rest
         if rest not in SHAPE_NAMES:
             raise ValueError(f"{text!r}: unknown analytic shape {rest!r}.{_did_you_mean(rest, SHAPE_NAMES)} "
                              f"Valid shapes: {', '.join(SHAPE_NAMES)}")

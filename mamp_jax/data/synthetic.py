@@ -11,6 +11,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.interpolate import splev, splprep
 
+from ..names import canonical, closest
+
 __all__ = ["SYNTHETIC_NAMES", "make_synthetic", "synthetic_goals", "synthetic_n_goals"]
 
 SYNTHETIC_NAMES: tuple[str, ...] = ("two_goals", "three_goals", "close_goals", "overlapping_starts", "cyclic",
@@ -54,8 +56,11 @@ _EASE_OUT_POWER = 2.0  # u = 1 - (1 - tau)^p: speed falls linearly to zero at th
 
 
 def _scenario(name: str) -> _Scenario:
+    name = canonical(name, _SCENARIOS) or name
     if name not in _SCENARIOS:
-        raise ValueError(f"unknown synthetic dataset {name!r}; valid names: {', '.join(SYNTHETIC_NAMES)}")
+        close = closest(name, SYNTHETIC_NAMES)
+        hint = f"; did you mean {close!r}?" if close else ""
+        raise ValueError(f"unknown synthetic dataset {name!r}{hint}; valid names: {', '.join(SYNTHETIC_NAMES)}")
     return _SCENARIOS[name]
 
 
@@ -167,6 +172,7 @@ def make_synthetic(
         of :func:`synthetic_goals`; each ends within 0.3 units of its goal at (near) zero speed.
     """
     scenario = _scenario(name)
+    name = canonical(name, SYNTHETIC_NAMES)
     if seed < 0:
         raise ValueError(f"seed must be >= 0, got {seed}")
     if demos_per_goal < 1:

@@ -289,7 +289,7 @@ class App:
 
     def _train_thread(self, config, spec: str, staging: Path) -> None:
         from ..pipeline import train_job
-        from ..train import NumericalFault
+        from ..training import NumericalFault
         from .view import RunView
 
         start = time.perf_counter()

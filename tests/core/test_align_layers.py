@@ -176,7 +176,7 @@ def test_lean_norm_gelu_keeps_fewer_residuals():
 def test_lean_norm_gelu_auto_is_on_for_few_models_on_a_gpu(monkeypatch, tiny_config, two_goal_data):
     """"auto": the lean backward pass for up to 16 models per device on a GPU (where it was measured faster),
     autodiff's for more vmapped models and on CPUs; the trainer's networks trace the one it chose."""
-    from mamp_jax.train import LEAN_NORM_GELU_MAX_RUNS, make_trainer, uses_lean_norm_gelu
+    from mamp_jax.training import LEAN_NORM_GELU_MAX_RUNS, make_trainer, uses_lean_norm_gelu
 
     with pytest.raises(ValueError, match="lean_norm_gelu='true'"):
         Config(lean_norm_gelu="true")
@@ -231,7 +231,7 @@ def test_config_passes_align_layers_to_the_model(two_goal_data):
 @pytest.fixture(scope="module")
 def float16_fit(tiny_config, two_goal_data):
     """``fit(**changes)``: two float16 runs of a small Multi-Condor, and the unaligned baseline, trained once."""
-    from mamp_jax.train import fit, seed_keys
+    from mamp_jax.training import fit, seed_keys
 
     config = tiny_config.replace(iterations=40, chunk=20, select_every=0, activation_dtype="float16",
                                  hidden=20, latent_dim=12)

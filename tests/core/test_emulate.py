@@ -68,7 +68,7 @@ def test_integer_matmuls_and_pytrees_pass_through():
 def test_training_rounds_every_matmul_operand(tiny_config, two_goal_data):
     """With and without the deferred weight gradients: as many matmuls as in float32, each of its two
     operands rounded; and training still learns."""
-    from mamp_jax.train import fit, make_trainer, seed_keys
+    from mamp_jax.training import fit, make_trainer, seed_keys
 
     data = jax.tree.map(jnp.asarray, two_goal_data.dataset)
     for defer in ("off", "on"):

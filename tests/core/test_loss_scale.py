@@ -9,7 +9,7 @@ from mamp_jax.config import Config, preset
 from mamp_jax.methods import make_method
 from mamp_jax.model import stats_from_dataset
 from mamp_jax.prepared import prepare_spec
-from mamp_jax.train import make_trainer
+from mamp_jax.training import make_trainer
 
 
 def test_the_scale_halves_on_an_overflow_and_doubles_after_a_good_period():
@@ -111,7 +111,7 @@ def test_other_precisions_keep_their_state_and_float16_validates():
 
 @pytest.mark.slow
 def test_fit_reports_the_skipped_steps_of_each_run():
-    from mamp_jax.train import fit, seed_keys
+    from mamp_jax.training import fit, seed_keys
 
     config = preset("tiny", "condor").replace(iterations=40, chunk=20, select_every=0)
     data = prepare_spec("lasa:Sshape", config).dataset

@@ -7,7 +7,7 @@ import pytest
 
 from mamp_jax import nn
 from mamp_jax.config import Config
-from mamp_jax.train import chunk_lengths, fit, low_precision_chunks, make_train, seed_keys, uses_deferred_grads
+from mamp_jax.training import chunk_lengths, fit, low_precision_chunks, make_train, seed_keys, uses_deferred_grads
 
 
 def test_bad_combinations_are_named():

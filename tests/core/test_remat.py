@@ -9,7 +9,7 @@ from mamp_jax.config import preset
 from mamp_jax.methods import make_method
 from mamp_jax.model import stats_from_dataset
 from mamp_jax.prepared import prepare_spec
-from mamp_jax.train import uses_deferred_grads
+from mamp_jax.training import uses_deferred_grads
 
 
 def _loss_and_grad(method, n_goals, remat, **overrides):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numerics import assert_close_to_scale
 
-from mamp_jax.train import chunk_program, fit, make_trainer, seed_keys
+from mamp_jax.training import chunk_program, fit, make_trainer, seed_keys
 
 
 def _assert_same_fit(a, b):

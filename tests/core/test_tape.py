@@ -12,7 +12,7 @@ from mamp_jax.methods import make_method
 from mamp_jax.model import stats_from_dataset
 from mamp_jax.prepared import prepare_spec
 from mamp_jax.rollout import rollout
-from mamp_jax.train import make_trainer, seed_keys, uses_deferred_grads
+from mamp_jax.training import make_trainer, seed_keys, uses_deferred_grads
 
 
 def _setup(method, spec, n_goals=1, **overrides):
@@ -167,7 +167,7 @@ def test_narrow_dense_leaves_no_matmul_in_the_program():
 
 
 def test_fit_tells_the_trainer_how_many_models_share_a_device(monkeypatch, tiny_config, two_goal_data):
-    import mamp_jax.train as train_module
+    import mamp_jax.training as train_module
 
     seen = []
 

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mamp_jax.train import fit, make_train, make_trainer, seed_keys
+from mamp_jax.training import fit, make_train, make_trainer, seed_keys
 
 
 def test_training_reduces_the_loss(tiny_config, two_goal_data):
@@ -102,7 +102,7 @@ def test_selection_keeps_the_best_scoring_checkpoint(tiny_config, two_goal_data)
 
 
 def test_cosine_learning_rate_decays_to_the_final_fraction(tiny_config):
-    from mamp_jax.train import make_optimizer
+    from mamp_jax.training import make_optimizer
 
     params = {"w": jnp.ones(3)}
     grads = {"w": jnp.ones(3)}

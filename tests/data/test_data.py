@@ -67,6 +67,19 @@ def test_lasa_unknown_name_suggests_closest():
     assert "Multi_Models_4" in str(info.value)
 
 
+def test_names_match_in_any_case_and_mistypes_get_the_closest_name():
+    np.testing.assert_array_equal(load_lasa("sshape")[0], load_lasa("Sshape")[0])
+    with pytest.raises(ValueError, match="Did you mean 'Sshape'"):  # not 'Zshape', the case-sensitive nearest
+        load_lasa("sshap")
+    from mamp_jax.data import load_spec
+    from mamp_jax.registry import method_spec
+
+    assert len(load_spec("synthetic:TWO_goals")[0]) == len(load_spec("synthetic:two_goals")[0])
+    assert method_spec("Multi_Condor").name == "multi_condor"
+    with pytest.raises(ValueError, match="did you mean 'three_goals'"):
+        load_spec("synthetic:three_goal")
+
+
 # ---------------------------------------------------------------- files
 
 

@@ -393,8 +393,10 @@ def test_contour_specs_name_their_source():
         load_contour_spec("img:x.png")
     with pytest.raises(ValueError, match="bad contour spec 'shape:'"):
         load_contour_spec("shape:")
-    with pytest.raises(ValueError, match=r"'shape:Star': unknown analytic shape 'Star'\. Did you mean 'star'\?"):
-        load_contour_spec("shape:Star")
+    contour, name = load_contour_spec("shape:Star", n_points=100, n_per_ring=20)  # names match in any case
+    assert name == "star" and contour.points.shape == (100, 2)
+    with pytest.raises(ValueError, match=r"'shape:Stra': unknown analytic shape 'Stra'\. Did you mean 'star'\?"):
+        load_contour_spec("shape:Stra")
 
 
 def test_importing_the_package_does_not_import_opencv():

@@ -10,7 +10,7 @@ import numpy as np
 
 from mamp_jax.config import preset
 from mamp_jax.prepared import prepare_spec
-from mamp_jax.train import fit, seed_keys
+from mamp_jax.training import fit, seed_keys
 
 out = {"devices": len(jax.devices())}
 config = preset("tiny", "multi_condor").replace(iterations=40, chunk=20, select_every=0)

@@ -53,7 +53,7 @@ def test_train_writes_config_metrics_checkpoint_and_plots(run_dir):
 
 def test_evaluate_reproduces_the_training_metrics(run_dir, tmp_path, capsys):
     out = tmp_path / "eval.json"
-    assert main(["evaluate", "--run", str(run_dir), "--out", str(out)]) == 0
+    assert main(["evaluate", "--run", str(run_dir), "--out", str(out), "--json"]) == 0
     again = json.loads(out.read_text())
     first = json.loads((run_dir / "metrics.json").read_text())
     for key in (*METRICS, "rmse_relative"):
@@ -113,3 +113,64 @@ def test_bad_input_is_a_clear_error(argv, message, capsys, tmp_path):
     err = capsys.readouterr().err
     assert message in err
     assert not (tmp_path / "x").exists()  # nothing half-written
+
+
+def test_evaluate_prints_a_short_table_with_units(run_dir, capsys):
+    assert main(["evaluate", "--run", str(run_dir)]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    assert lines[0] == f"{run_dir} (all metrics: {run_dir / 'evaluation.json'})"
+    assert all(len(line) <= 80 for line in lines[1:]), max(lines[1:], key=len)
+    metrics = json.loads((run_dir / "evaluation.json").read_text())
+    rows = {line[:44].strip(): line[44:].split() for line in lines[1:]}
+    rmse, spurious = metrics["rmse"], metrics["spurious_pct"]
+    assert rows["reproduction RMSE"] == [f"{rmse['mean']:.4g}", "±", f"{rmse['std']:.2g}", "mm"]
+    assert rows["spurious grid starts"][0] == f"{spurious['mean']:.4g}" and rows["spurious grid starts"][-1] == "%"
+    assert rows["every goal a stable equilibrium"] == ["yes" if metrics["goals_stable"] else "no"]
+    assert len(lines) < 20  # the short table, not the JSON's hundreds of lines
+
+
+def test_plot_out_writes_elsewhere_and_leaves_the_run_figures(run_dir, tmp_path):
+    before = {p.name: p.read_bytes() for p in (run_dir / "plots").glob("*.png")}
+    figures = tmp_path / "figures"
+    assert main(["plot", "--run", str(run_dir), "--out", str(figures)]) == 0
+    assert {p.name for p in figures.glob("*.png")} >= {"grid_basins.png", "vector_field.png", "reproductions.png"}
+    assert {p.name: p.read_bytes() for p in (run_dir / "plots").glob("*.png")} == before
+    (tmp_path / "a_file").write_text("x")
+    assert main(["plot", "--run", str(run_dir), "--out", str(tmp_path / "a_file")]) == 2
+
+
+def test_preset_auto_is_announced_and_names_match_in_any_case(tmp_path, capsys):
+    from mamp_jax.api import resolve_preset
+
+    assert (resolve_preset("auto", "cpu"), resolve_preset("auto", "gpu"), resolve_preset("QUICK")) == (
+        "quick", "condor", "quick")
+    with pytest.raises(ValueError, match=r"unknown preset 'quik'; did you mean 'quick'\?"):
+        resolve_preset("quik")
+    (tmp_path / "a_file").write_text("x")  # an --out that is refused after the config is built
+    assert main(["train", "--method", "Multi_Condor", "--data", "synthetic:Two_Goals", "--out",
+                 str(tmp_path / "a_file")]) == 2
+    err = capsys.readouterr().err
+    assert "mamp train: --preset auto: quick (no accelerator found; the default job takes about 2 minutes" in err
+    assert "exists and is not a folder" in err
+    with pytest.raises(SystemExit):
+        main(["train", "--method", "multi_condr"])
+    assert "unknown method 'multi_condr'; did you mean 'multi_condor'?" in capsys.readouterr().err
+
+
+def test_help_loads_no_jax_and_lists_presets_and_exit_codes():
+    import subprocess
+    import sys
+
+    code = ("import sys, contextlib, io\n"
+            "from mamp_jax.cli import main\n"
+            "for argv in (['--help'], ['train', '--help']):\n"
+            "    with contextlib.suppress(SystemExit), contextlib.redirect_stdout(io.StringIO()) as out:\n"
+            "        main(argv)\n"
+            "    print(out.getvalue())\n"
+            "print('jax loaded:', 'jax' in sys.modules)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.rstrip().endswith("jax loaded: False")
+    assert "exit codes:" in proc.stdout and "130  interrupted" in proc.stdout
+    assert "auto (default: quick on a CPU, condor on a GPU)" in " ".join(proc.stdout.split())

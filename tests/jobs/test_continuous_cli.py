@@ -34,7 +34,10 @@ def test_train_on_a_user_image_writes_contour_metrics_and_figure(tmp_path, capsy
     assert 300 < metrics["contour_size"] < 400  # bounding-box diagonal of 280 x 220 px = 356
     assert (out / "plots" / "contour_field.png").stat().st_size > 10_000
     assert json.loads((out / "config.json").read_text())["status"] == "complete"
-    assert '"chamfer_fraction"' in capsys.readouterr().out
+    table = capsys.readouterr().out  # the summary table: the contour's own rows, with the run's values
+    coverage = next(line for line in table.splitlines() if "contour covered by grid ends" in line)
+    assert f"{metrics['coverage_pct']['mean']:.4g}" in coverage and coverage.rstrip().endswith("% of length")
+    assert "Chamfer distance / contour size" in table and "reproduction RMSE" not in table
 
 
 @pytest.mark.slow

@@ -12,7 +12,7 @@ from mamp_jax import pipeline, trainer
 from mamp_jax.checkpoint import TRAIN_STATE_FILE, load_progress, save_progress
 from mamp_jax.cli import main
 from mamp_jax.config import preset
-from mamp_jax.train import NumericalFault, fit, make_optimizer, seed_keys
+from mamp_jax.training import NumericalFault, fit, make_optimizer, seed_keys
 
 # Selection on, so the resumed state must also carry the best model and score so far.
 SMALL = dict(iterations=120, chunk=30, select_every=30, select_grid=4, select_steps=40)

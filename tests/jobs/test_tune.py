@@ -107,7 +107,7 @@ def test_the_pruner_stops_a_trial_at_its_first_report(tmp_path):
 
 
 def test_a_numerical_fault_prunes_the_trial_with_its_message(tmp_path, monkeypatch):
-    from mamp_jax.train import NumericalFault, Progress
+    from mamp_jax.training import NumericalFault, Progress
 
     def diverge(*args, **kwargs):
         raise NumericalFault("training stopped: non-finite loss at iteration 7", 7, {"loss": [float("nan")]}, [0],

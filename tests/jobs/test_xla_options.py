@@ -88,7 +88,7 @@ def test_cpu_xla_accepts_the_flags_in_a_fresh_process():
 
 def test_importing_the_library_and_cli_does_not_start_jax():
     # `mamp` sets the flags after its imports: they must not have started JAX's backends yet.
-    code = ("import mamp_jax, mamp_jax.cli, mamp_jax.pipeline, mamp_jax.train; "
+    code = ("import mamp_jax, mamp_jax.cli, mamp_jax.pipeline, mamp_jax.training; "
             "from mamp_jax.xla_options import _backends_started; print(_backends_started())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
@@ -96,7 +96,7 @@ def test_importing_the_library_and_cli_does_not_start_jax():
 
 
 def test_fit_on_a_gpu_without_the_flags_warns_once(monkeypatch, tiny_config, two_goal_data):
-    from mamp_jax.train import fit, seed_keys
+    from mamp_jax.training import fit, seed_keys
 
     monkeypatch.setenv("XLA_FLAGS", "")
     monkeypatch.delenv(OPT_OUT, raising=False)

@@ -13,7 +13,7 @@ from mamp_jax.data.contour_data import continuous_data
 from mamp_jax.data.types import Contour, denormalize, normalize
 from mamp_jax.methods.continuous import make_continuous
 from mamp_jax.methods.continuous_evaluation import evaluate_contour, summarize_contour
-from mamp_jax.train import fit, seed_keys
+from mamp_jax.training import fit, seed_keys
 
 PARAMS = dynamics.CircleParams(beta=0.1, alpha=0.05)
 

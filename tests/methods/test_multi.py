@@ -16,7 +16,7 @@ from mamp_jax.methods.condor import references, sample_windows
 from mamp_jax.methods.stacked import split_by_goal
 from mamp_jax.model import Params, stats_from_dataset
 from mamp_jax.prepared import prepare_spec
-from mamp_jax.train import fit_method, seed_keys
+from mamp_jax.training import fit_method, seed_keys
 
 LAIR = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "lair"
 

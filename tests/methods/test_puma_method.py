@@ -17,7 +17,7 @@ from mamp_jax.methods.puma_evaluation import evaluate_pose, orientation_curves, 
 from mamp_jax.metrics.pose import space_errors
 from mamp_jax.model import stats_from_dataset
 from mamp_jax.prepared import prepare_spec
-from mamp_jax.train import fit_method, seed_keys
+from mamp_jax.training import fit_method, seed_keys
 
 
 def _pose_data(n_demos=4, n_points=60, window=5, **kw):

@@ -12,7 +12,7 @@ from mamp_jax.methods import make_method
 from mamp_jax.methods.stable_node import corrected_field
 from mamp_jax.model import Params, stats_from_dataset
 from mamp_jax.prepared import prepare_spec
-from mamp_jax.train import fit_method, seed_keys
+from mamp_jax.training import fit_method, seed_keys
 
 
 @pytest.fixture(scope="module")
