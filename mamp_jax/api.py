@@ -46,16 +46,17 @@ def expected_time(preset_name: str, backend: str) -> str | None:
 
 def run_config(method: str = "multi_condor", data: str = "synthetic:two_goals", preset_name: str = "quick",
                goals: int | str | None = None, iterations: int | None = None,
-               overrides: dict[str, Any] | None = None) -> Config:
+               overrides: dict[str, Any] | None = None, say=None) -> Config:
     """The config ``mamp train`` (and ``mamp tune``) builds from ``--method``, ``--data``, ``--preset`` (already
     resolved: not ``auto``), ``--goals`` (a count, ``"auto"`` or None), ``--iterations`` and ``--set``
     (``overrides``, typed values). The number of goals defaults to the synthetic set's own, 2 for the pose
-    sets, else the preset's; a demonstration-free method given demonstrations imitates them."""
+    sets, else the preset's; a demonstration-free method given demonstrations imitates them. ``say(line)``
+    tells what ``goals="auto"`` found (default: printed on stderr)."""
     method = method_spec(method).name
     overrides = dict(overrides or {})
     spec = method_spec(method)
     if goals == AUTO:
-        overrides["n_goals"] = _auto_goals(data)
+        overrides["n_goals"] = _auto_goals(data, say)
     elif goals is not None:
         overrides["n_goals"] = goals
     elif spec.goals != "one" and data.startswith("synthetic:"):
@@ -75,13 +76,14 @@ def run_config(method: str = "multi_condor", data: str = "synthetic:two_goals", 
     return preset(preset_name, method).replace(**overrides)
 
 
-def _auto_goals(spec: str) -> int:
+def _auto_goals(spec: str, say=None) -> int:
     """The number of goals :func:`mamp_jax.data.stroke_checks.auto_goal_count` finds in ``spec``'s demos."""
     from .data import load_spec
     from .data.stroke_checks import auto_goal_count
 
     n_goals = auto_goal_count(load_spec(spec)[0])
-    print(f"--goals auto: {n_goals} goal{'s' if n_goals != 1 else ''} in {spec}", file=sys.stderr, flush=True)
+    text = f"--goals auto: {n_goals} goal{'s' if n_goals != 1 else ''} in {spec}"
+    (say or (lambda line: print(line, file=sys.stderr, flush=True)))(text)
     return n_goals
 
 

@@ -15,31 +15,48 @@ from .extras import MissingExtra, require
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    # `mamp train` shows its progress from the start (importing JAX takes seconds) to the end; one display
+    # for the whole command, which warnings and notes print above.
+    reporter = None
+    if args.command == "train":
+        from .progress import Reporter
+
+        reporter = Reporter(None if args.no_progress else sys.stderr)
+        reporter.phase("starting: loading JAX")
     from .compile_cache import use_compilation_cache
     from .xla_options import use_gpu_defaults
 
     use_gpu_defaults()  # before the first JAX computation of a `mamp` process; see mamp_jax.xla_options
     use_compilation_cache()  # a later call with the same programs loads them (mamp_jax.compile_cache)
-    with warnings.catch_warnings():
-        warnings.showwarning = _warning_printer(args.command, warnings.showwarning)
-        return _command(args)
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_printer(args.command, warnings.showwarning, reporter)
+            return _command(args, reporter)
+    finally:
+        if reporter is not None:
+            reporter.close()
 
 
-def _warning_printer(command: str, fallback):
+def _warning_printer(command: str, fallback, reporter=None):
     """``warnings.showwarning`` that prints the library's own warnings as one line, ``mamp CMD: warning: ...``
-    (the message names the input and the problem), and any other warning as Python does."""
+    (the message names the input and the problem), and any other warning as Python does; above the live
+    progress lines of ``reporter`` when it shows them."""
     def show(message, category, filename, lineno, file=None, line=None):
+        live = reporter is not None and reporter.live and file is None
         if category.__module__.startswith("mamp_jax"):
-            print(f"mamp {command}: warning: {message}", file=sys.stderr if file is None else file)
+            text = f"mamp {command}: warning: {message}"
+            reporter.note(text) if live else print(text, file=sys.stderr if file is None else file)
+        elif live:
+            reporter.note(warnings.formatwarning(message, category, filename, lineno, line).rstrip("\n"))
         else:
             fallback(message, category, filename, lineno, file, line)
     return show
 
 
-def _command(args) -> int:
+def _command(args, reporter=None) -> int:
     try:
         if args.command == "train":
-            return _train(args)
+            return _train(args, reporter)
         if args.command == "tune":
             require("tune", "mamp tune")
             return _tune(args)
@@ -119,7 +136,7 @@ _RESUME_FIXED = ("method", "data", "preset", "goals", "seeds", "devices", "seed"
                  "num_processes", "process_id", "distributed")
 
 
-def _resume(args) -> int:
+def _resume(args, reporter) -> int:
     from .pipeline import resume_job
 
     defaults = _parser().parse_args(["train"])
@@ -132,21 +149,22 @@ def _resume(args) -> int:
     overrides = parse_overrides(args.set)
     if args.iterations is not None:
         overrides["iterations"] = args.iterations
-    metrics = resume_job(args.resume, progress=not args.no_progress, overrides=overrides)
+    metrics = resume_job(args.resume, progress=reporter, overrides=overrides)
     _print_summary(args.resume, metrics, args.json)
     return 0
 
 
-def _train(args) -> int:
+def _train(args, reporter) -> int:
     if args.resume:
-        return _resume(args)
+        return _resume(args, reporter)
     if args.seeds < 1:
         raise ValueError(f"--seeds {args.seeds}: must be >= 1")
     if args.distributed or args.coordinator or args.num_processes is not None or args.process_id is not None:
         from .distributed import initialize
 
         initialize(args.coordinator, args.num_processes, args.process_id)  # before any JAX computation
-    config = _base_config(args)
+    config = _base_config(args, reporter.note)
+    reporter.phase(f"loading {args.data}")
     from .api import default_out
     from .pipeline import train_job
 
@@ -156,7 +174,7 @@ def _train(args) -> int:
         if not devices.isdigit():
             raise ValueError(f"--devices {devices!r}: a device count or 'all'")
         devices = int(devices)
-    metrics = train_job(config, args.data, out, n_seeds=args.seeds, seed=args.seed, progress=not args.no_progress,
+    metrics = train_job(config, args.data, out, n_seeds=args.seeds, seed=args.seed, progress=reporter,
                         devices=devices, overwrite=args.overwrite)
     _print_summary(out, metrics, args.json)
     return 0
@@ -183,7 +201,7 @@ def _serve(args) -> int:
     return serve(app, args.port, open_browser=graphical and not args.no_browser)
 
 
-def _base_config(args):
+def _base_config(args, say=None):
     """The config ``mamp train``/``mamp tune`` build from --method, --preset, --data, --goals, --iterations and
     --set (:func:`mamp_jax.api.run_config`, the same rules for both, so a tuned config trains the same way);
     ``--preset auto`` is resolved here and announced."""
@@ -195,10 +213,10 @@ def _base_config(args):
 
         backend = jax.default_backend()
         took = expected_time(name, backend)
-        print(f"mamp {args.command}: --preset auto: {name} ({'no accelerator' if backend == 'cpu' else backend} "
-              f"found{'; ' + took if took else ''}; --preset NAME to choose)",
-              file=sys.stderr, flush=True)
-    return run_config(args.method, args.data, name, args.goals, args.iterations, parse_overrides(args.set))
+        text = (f"mamp {args.command}: --preset auto: {name} ({'no accelerator' if backend == 'cpu' else backend} "
+                f"found{'; ' + took if took else ''}; --preset NAME to choose)")
+        (say or (lambda line: print(line, file=sys.stderr, flush=True)))(text)
+    return run_config(args.method, args.data, name, args.goals, args.iterations, parse_overrides(args.set), say)
 
 
 def _tune(args) -> int:

@@ -226,7 +226,9 @@ def summarize(evaluation: Evaluation) -> dict:
 
 def _mean_std(values) -> dict:
     values = np.atleast_1d(values).astype(float)
-    return {"mean": float(values.mean()), "std": float(values.std()),
+    with np.errstate(invalid="ignore"):  # an infinite value (no equilibrium found) has no spread: NaN, null in JSON
+        std = float(values.std())
+    return {"mean": float(values.mean()), "std": std,
             "per_seed": [float(v) for v in values.reshape(-1)]}
 
 

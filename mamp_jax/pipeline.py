@@ -31,6 +31,7 @@ from .evaluate import Evaluation
 from .methods import build_model
 from .model import Model, Params
 from .prepared import Prepared, prepare_spec
+from .progress import Reporter, as_reporter, clock
 from .run_cells import cell_runs, run_spec, safe_name
 from .run_folder import RunFolder, check_out_dir, claim, give_back, release_previous, run_status
 from .run_metrics import (
@@ -83,7 +84,7 @@ def _checked_job(config: Config, spec: str, n_seeds: int, seed: int, resume: boo
 
 
 def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int = 0,
-              progress: bool = True, resume: Progress | None = None, devices=None,
+              progress: bool | Reporter = True, resume: Progress | None = None, devices=None,
               on_progress: Callable[[int, int], None] | None = None, overwrite: bool = False) -> dict:
     """Trains ``n_seeds`` models in one vmapped program (sharded over ``devices``, see
     :func:`~mamp_jax.training.fit`), evaluates them and writes the run folder ``out_dir``.
@@ -118,12 +119,22 @@ def train_job(config: Config, spec: str, out_dir, *, n_seeds: int = 1, seed: int
 
 
 def _train_and_finish(job: _Job, folder: RunFolder, job_start: float, *, fresh: bool, resume: Progress | None,
-                      progress: bool, devices, on_progress) -> dict:
+                      progress: bool | Reporter, devices, on_progress) -> dict:
+    reporter = as_reporter(progress)  # one display for the whole job: training, then the phases after it
+    try:
+        return _train_then_evaluate(job, folder, job_start, fresh=fresh, resume=resume, reporter=reporter,
+                                    devices=devices, on_progress=on_progress)
+    finally:
+        reporter.close()
+
+
+def _train_then_evaluate(job: _Job, folder: RunFolder, job_start: float, *, fresh: bool, resume: Progress | None,
+                         reporter: Reporter, devices, on_progress) -> dict:
     config, prepared, run_info, out_dir = job.config, job.prepared, job.run_info, folder.path
     # Several processes (jax.distributed): all train and evaluate, process 0 alone writes the run folder.
     multi, main = jax.process_count() > 1, is_main_process()
     if main:
-        announce_data(job.data)
+        announce_data(job.data, say=reporter.note)
     if main:
         write_meta(out_dir, config, {**run_info, "status": "training"})
     latest: list[Progress] = []
@@ -138,7 +149,7 @@ def _train_and_finish(job: _Job, folder: RunFolder, job_start: float, *, fresh: 
 
     try:
         result: FitResult = fit_method(config, prepared.dataset, seed_keys(run_info["seed"], run_info["n_seeds"]),
-                                       progress=progress, desc=f"{config.method} {prepared.name}", resume=resume,
+                                       progress=reporter, desc=f"{config.method} {prepared.name}", resume=resume,
                                        on_chunk=on_chunk, devices=devices)
     except (ValueError, MemoryError):
         if main and fresh and not latest:  # rejected before the first chunk: leave the folder as it was
@@ -175,20 +186,22 @@ def _train_and_finish(job: _Job, folder: RunFolder, job_start: float, *, fresh: 
         "resumed_from_iteration": resume.iterations_done if resume is not None else None,
     }
     if main:  # the parameters first: from here on, Ctrl-C or a failure loses no training
+        reporter.phase("saving the parameters")
         save_run(out_dir, result.params, config, {**run_info, "status": "evaluating", "training": training})
         _save_losses(out_dir / "losses.npz", result.logs)
         (out_dir / TRAIN_STATE_FILE).unlink(missing_ok=True)
         release_previous(folder)
-    return _evaluate_and_write(job, out_dir, result.params, result.logs, training, job_start)
+    return _evaluate_and_write(job, out_dir, result.params, result.logs, training, job_start, reporter)
 
 
 def _evaluate_and_write(job: _Job, out_dir: Path, params: Params, logs: dict, training: dict,
-                        job_start: float) -> dict:
+                        job_start: float, reporter: Reporter) -> dict:
     """Evaluates trained ``params`` and writes ``metrics.json``, the figures and the status ``"complete"``."""
     config, prepared, model, run_info = job.config, job.prepared, job.model, job.run_info
     main = is_main_process()
     try:
         start = time.perf_counter()
+        reporter.phase(_evaluation_phase(config, int(np.shape(params.stats.x_min)[0]), prepared.dataset.dim))
         evaluation = jax.block_until_ready(evaluate_run(model, params, prepared, config))
         eval_seconds = time.perf_counter() - start
         metrics = summarize_any(evaluation)
@@ -210,17 +223,21 @@ def _evaluate_and_write(job: _Job, out_dir: Path, params: Params, logs: dict, tr
         if isinstance(evaluation, Evaluation):
             metrics.update(workspace_scale(prepared.dataset, metrics))
         start = time.perf_counter()
+        reporter.phase("checking the latent attractors")
         metrics.update(latent_entry(model, params, config))
         metrics["run"]["latent_check_seconds"] = time.perf_counter() - start
         if not main:
             return metrics
         start = time.perf_counter()
+        reporter.phase(f"drawing the plots into {out_dir / 'plots'}")
         write_plots(out_dir, model, params, prepared, evaluation, logs)
         # Where a call's wall time went beyond training and evaluation (a seed sweep's files and figures).
         metrics["run"]["write_seconds"] = time.perf_counter() - start
         metrics["run"]["job_seconds"] = time.perf_counter() - job_start
+        reporter.phase(f"writing {out_dir / 'metrics.json'}")
         jsonio.write(out_dir / "metrics.json", metrics, indent=2)
         write_meta(out_dir, config, {**run_info, "status": "complete", "training": training})
+        reporter.note(f"done in {clock(time.perf_counter() - job_start)}: {out_dir}")
     except KeyboardInterrupt:
         if not main or jax.process_count() > 1:
             raise
@@ -229,6 +246,13 @@ def _evaluate_and_write(job: _Job, out_dir: Path, params: Params, logs: dict, tr
         raise RunInterrupted(f"interrupted after training, during the evaluation; the trained parameters are saved "
                              f"in {out_dir / PARAMS_FILE}", resumable=True, run_dir=out_dir) from None
     return metrics
+
+
+def _evaluation_phase(config: Config, n_seeds: int, dim: int) -> str:
+    """What the evaluation after training does, in a few words (the progress display's phase)."""
+    models = f" {n_seeds} models" if n_seeds > 1 else ""
+    starts = f"the {config.grid} x {config.grid} grid" if dim == 2 else "the start states"
+    return f"evaluating{models}: {starts}, {config.grid_steps} steps"
 
 
 def _last_chunk(config: Config, p: Progress) -> int:
@@ -256,7 +280,7 @@ def _resume_config(run_dir: Path, config: Config, overrides: dict, done: int) ->
     return config.replace(**overrides)
 
 
-def resume_job(run_dir, *, progress: bool = True, overrides: dict | None = None) -> dict:
+def resume_job(run_dir, *, progress: bool | Reporter = True, overrides: dict | None = None) -> dict:
     """Continues an interrupted ``mamp train`` run to the end: from its ``train_state.npz`` (the result is
     the one the uninterrupted run gives, bit for bit on CPU), from the start where it was interrupted
     before its first chunk, or, where training had finished, by evaluating its saved parameters.
@@ -292,8 +316,9 @@ def resume_job(run_dir, *, progress: bool = True, overrides: dict | None = None)
         params, _, _ = load_run(run_dir)
         with np.load(run_dir / "losses.npz") as f:
             logs = {k: f[k] for k in f.files}
-        return _evaluate_and_write(job, run_dir, jax.tree.map(jnp.asarray, params), logs, meta["training"],
-                                   job_start)
+        with as_reporter(progress) as reporter:
+            return _evaluate_and_write(job, run_dir, jax.tree.map(jnp.asarray, params), logs, meta["training"],
+                                       job_start, reporter)
     if saved is None:
         print(f"note: {run_dir} was interrupted before its first training chunk finished; training starts from "
               "iteration 0 with its recorded config and data", file=sys.stderr, flush=True)

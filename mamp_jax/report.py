@@ -8,7 +8,7 @@ import math
 # (metrics.json key, label, unit): "D" is the data's length unit, "%" a percentage of the grid's starts.
 ROWS = (
     ("rmse", "reproduction RMSE", "D"),
-    ("rmse_relative", "reproduction RMSE / workspace diagonal", ""),
+    ("rmse_relative", "reproduction RMSE / workspace diagonal", "%"),
     ("frechet", "reproduction Frechet distance", "D"),
     ("spurious_pct", "spurious grid starts", "%"),
     ("spurious_moving_pct", "  of which still moving", "%"),

@@ -92,15 +92,17 @@ def data_entry(prepared: Prepared, spec: str, config: Config) -> dict | None:
     return None if crossings is None and not notes else {**(crossings or {}), "notes": notes}
 
 
-def announce_data(entry: dict | None) -> None:
-    """Prints each finding of a :func:`data_entry` as a one-line note on stderr, before training."""
+def announce_data(entry: dict | None, say=None) -> None:
+    """Each finding of a :func:`data_entry` as a one-line note, before training: ``say(line)`` (default: printed
+    on stderr)."""
+    say = say or (lambda line: print(line, file=sys.stderr, flush=True))
     entry = entry or {}
     for note in entry.get("notes", []):
-        print(f"note: {note['message']}", file=sys.stderr, flush=True)
+        say(f"note: {note['message']}")
     if entry.get("crossing_pairs"):
-        print(f"note: {entry['crossing_pairs']} of {entry['pairs_of_different_goals']} pairs of demonstrations "
-              "with different goals cross each other; no first-order field follows both through a crossing, so "
-              "expect those reproductions to deviate there (see own_goal_pct)", file=sys.stderr, flush=True)
+        say(f"note: {entry['crossing_pairs']} of {entry['pairs_of_different_goals']} pairs of demonstrations "
+            "with different goals cross each other; no first-order field follows both through a crossing, so "
+            "expect those reproductions to deviate there (see own_goal_pct)")
 
 
 def latent_entry(model: Model, params: Params, config: Config) -> dict:

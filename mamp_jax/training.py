@@ -29,6 +29,7 @@ from .execution import (
     with_matmul_precision,
 )
 from .model import Params, stats_from_dataset
+from .progress import Reporter, as_reporter
 from .registry import method_spec
 from .trainer import (
     Trainer,
@@ -80,7 +81,7 @@ class NumericalFault(RuntimeError):
         self.iteration, self.terms, self.runs, self.last_good = iteration, terms, runs, last_good
 
 
-def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: bool = True,
+def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: bool | Reporter = True,
         desc: str = "train", resume: Progress | None = None,
         on_chunk: Callable[[Progress], None] | None = None, devices=None) -> FitResult:
     """Trains one model per key, all in one vmapped program, in chunks of ``config.chunk`` iterations.
@@ -89,6 +90,8 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
         data: a :class:`~mamp_jax.data.Dataset`; with ``data_axis=0`` a stack of datasets of equal
             shapes, one per key (e.g. all LASA shapes trained at once).
         keys: ``(n_runs,)`` PRNG keys.
+        progress: show progress on stderr (``True``), nothing (``False``), or on this
+            :class:`~mamp_jax.progress.Reporter` (a job's, which shows its later phases too).
         resume: a :class:`Progress` saved by an earlier, interrupted call with the same arguments; the
             run continues from it and ends exactly where an uninterrupted run would.
         on_chunk: called with the :class:`Progress` after every finished, finite chunk (checkpointing).
@@ -101,8 +104,6 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
         NumericalFault: a loss term or a parameter is NaN/inf after a chunk; it names the first bad
             iteration and the loss terms there, and carries the last good progress.
     """
-    from tqdm.auto import tqdm
-
     from .xla_options import hint_gpu_defaults
 
     data = jax.tree.map(jnp.asarray, data)
@@ -147,10 +148,18 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
 
     start = time.perf_counter()
     first = None
-    with tqdm(total=config.iterations, initial=sum(chunks[:done]), desc=desc, disable=not progress,
-              unit="it") as bar:
+    reporter = as_reporter(progress)
+    try:
+        reporter.start_training(desc, config.iterations, sum(chunks[:done]))
+        seen = set()
         for n in chunks[done:]:
-            new_state, logs = compiled(n, done < n_low)(state, data)
+            program = (n, done < n_low)
+            if program not in seen:  # a jitted call compiles before it dispatches: the clock shows which
+                seen.add(program)
+                reporter.compiling("the training chunk" if len(seen) == 1 else
+                                   f"a chunk of {n} iterations{' (float32 tail)' if not program[1] and n_low else ''}")
+            new_state, logs = compiled(*program)(state, data)
+            reporter.running()
             logs = to_host(logs)  # (gathered from every process in a multi-process run)
             if first is None:
                 first = time.perf_counter() - start
@@ -159,11 +168,14 @@ def fit(config: Config, data, keys, *, data_axis: int | None = None, progress: b
             state, done = new_state, done + 1
             history = {name: np.concatenate([history[name], v], axis=1) if name in history else v
                        for name, v in logs.items()}
-            bar.update(n)
-            bar.set_postfix({k: f"{float(np.mean(v[:, -1])):.4g}" for k, v in logs.items()})
+            reporter.chunk_done(sum(chunks[:done]), {k: float(np.mean(v[:, -1])) for k, v in logs.items()})
             if on_chunk is not None:
                 on_chunk(Progress(state, done, history))
-    seconds = time.perf_counter() - start
+        seconds = time.perf_counter() - start
+        reporter.end_training(seconds)
+    finally:
+        if not isinstance(progress, Reporter):  # a reporter of the caller's goes on with the caller's phases
+            reporter.close()
     params = batch(trainer.params, data_axis)(state, data)
     if jax.process_count() > 1:  # every process gets every run's params, as in a single-process run
         params = jax.tree.map(jnp.asarray, to_host(params))
@@ -229,7 +241,7 @@ def state_leaves(state: TrainState) -> list[np.ndarray]:
             else np.asarray(x) for x in jax.tree.leaves(state)]
 
 
-def fit_method(config: Config, data, keys, *, data_axis: int | None = None, progress: bool = True,
+def fit_method(config: Config, data, keys, *, data_axis: int | None = None, progress: bool | Reporter = True,
                desc: str = "train", resume: Progress | None = None,
                on_chunk: Callable[[Progress], None] | None = None, devices=None) -> FitResult:
     """:func:`fit` for any method: one model per key, returned as params of
