@@ -10,6 +10,7 @@ import numpy as np
 from .config import Config
 from .data import Dataset, denormalize, load_spec, prepare
 from .registry import method_spec
+from .report import data_unit
 
 
 class Prepared(NamedTuple):
@@ -18,6 +19,7 @@ class Prepared(NamedTuple):
     lengths: np.ndarray  # (n_demos,)
     name: str
     contour: Any = None  # the Contour of the continuous case, else None
+    unit: str = "data units"  # the states' length unit, for the figures (mamp_jax.report.data_unit)
 
 
 def prepare_spec(spec: str, config: Config) -> Prepared:
@@ -30,7 +32,7 @@ def prepare_spec(spec: str, config: Config) -> Prepared:
                       resample=config.resample or None, smoothing=config.smoothing, source=spec, space=config.space,
                       max_points=config.max_points or None, end_at_goal=config.end_at_goal)
     demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
-    return Prepared(dataset, demos, np.asarray(dataset.lengths), name)
+    return Prepared(dataset, demos, np.asarray(dataset.lengths), name, unit=data_unit(spec))
 
 
 CONTOUR_PREFIXES = ("image:", "shape:")
@@ -45,7 +47,8 @@ def _prepare_contour(spec: str, config: Config) -> Prepared:
     if spec.startswith(CONTOUR_PREFIXES):
         contour, name = load_contour_spec(spec, n_points=config.contour_points)
         empty = np.zeros((0, 2, 2), np.float32)
-        return Prepared(continuous_data(contour, config.contour_speed), empty, np.zeros(0, np.int32), name, contour)
+        return Prepared(continuous_data(contour, config.contour_speed), empty, np.zeros(0, np.int32), name, contour,
+                        data_unit(spec))
     raw, name = load_spec(spec)
     dataset = prepare(raw, n_goals=config.n_goals, window=config.window, margin=config.workspace_margin,
                       resample=config.resample or None, smoothing=config.smoothing, source=spec,
@@ -53,7 +56,7 @@ def _prepare_contour(spec: str, config: Config) -> Prepared:
     contour, dataset = circle_through_goals(dataset, config.contour_points, config.workspace_margin, source=spec)
     demos = np.asarray(denormalize(dataset.demos, dataset.x_min[None, None], dataset.x_max[None, None]))
     return Prepared(continuous_data(contour, config.contour_speed, dataset), demos, np.asarray(dataset.lengths),
-                    f"{name} (circle through {config.n_goals} goals)", contour)
+                    f"{name} (circle through {config.n_goals} goals)", contour, data_unit(spec))
 
 
 __all__ = ["CONTOUR_PREFIXES", "Prepared", "prepare_spec"]

@@ -47,22 +47,28 @@ def write_grid_plots(plots_dir, model, params, prepared, evaluation, logs, run, 
     ev = jax.device_get(first_run(evaluation, run))
     goals = np.asarray(goals_data_units(p.stats))
     bounds = (np.asarray(p.stats.x_min), np.asarray(p.stats.x_max))
-    demos, lengths = prepared.demos, prepared.lengths
+    demos, lengths, unit = prepared.demos, prepared.lengths, prepared.unit
+    grid = tuple(None if a is None else np.asarray(a) for a in (
+        ev.grid.starts, ev.grid.ends, ev.grid.nearest_goal, ev.grid.spurious, ev.grid.still_moving, ev.grid.at_edge,
+        ev.grid.at_displaced_goal))
+    reproduced = np.asarray(ev.reproductions)
     written = [
         plot.demonstrations(plots_dir / "demonstrations.png", demos, lengths, goals, bounds,
-                            title=f"{prepared.name}: demonstrations"),
-        plot.reproductions(plots_dir / "reproductions.png", demos, lengths, np.asarray(ev.reproductions), goals,
-                           bounds, title=f"{prepared.name}: reproductions"),
-        plot.basins(plots_dir / "grid_basins.png", np.asarray(ev.grid.starts), np.asarray(ev.grid.ends),
-                    np.asarray(ev.grid.nearest_goal), np.asarray(ev.grid.spurious), goals, bounds,
-                    title=f"{prepared.name}: grid",
-                    still_moving=ev.grid.still_moving, at_edge=ev.grid.at_edge,
-                    at_displaced_goal=ev.grid.at_displaced_goal),
+                            title=f"{prepared.name}: demonstrations", unit=unit),
+        plot.reproductions(plots_dir / "reproductions.png", demos, lengths, reproduced, goals,
+                           bounds, title=f"{prepared.name}: reproductions", unit=unit),
+        plot.basins(plots_dir / "grid_basins.png", *grid[:4], goals, bounds, title=f"{prepared.name}: grid",
+                    still_moving=grid[4], at_edge=grid[5], at_displaced_goal=grid[6], unit=unit),
     ]
     if model.dim == 2:
         xs, ys, vel = field_on_grid(model, p, bounds)
         written.append(plot.vector_field(plots_dir / "vector_field.png", xs, ys, vel, demos, lengths, goals, bounds,
-                                         title=f"{prepared.name}: learned vector field"))
+                                         title=f"{prepared.name}: learned vector field", unit=unit))
+        rmse = float(np.mean(np.asarray(ev.rmse)))
+        written.append(plot.summary(plots_dir / "summary.png", xs, ys, vel, demos, lengths, reproduced, goals, grid,
+                                    bounds, unit=unit,
+                                    title=f"{model.config.method} on {prepared.name}: {len(goals)} goals, "
+                                          f"reproduction RMSE {rmse:.3g} {unit}"))
     if logs:
         written.append(plot.losses(plots_dir / "losses.png", logs))
     return written
@@ -86,7 +92,7 @@ def write_contour_plots(plots_dir, model, params, prepared, evaluation, logs, ru
                                    np.asarray(ev.converged_spurious), latent, bounds,
                                    title=f"{prepared.name}: learned field, grid ends where they stop",
                                    demos=prepared.demos, lengths=prepared.lengths,
-                                   arc_fraction=np.asarray(ev.arc_fraction), covered=covered)]
+                                   arc_fraction=np.asarray(ev.arc_fraction), covered=covered, unit=prepared.unit)]
     if logs:
         written.append(plot.losses(plots_dir / "losses.png", logs))
     return written
@@ -116,7 +122,8 @@ def pose_paths_figure(path, model, params, prepared, evaluation, run: int = 0, n
     angles = np.asarray(sphere_angle(jnp.asarray(paths), jnp.asarray(goals[reached])[:, None],
                                      space_for(config.space, model.dim)))
     return plot.pose_paths(path, prepared.demos, prepared.lengths, np.asarray(ev.reproductions), paths, reached,
-                           np.asarray(ev.errors.converged[:n_paths]), goals, angles, title=prepared.name)
+                           np.asarray(ev.errors.converged[:n_paths]), goals, angles, title=prepared.name,
+                           unit=prepared.unit)
 
 
 def write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run, steps=None) -> list[Path]:
@@ -127,7 +134,7 @@ def write_pose_plots(plots_dir, model, params, prepared, evaluation, logs, run, 
         pose_paths_figure(plots_dir / "pose_paths.png", model, params, prepared, evaluation, run, steps=steps),
         plot.pose_errors(plots_dir / "pose_errors.png", np.asarray(ev.errors.position_error),
                          np.asarray(ev.errors.angle_error), run_threshold(config, prepared), config.angle_threshold,
-                         title=f"{prepared.name}: {len(ev.starts)} random start poses"),
+                         title=f"{prepared.name}: {len(ev.starts)} random start poses", unit=prepared.unit),
     ]
     if logs:
         written.append(plot.losses(plots_dir / "losses.png", logs))
