@@ -391,7 +391,8 @@ def contour_panel(ax, xs, ys, velocity, contour, bounds, title: str, negatives=N
         _label_axes(ax, unit)
     ax.set_title(title, fontsize=8)
     if legend:
-        ax.legend(loc="upper right", fontsize=6, markerscale=2.0, framealpha=0.85)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14 if unit else -0.03), ncol=2, fontsize=7,
+                  markerscale=2.0, frameon=False)
 
 
 def arc_panel(ax, arc_fraction, covered, bins: int = 100, coverage_pct: float | None = None) -> None:
@@ -482,6 +483,12 @@ def pose_paths(path, demos, lengths, reproductions, start_paths, start_goal, sta
         ax.set_ylabel(f"y ({unit})")
         ax.set_zlabel(f"z ({unit})")
     ax1.legend(fontsize=8)
+    for g, color in enumerate(colors):
+        ax2.plot([], [], color=color, label=f"reached goal {g}")
+    ax2.plot([], [], color="red", label="not converged")
+    ax2.plot([], [], ".", color="k", ls="none", label="start")
+    ax2.plot([], [], "*", color="0.8", mec="k", ms=10, ls="none", label="goal positions")
+    ax2.legend(fontsize=7, loc="upper left")
     ax1.set_title(f"{title}: demonstrations")
     ax2.set_title(f"random starts ({np.mean(start_converged) * 100:.1f}% converged)")
     ax3.set_yscale("log")

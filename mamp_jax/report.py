@@ -26,7 +26,7 @@ ROWS = (
     ("orientation_rmse_deg", "orientation RMSE", "deg"),
 )
 
-_UNITS = {"lasa": "mm", "synthetic": "mm", "image": "px", "shape": "mm", "poses": "m"}
+_UNITS = {"lasa": "mm", "synthetic": "mm", "image": "px", "shape": "mm", "poses": "mm"}
 
 
 def data_unit(spec: str | None) -> str:

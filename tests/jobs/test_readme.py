@@ -25,7 +25,8 @@ def test_quickstart_has_exactly_two_commands_and_ci_runs_the_test_one():
 
 
 def test_python_api_example_runs():
-    code = re.search(r"```python\n(.*?)```", _section("Python API"), re.S).group(1)
+    blocks = re.findall(r"```python\n(.*?)```", _section("Python API"), re.S)
+    code = next(block for block in blocks if "mj.make_train(" in block)  # the training one (test_policy: the other)
     code = code.replace('mj.preset("quick", "multi_condor")',
                         'mj.preset("tiny", "multi_condor").replace(iterations=20, chunk=10)')
     namespace = {}
