@@ -505,12 +505,13 @@ def pose_errors(path, position_error, angle_error, position_tolerance, angle_tol
     the convergence tolerances as vertical lines."""
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    for ax, values, tol, name in ((axes[0], position_error, position_tolerance, f"position error ({unit})"),
-                                  (axes[1], angle_error, angle_tolerance, "angle error (deg)")):
+    for ax, values, tol, name, tol_unit in (
+            (axes[0], position_error, position_tolerance, f"position error ({unit})", unit),
+            (axes[1], angle_error, angle_tolerance, "angle error (deg)", "deg")):
         values = np.maximum(np.asarray(values, float), 1e-6)
         bins = np.logspace(np.log10(values.min()), np.log10(max(values.max(), tol * 1.01)), 50)
         ax.hist(values, bins=bins, color="C0")
-        ax.axvline(tol, color="red", ls="--", label=f"tolerance {tol:g}")
+        ax.axvline(tol, color="red", ls="--", label=f"tolerance {tol:.3g} {tol_unit}")
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(plt.NullFormatter())  # crowded labels on short log ranges
         ax.set_xlabel(name)

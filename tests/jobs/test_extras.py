@@ -49,7 +49,7 @@ def test_a_feature_without_its_extra_is_one_line_naming_the_install(argv, extra,
     argv = [a.replace("RUN", str(tmp_path)).replace("OUT", str(tmp_path / "out")) for a in argv]
     proc = _python("from mamp_jax.cli import main; sys.exit(main(sys.argv[1:]))", *argv)
     assert proc.returncode == 2, proc.stderr[-2000:]
-    lines = proc.stderr.strip().splitlines()
+    lines = [line for line in proc.stderr.strip().splitlines() if not line.endswith("...")]  # progress phases
     assert len(lines) == 1 and lines[0].startswith(f"mamp {argv[0]}: error: "), lines
     assert f"pip install 'mamp_jax[{extra}]'" in lines[0]
     assert not (tmp_path / "out").exists()
