@@ -237,7 +237,7 @@ def _evaluate_and_write(job: _Job, out_dir: Path, params: Params, logs: dict, tr
         reporter.phase(f"writing {out_dir / 'metrics.json'}")
         jsonio.write(out_dir / "metrics.json", metrics, indent=2)
         write_meta(out_dir, config, {**run_info, "status": "complete", "training": training})
-        reporter.note(f"done in {clock(time.perf_counter() - job_start)}: {out_dir}")
+        reporter.note(f"done in {clock(time.perf_counter() - job_start)}: {out_dir}", always=False)
     except KeyboardInterrupt:
         if not main or jax.process_count() > 1:
             raise

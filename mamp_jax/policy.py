@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import jsonio
 from .checkpoint import load_run
 from .config import Config
 from .data.types import denormalize, normalize
@@ -180,7 +181,7 @@ def load(run_dir, seed: int | None = None, select: str = "first") -> Policy:
     one = jax.tree.map(lambda a: jnp.asarray(a[index]), params)
     dim = int(np.shape(params.stats.x_min)[-1])
     return Policy(one, config, dim, first + index, str(run_dir), meta.get("data"),
-                  json.dumps(_seed_metrics(metrics, index, n_seeds), sort_keys=True))
+                  jsonio.dumps(_seed_metrics(metrics, index, n_seeds), sort_keys=True))
 
 
 __all__ = ["Policy", "load"]

@@ -117,13 +117,16 @@ class Reporter:
         if t is not None:
             trained = t["done"] - t["start_done"]
             self.note(f"trained {trained} iterations in {clock(seconds)} "
-                      f"({trained / max(seconds, 1e-9):.1f} it/s, compiling included)")
+                      f"({trained / max(seconds, 1e-9):.1f} it/s, compiling included)", always=False)
         with self._lock:
             self._train, self._phase = None, None
 
-    def note(self, text: str) -> None:
-        """A line that stays (printed above the live lines)."""
+    def note(self, text: str, always: bool = True) -> None:
+        """A line that stays (printed above the live lines). ``always``: a finding the user must see (a data
+        note, a warning), which a silent reporter prints on stderr too; else progress, which it drops."""
         if self.stream is None:
+            if always:
+                print(text, file=sys.stderr, flush=True)
             return
         with self._lock:
             self._clear()

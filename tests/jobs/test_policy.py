@@ -81,7 +81,8 @@ def test_policy_goes_through_jit_vmap_and_grad(trained):
     np.testing.assert_allclose(jax.vmap(policy.velocity)(x), eager, rtol=1e-5, atol=1e-6)
     jac = jax.jacfwd(policy.velocity)(x[0])
     eps = 1e-2
-    numeric = (policy.velocity(x[0] + jnp.array([eps, 0.0])) - policy.velocity(x[0] - jnp.array([eps, 0.0]))) / (2 * eps)
+    step = jnp.array([eps, 0.0])
+    numeric = (policy.velocity(x[0] + step) - policy.velocity(x[0] - step)) / (2 * eps)
     np.testing.assert_allclose(jac[:, 0], numeric, rtol=2e-2, atol=1e-4)
     # gradients with respect to the parameters too (fine-tuning in a user's pipeline)
     grads = jax.grad(lambda pol: jnp.sum(pol.velocity(x) ** 2))(policy)
