@@ -53,6 +53,7 @@ def test_evaluate_one_dataset_equals_that_block_of_the_whole_cell(cell, tmp_path
     assert first["rmse"]["per_seed"][0] != picked["rmse"]["per_seed"][0]
 
 
+@pytest.mark.slow  # its Table 1 cell trains 20 s; the selection logic runs by default
 def test_cli_names_the_missing_dataset_and_the_unrecorded_folder(cell, tmp_path, capsys):
     assert main(["evaluate", "--run", str(cell), "--dataset", "Z", "--out", str(tmp_path / "z.json")]) != 0
     assert "--dataset Z" in capsys.readouterr().err
@@ -71,6 +72,7 @@ def test_cli_names_the_missing_dataset_and_the_unrecorded_folder(cell, tmp_path,
         (cell / "config.json").write_text(json.dumps(old))
 
 
+@pytest.mark.slow  # its Table 1 cell trains 20 s; the selection logic runs by default
 def test_plot_one_dataset_draws_under_its_name(cell):
     training_figure = cell / "plots" / "grid_basins.png"
     before = training_figure.read_bytes()
@@ -80,6 +82,7 @@ def test_plot_one_dataset_draws_under_its_name(cell):
     assert training_figure.read_bytes() == before  # the cell's own figures are left as they are
 
 
+@pytest.mark.slow  # its Table 1 cell trains 20 s; the selection logic runs by default
 def test_viewer_shows_the_first_datasets_demonstrations(cell):
     from mamp_jax.config import Config
     from mamp_jax.prepared import prepare_spec

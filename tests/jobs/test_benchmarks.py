@@ -399,6 +399,7 @@ def test_whole_call_times_mamp_train_processes_and_their_phases(tmp_path):
         _run("whole_call.py", "--seeds", "2,4")
 
 
+@pytest.mark.slow  # a benchmark script, 28 s of training
 def test_time_to_accuracy_trains_each_dataset_and_reports_time_and_accuracy():
     (row,) = _run("time_to_accuracy.py", "--preset", "tiny", "--method", "multi_condor",
                   "--data", "synthetic:two_goals?n_points=60,synthetic:two_goals?n_points=60&seed=1", "--grid", "5",

@@ -70,7 +70,7 @@ def test_rollout_steps_the_policy_over_any_leading_axes(trained):
 def test_policy_goes_through_jit_vmap_and_grad(trained):
     policy, _ = trained
     x = jax.random.uniform(jax.random.key(1), (7, 2), minval=10.0, maxval=90.0)
-    eager = policy.velocity(x)
+    eager = policy.velocity(x)  # op by op, outside any jit
     np.testing.assert_allclose(jax.jit(policy.velocity)(x), eager, rtol=1e-5, atol=1e-6)
 
     @jax.jit
@@ -78,14 +78,15 @@ def test_policy_goes_through_jit_vmap_and_grad(trained):
         return jnp.linalg.norm(pol.velocity(states), axis=-1)
 
     np.testing.assert_allclose(speed(policy, x), np.linalg.norm(eager, axis=-1), rtol=1e-5)
-    np.testing.assert_allclose(jax.vmap(policy.velocity)(x), eager, rtol=1e-5, atol=1e-6)
-    jac = jax.jacfwd(policy.velocity)(x[0])
+    np.testing.assert_allclose(jax.jit(jax.vmap(policy.velocity))(x), eager, rtol=1e-5, atol=1e-6)
+    jac = jax.jit(jax.jacfwd(policy.velocity))(x[0])
     eps = 1e-2
     step = jnp.array([eps, 0.0])
-    numeric = (policy.velocity(x[0] + step) - policy.velocity(x[0] - step)) / (2 * eps)
+    velocity = jax.jit(policy.velocity)
+    numeric = (velocity(x[0] + step) - velocity(x[0] - step)) / (2 * eps)
     np.testing.assert_allclose(jac[:, 0], numeric, rtol=2e-2, atol=1e-4)
     # gradients with respect to the parameters too (fine-tuning in a user's pipeline)
-    grads = jax.grad(lambda pol: jnp.sum(pol.velocity(x) ** 2))(policy)
+    grads = jax.jit(jax.grad(lambda pol: jnp.sum(pol.velocity(x) ** 2)))(policy)
     assert isinstance(grads, mj.Policy)
     assert any(float(jnp.abs(g).max()) > 0 for g in jax.tree.leaves(grads.params.net))
 

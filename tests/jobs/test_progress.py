@@ -86,6 +86,7 @@ def test_training_in_a_terminal_fits_80_columns_and_updates_during_compile_and_t
     assert any(line.startswith("  spurious grid starts") for line in table)
 
 
+@pytest.mark.slow  # two trainings in processes of their own; the plain mode is unit-tested below
 def test_piped_output_is_one_plain_line_per_phase(tmp_path):
     proc = subprocess.run(_mamp(["train", *TINY, "--out", str(tmp_path / "run")]), capture_output=True, text=True,
                           timeout=300)

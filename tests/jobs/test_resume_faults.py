@@ -171,6 +171,7 @@ def test_gradient_clipping_clips_before_adamw():
         config.replace(grad_clip=-1.0)
 
 
+@pytest.mark.slow  # the bit-for-bit resume test checks the same determinism by default
 def test_same_config_and_seed_give_identical_run_files(tmp_path):
     for name in ("a", "b"):
         assert main(_cli_args(tmp_path / name)) == 0

@@ -92,6 +92,7 @@ class AlwaysPrune(optuna.pruners.BasePruner):
         return True
 
 
+@pytest.mark.slow  # the other tune tests run a study by default
 def test_the_pruner_stops_a_trial_at_its_first_report(tmp_path):
     config = _tiny_config()
     assert isinstance(tu.default_pruner(config), optuna.pruners.MedianPruner)
