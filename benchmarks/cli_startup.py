@@ -11,6 +11,7 @@ import argparse
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 
 from _common import report
@@ -26,7 +27,9 @@ _LOADED = "\nimport sys\nprint('JAX_LOADED' if 'jax' in sys.modules else 'JAX_NO
 
 def _once(python: str, code: str) -> tuple[float, bool]:
     start = time.perf_counter()
-    proc = subprocess.run([python, "-c", code + _LOADED], capture_output=True, text=True, timeout=300)
+    # From a neutral folder: run in a checkout, `python -c` would import its mamp_jax, not the environment's.
+    proc = subprocess.run([python, "-c", code + _LOADED], capture_output=True, text=True, timeout=300,
+                          cwd=tempfile.gettempdir())
     seconds = time.perf_counter() - start
     if proc.returncode != 0:
         raise SystemExit(f"{python} -c {code!r}: exit {proc.returncode}: {proc.stderr[-500:]}")

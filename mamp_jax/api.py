@@ -22,8 +22,8 @@ AUTO = "auto"
 # training, evaluation and plots) on the 2-core CPU (README), and the condor preset's training rate on one
 # H100 (633 iterations/s, docs/performance.md).
 _EXPECTED = {
-    ("quick", "cpu"): "the default job takes about 2 minutes on a 2-core CPU",
-    ("condor", "gpu"): "41 000 iterations train in about 65 s on one H100, plus compiling and evaluating",
+    ("quick", "cpu"): "the default job: about 1.5 min on a 2-core CPU",
+    ("condor", "gpu"): "41 000 iterations: about 65 s on an H100",
 }
 
 

@@ -213,8 +213,8 @@ def _base_config(args, say=None):
 
         backend = jax.default_backend()
         took = expected_time(name, backend)
-        text = (f"mamp {args.command}: --preset auto: {name} ({'no accelerator' if backend == 'cpu' else backend} "
-                f"found{'; ' + took if took else ''}; --preset NAME to choose)")
+        text = (f"mamp {args.command}: --preset auto: {name} ({'no GPU' if backend == 'cpu' else backend}"
+                f"{'; ' + took if took else ''})")
         (say or (lambda line: print(line, file=sys.stderr, flush=True)))(text)
     return run_config(args.method, args.data, name, args.goals, args.iterations, parse_overrides(args.set), say)
 
