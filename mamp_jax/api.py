@@ -22,8 +22,8 @@ AUTO = "auto"
 # training, evaluation and plots) on the 2-core CPU (README), and the condor preset's training rate on one
 # H100 (633 iterations/s, docs/performance.md).
 _EXPECTED = {
-    ("quick", "cpu"): "the default job: about 1.5 min on a 2-core CPU",
-    ("condor", "gpu"): "41 000 iterations: about 65 s on an H100",
+    ("quick", "cpu"): "about 1.5 min on a 2-core CPU",
+    ("condor", "gpu"): "41 000 iterations in about 65 s on an H100",
 }
 
 

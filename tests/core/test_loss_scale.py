@@ -94,6 +94,7 @@ def test_float16_training_tracks_float32():
     assert abs(float(logs["loss"][-1]) - last) < 0.05 * last, (float(logs["loss"][-1]), last)
 
 
+@pytest.mark.slow  # two trainings; float16 against float32 runs by default
 def test_other_precisions_keep_their_state_and_float16_validates():
     float32_state, _ = _train({}, iterations=1)
     assert float32_state.loss_scale is None  # no new arrays: older training checkpoints still resume

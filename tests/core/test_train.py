@@ -77,8 +77,9 @@ def test_selection_keeps_the_best_scoring_checkpoint(tiny_config, two_goal_data)
     data = jax.tree.map(jnp.asarray, two_goal_data.dataset)
     state = trainer.init(jax.random.key(1), data)
     scores, nets = [], []
+    run = jax.jit(lambda s, d: trainer.run(s, d, 30))  # compiled once for the three checkpoints
     for _ in range(3):
-        state, _ = jax.jit(lambda s, d: trainer.run(s, d, 30))(state, data)
+        state, _ = run(state, data)
         nets.append(state.net)
         scores.append(score(trainer.method.model, trainer.params(state, data)._replace(net=state.net), data, config))
     # The kept model: fewest failures, ties to the later checkpoint unless its error is over 2 % above the

@@ -59,6 +59,7 @@ def test_the_backwards_stroke_does_not_make_a_goal_of_its_own():
     assert auto_goal_count(_demos(two + [backwards])) == 2
 
 
+@pytest.mark.slow  # a whole training; the checks themselves are unit-tested above
 def test_train_with_auto_goals_names_the_backwards_stroke_on_stderr_and_in_metrics(tmp_path, capsys):
     import json
 

@@ -152,7 +152,7 @@ def test_preset_auto_is_announced_and_names_match_in_any_case(tmp_path, capsys):
                  str(tmp_path / "a_file")]) == 2
     err = capsys.readouterr().err
     announced = next(line for line in err.splitlines() if "--preset auto" in line)
-    assert announced == "mamp train: --preset auto: quick (no GPU; the default job: about 1.5 min on a 2-core CPU)"
+    assert announced == "mamp train: --preset auto: quick (no GPU; about 1.5 min on a 2-core CPU)"
     assert len(announced) <= 80
     assert "exists and is not a folder" in err
     with pytest.raises(SystemExit):
