@@ -138,3 +138,23 @@ def test_the_example_script_runs_on_a_saved_run(trained, tmp_path):
     assert len(re.findall(r"^goal \d at .*spectral radius", proc.stdout, flags=re.M)) == 2
     assert re.search(r"\d+ of 16 starts end within 1 % of the diagonal", proc.stdout)
     assert fig.stat().st_size > 10_000
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method, data", [("stacked_condor", DATA), ("stable_node", DATA),
+                                          ("continuous", "shape:ellipse"), ("puma", "poses:two_poses")])
+def test_every_method_loads_as_a_policy_that_steps_like_its_model(method, data, tmp_path):
+    out = tmp_path / method
+    policy = mj.train(data, method=method, preset="tiny", iterations=20, out=out, progress=False, grid=4,
+                      grid_steps=5)
+    params, config, _ = mj.load_run(out)
+    first = jax.tree.map(lambda a: jnp.asarray(a[0]), params)
+    low, high = policy.bounds
+    x = jnp.stack([low + 0.3 * (high - low), low + 0.7 * (high - low)])
+    if policy.dim == 7:  # R^3 x S^3: unit quaternions
+        x = x.at[:, 3:].set(jnp.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]]))
+    model = build_model(config, policy.dim)
+    np.testing.assert_allclose(jax.jit(policy.step)(x), model.policy(first, x), rtol=1e-5, atol=1e-5)
+    path = policy.rollout(x, 3)
+    assert path.shape == (4, 2, policy.dim) and np.all(np.isfinite(path))
+    assert policy.method == method and policy.goals.shape[-1] == policy.dim
