@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .config import METHODS, PRESETS
-from .names import canonical, closest
+from .names import resolve
 
 
 def parser() -> argparse.ArgumentParser:
@@ -141,25 +141,18 @@ PRESET_HELP = ("hyperparameter preset: auto (default: quick on a CPU, condor on 
                "CPU), tiny (seconds, for smoke tests); any case")
 
 
-def _method(text: str) -> str:
-    """``--method``: a registered method, in any case."""
-    found = canonical(text, METHODS)
-    if found is None:
-        near = closest(text, METHODS)
-        hint = f"; did you mean {near!r}?" if near else ""
-        raise argparse.ArgumentTypeError(f"unknown method {text!r}{hint} (valid: {', '.join(METHODS)})")
-    return found
+def _name_of(what: str, choices):
+    """An argparse ``type``: one of ``choices`` in any case (:func:`mamp_jax.names.resolve`)."""
+    def parse(text: str) -> str:
+        try:
+            return resolve(text, choices, what)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+    return parse
 
 
-def _preset(text: str) -> str:
-    """``--preset``: ``auto`` or a preset name, in any case (``auto`` is resolved when the command runs)."""
-    choices = ["auto", *PRESETS]
-    found = canonical(text, choices)
-    if found is None:
-        near = closest(text, choices)
-        hint = f"; did you mean {near!r}?" if near else ""
-        raise argparse.ArgumentTypeError(f"unknown preset {text!r}{hint} (valid: {', '.join(choices)})")
-    return found
+_method = _name_of("method", list(METHODS))  # --method: a registered method
+_preset = _name_of("preset", ["auto", *PRESETS])  # --preset: auto (resolved when the command runs) or a preset
 
 
 def _server_args(parser) -> None:

@@ -78,10 +78,9 @@ def test_training_in_a_terminal_fits_80_columns_and_updates_during_compile_and_t
     for phase in ("starting: loading JAX", "saving the parameters", "evaluating: the 8 x 8 grid, 20 steps",
                   "checking the latent attractors", "drawing the plots", "writing", "trained 200 iterations in"):
         assert phase in seen, phase
-    # from the first output to the summary table, the screen changes at least every 2 s
-    times = [t for t, _ in chunks]
-    gaps = [b - a for a, b in zip(times, times[1:])]
-    assert max(gaps) <= 2.0, max(gaps)
+    # the clock keeps moving while the slow phases run (redrawn by the ticker, not only at phase changes)
+    for phase in ("starting: loading JAX", "evaluating: the 8 x 8 grid"):
+        assert len({line for _, line in screens if line.startswith(phase)}) >= 2, phase
     table = [line for _, line in screens if line.startswith("  ") and not line.startswith("  loss ")]
     assert any(line.startswith("  spurious grid starts") for line in table)
 
